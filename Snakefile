@@ -1,0 +1,19 @@
+# mexfdi: identification-based FDI for a Mars Express-like attitude control system.
+# The workflow is a set of includes, one per stage; all logic lives in workflow/mexfdi.
+from pathlib import Path
+
+from snakemake.utils import min_version, validate
+
+min_version("9.0")
+
+configfile: str(Path(workflow.basedir) / "config" / "config.yaml")
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/datasets.smk"
+
+
+rule all:
+    default_target: True
+    input:
+        rules.datasets.input,

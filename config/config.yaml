@@ -1,0 +1,105 @@
+# The lecture's study (Simani, MEX FDI): Ts = 0.1 s, N = 10000 samples, faults at
+# 100/300/500/750 s, 100 Monte-Carlo runs per cell. Values marked "assumed" are engineering
+# estimates (MEX's mass properties and thruster layout are not public); sources of the others
+# are in docs/spacecraft.md.
+
+seed: 20261214          # root seed: every random number of the study derives from it
+ts: 0.1                 # sample time = control cycle, s
+n_samples: 10000        # samples per run (1000 s)
+
+spacecraft:
+  # Inertia about the centre of mass after the orbit-insertion burn, body frame, kg·m².
+  # assumed: 600 kg box bus + propellant tanks + 11 m² wings (docs/spacecraft.md).
+  inertia:
+    - [830.0, -12.0, 8.0]
+    - [-12.0, 300.0, 15.0]
+    - [8.0, 15.0, 930.0]
+  center_of_mass: [0.0, 0.0, -0.10]   # m, from the bus geometric centre; assumed
+  flexible:
+    enabled: true
+    # Clamped modes of the two wings (wings along ±y). Frequencies and damping from the
+    # ~1000 kg class (out-of-plane 0.5 Hz, in-plane 1.2 Hz, torsion 2.5 Hz, ζ = 0.5 %);
+    # coupling (kg^0.5·m) from a cantilever estimate (assumed).
+    modes:
+      - {wing: "+Y", kind: out-of-plane, frequency_hz: 0.5, damping: 0.005, coupling: [0.0, 0.0, 17.0]}
+      - {wing: "+Y", kind: in-plane, frequency_hz: 1.2, damping: 0.005, coupling: [8.0, 0.0, 0.0]}
+      - {wing: "+Y", kind: torsion, frequency_hz: 2.5, damping: 0.005, coupling: [0.0, 1.5, 0.0]}
+      - {wing: "-Y", kind: out-of-plane, frequency_hz: 0.5, damping: 0.005, coupling: [0.0, 0.0, -17.0]}
+      - {wing: "-Y", kind: in-plane, frequency_hz: 1.2, damping: 0.005, coupling: [-8.0, 0.0, 0.0]}
+      - {wing: "-Y", kind: torsion, frequency_hz: 2.5, damping: 0.005, coupling: [0.0, 1.5, 0.0]}
+  thrusters:
+    force_n: 10.0               # per thruster (MEX fact sheet: 8 × 10 N)
+    min_impulse_bit_ns: 0.04    # assumed (10 N bipropellant class: 0.02–0.05 N·s)
+    # Bus corners (bus 1.5 × 1.8 × 1.4 m), canted 35° from the bus x faces (assumed layout);
+    # direction is that of the force on the spacecraft.
+    units:
+      - {position: [0.75, 0.90, -0.70], direction: [-0.819152, 0.0, 0.573576]}
+      - {position: [-0.75, 0.90, -0.70], direction: [0.819152, 0.0, 0.573576]}
+      - {position: [-0.75, -0.90, -0.70], direction: [-0.819152, 0.0, 0.573576]}
+      - {position: [0.75, -0.90, -0.70], direction: [0.819152, 0.0, 0.573576]}
+      - {position: [0.75, 0.90, 0.70], direction: [-0.819152, 0.0, -0.573576]}
+      - {position: [-0.75, 0.90, 0.70], direction: [0.819152, 0.0, -0.573576]}
+      - {position: [-0.75, -0.90, 0.70], direction: [-0.819152, 0.0, -0.573576]}
+      - {position: [0.75, -0.90, 0.70], direction: [0.819152, 0.0, -0.573576]}
+  engine:
+    thrust_n: 414.0             # MEX main engine (JPL MOI page)
+    position: [0.0, 0.0, -0.80] # nozzle throat, m; assumed
+    direction: [0.0, 0.0, 1.0]  # force on the spacecraft
+    tilt_3sigma_deg: 0.4        # assumed (0.25–0.5° usual)
+    offset_3sigma_m: 0.004      # assumed (2–5 mm usual)
+  integrator:
+    substeps: 4                 # RK4 steps per control cycle: resolves the 2.5 Hz torsion mode
+
+controller:
+  bandwidth_rad_s: 0.4          # PD natural frequency per axis
+  damping: 0.8
+  integral_time_s: 40.0         # PID integral action against the burn torque
+  disturbance_feedforward: true # subtract the on-board disturbance estimate
+  star_tracker_gain: 0.3        # attitude-estimate correction at each star-tracker update
+
+sensors:
+  gyro:
+    # Ring-laser gyro of the MEX era (docs/spacecraft.md; L confidence)
+    arw_deg_per_sqrt_h: 0.005
+    bias_instability_deg_per_h: 0.01
+    bias_sigma_deg_per_h: 0.05  # turn-on bias, 1σ, assumed
+    scale_factor_ppm: 5.0
+    quantisation_arcsec: 1.0
+  star_tracker:
+    rate_hz: 2.0                # MEX AOCS star-tracker data rate
+    cross_boresight_arcsec: 4.0 # 1σ, assumed
+    about_boresight_arcsec: 30.0
+    bias_arcsec: 7.0            # slow bias, 1σ, assumed
+    boresight_axis: 2           # body z
+  disturbance_estimate:
+    noise_nm: 0.05              # 1σ white, assumed
+    bias_walk_nm_per_sqrt_s: 0.002  # random-walk error: unreliable over long times (lecture)
+
+uncertainty:                    # per-run scatter of the campaign plants (identification uses nominal)
+  inertia_pct: 3.0              # 1σ on each principal moment
+  products_nm2: 5.0             # 1σ on each product of inertia, kg·m²
+  thrust_pct: 3.0               # 1σ steady-state thrust scatter
+  thruster_misalignment_deg: 0.5  # 1σ pointing error of each thruster
+  center_of_mass_m: 0.005       # 1σ per axis
+
+failure:                        # safe-mode triggers (lecture's criteria)
+  attitude_deg: 2.0
+  rate_deg_s: 0.5
+  torque_saturation_s: 5.0
+
+faults:
+  gyro_drift_deg_s_per_s: 0.001 # ramp rate of the Gyro1Drift bias
+
+scenarios:
+  # Identification/validation: nominal plant, the burn and a PRBS torque dither so that every
+  # thruster fires often; different seeds and dither amplitudes. Tuning: held-out campaign-like
+  # runs on scattered plants.
+  ident: {runs: 1, plant: nominal, burn: [100.0, 900.0], prbs_torque_nm: 0.5, prbs_hold_s: 0.5, setpoint_deg: 0.3, setpoint_period_s: 120.0}
+  valid: {runs: 1, plant: nominal, burn: [50.0, 850.0], prbs_torque_nm: 0.4, prbs_hold_s: 0.7, setpoint_deg: 0.2, setpoint_period_s: 90.0}
+  tune: {runs: 4, plant: scattered, burn: [0.0, 700.0], prbs_torque_nm: 0.0, prbs_hold_s: 0.5, setpoint_deg: 0.0, setpoint_period_s: 100.0}
+  campaign: {plant: scattered, burn: [0.0, 700.0], prbs_torque_nm: 0.0, prbs_hold_s: 0.5, setpoint_deg: 0.0, setpoint_period_s: 100.0}
+
+campaign:
+  faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed, Gyro1Null, Gyro1Drift, Gyro1Const]
+  fault_times: [100.0, 300.0, 500.0, 750.0]
+  runs: 100

@@ -1,0 +1,183 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: >
+  mexfdi study configuration. Units are in the key names or comments of config/config.yaml.
+type: object
+additionalProperties: false
+required: [seed, ts, n_samples, spacecraft, controller, sensors, uncertainty, failure, faults, scenarios, campaign]
+definitions:
+  vec3:
+    type: array
+    items: {type: number}
+    minItems: 3
+    maxItems: 3
+  nonneg: {type: number, minimum: 0}
+  positive: {type: number, exclusiveMinimum: 0}
+  scenario:
+    type: object
+    additionalProperties: false
+    required: [plant, burn, prbs_torque_nm, prbs_hold_s, setpoint_deg, setpoint_period_s]
+    properties:
+      runs: {type: integer, minimum: 1}
+      plant: {enum: [nominal, scattered]}
+      burn:
+        type: array
+        items: {type: number, minimum: 0}
+        minItems: 2
+        maxItems: 2
+      prbs_torque_nm: {$ref: "#/definitions/nonneg"}
+      prbs_hold_s: {$ref: "#/definitions/positive"}
+      setpoint_deg: {$ref: "#/definitions/nonneg"}
+      setpoint_period_s: {$ref: "#/definitions/positive"}
+properties:
+  seed: {type: integer, minimum: 0, description: root seed of every random number}
+  ts: {$ref: "#/definitions/positive", description: sample time and control cycle, s}
+  n_samples: {type: integer, minimum: 10, description: samples per run}
+  spacecraft:
+    type: object
+    additionalProperties: false
+    required: [inertia, center_of_mass, flexible, thrusters, engine, integrator]
+    properties:
+      inertia:
+        type: array
+        minItems: 3
+        maxItems: 3
+        items: {$ref: "#/definitions/vec3"}
+      center_of_mass: {$ref: "#/definitions/vec3"}
+      flexible:
+        type: object
+        additionalProperties: false
+        required: [enabled, modes]
+        properties:
+          enabled: {type: boolean}
+          modes:
+            type: array
+            items:
+              type: object
+              additionalProperties: false
+              required: [frequency_hz, damping, coupling]
+              properties:
+                wing: {type: string}
+                kind: {type: string}
+                frequency_hz: {$ref: "#/definitions/positive"}
+                damping: {type: number, minimum: 0, exclusiveMaximum: 1}
+                coupling: {$ref: "#/definitions/vec3"}
+      thrusters:
+        type: object
+        additionalProperties: false
+        required: [force_n, min_impulse_bit_ns, units]
+        properties:
+          force_n: {$ref: "#/definitions/positive"}
+          min_impulse_bit_ns: {$ref: "#/definitions/nonneg"}
+          units:
+            type: array
+            minItems: 8
+            maxItems: 8
+            items:
+              type: object
+              additionalProperties: false
+              required: [position, direction]
+              properties:
+                position: {$ref: "#/definitions/vec3"}
+                direction: {$ref: "#/definitions/vec3"}
+      engine:
+        type: object
+        additionalProperties: false
+        required: [thrust_n, position, direction, tilt_3sigma_deg, offset_3sigma_m]
+        properties:
+          thrust_n: {$ref: "#/definitions/nonneg"}
+          position: {$ref: "#/definitions/vec3"}
+          direction: {$ref: "#/definitions/vec3"}
+          tilt_3sigma_deg: {$ref: "#/definitions/nonneg"}
+          offset_3sigma_m: {$ref: "#/definitions/nonneg"}
+      integrator:
+        type: object
+        additionalProperties: false
+        required: [substeps]
+        properties:
+          substeps: {type: integer, minimum: 1, maximum: 100}
+  controller:
+    type: object
+    additionalProperties: false
+    required: [bandwidth_rad_s, damping, integral_time_s, disturbance_feedforward, star_tracker_gain]
+    properties:
+      bandwidth_rad_s: {$ref: "#/definitions/positive"}
+      damping: {$ref: "#/definitions/positive"}
+      integral_time_s: {$ref: "#/definitions/positive"}
+      disturbance_feedforward: {type: boolean}
+      star_tracker_gain: {type: number, minimum: 0, maximum: 1}
+  sensors:
+    type: object
+    additionalProperties: false
+    required: [gyro, star_tracker, disturbance_estimate]
+    properties:
+      gyro:
+        type: object
+        additionalProperties: false
+        required: [arw_deg_per_sqrt_h, bias_instability_deg_per_h, bias_sigma_deg_per_h, scale_factor_ppm, quantisation_arcsec]
+        properties:
+          arw_deg_per_sqrt_h: {$ref: "#/definitions/nonneg"}
+          bias_instability_deg_per_h: {$ref: "#/definitions/nonneg"}
+          bias_sigma_deg_per_h: {$ref: "#/definitions/nonneg"}
+          scale_factor_ppm: {$ref: "#/definitions/nonneg"}
+          quantisation_arcsec: {$ref: "#/definitions/nonneg"}
+      star_tracker:
+        type: object
+        additionalProperties: false
+        required: [rate_hz, cross_boresight_arcsec, about_boresight_arcsec, bias_arcsec, boresight_axis]
+        properties:
+          rate_hz: {$ref: "#/definitions/positive"}
+          cross_boresight_arcsec: {$ref: "#/definitions/nonneg"}
+          about_boresight_arcsec: {$ref: "#/definitions/nonneg"}
+          bias_arcsec: {$ref: "#/definitions/nonneg"}
+          boresight_axis: {enum: [0, 1, 2]}
+      disturbance_estimate:
+        type: object
+        additionalProperties: false
+        required: [noise_nm, bias_walk_nm_per_sqrt_s]
+        properties:
+          noise_nm: {$ref: "#/definitions/nonneg"}
+          bias_walk_nm_per_sqrt_s: {$ref: "#/definitions/nonneg"}
+  uncertainty:
+    type: object
+    additionalProperties: false
+    required: [inertia_pct, products_nm2, thrust_pct, thruster_misalignment_deg, center_of_mass_m]
+    properties:
+      inertia_pct: {type: number, minimum: 0, maximum: 30}
+      products_nm2: {$ref: "#/definitions/nonneg"}
+      thrust_pct: {type: number, minimum: 0, maximum: 30}
+      thruster_misalignment_deg: {$ref: "#/definitions/nonneg"}
+      center_of_mass_m: {$ref: "#/definitions/nonneg"}
+  failure:
+    type: object
+    additionalProperties: false
+    required: [attitude_deg, rate_deg_s, torque_saturation_s]
+    properties:
+      attitude_deg: {$ref: "#/definitions/positive"}
+      rate_deg_s: {$ref: "#/definitions/positive"}
+      torque_saturation_s: {$ref: "#/definitions/positive"}
+  faults:
+    type: object
+    additionalProperties: false
+    required: [gyro_drift_deg_s_per_s]
+    properties:
+      gyro_drift_deg_s_per_s: {type: number}
+  scenarios:
+    type: object
+    required: [ident, valid, tune, campaign]
+    additionalProperties: {$ref: "#/definitions/scenario"}
+  campaign:
+    type: object
+    additionalProperties: false
+    required: [faults, fault_times, runs]
+    properties:
+      faults:
+        type: array
+        minItems: 1
+        uniqueItems: true
+        items: {type: string}
+      fault_times:
+        type: array
+        minItems: 1
+        uniqueItems: true
+        items: {type: number, minimum: 0}
+      runs: {type: integer, minimum: 1}

@@ -1,0 +1,13 @@
+"""mexfdi: identification-based fault detection and isolation for a Mars Express-like
+attitude control system.
+
+Modules, one per concept (see ``docs/architecture.md``):
+
+- :mod:`mexfdi.spacecraft` -- nonlinear plant, thrusters, sensors, controller, faults, scenarios
+- :mod:`mexfdi.telemetry` -- signal catalogue, Parquet and MCAP I/O
+- :mod:`mexfdi.ident` -- ARX, EIV, N4SID, PEM, metrics, order sweep
+- :mod:`mexfdi.config` -- loading and validating the study configuration
+- :mod:`mexfdi.cli` -- one subcommand per pipeline stage
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,5 @@
+import sys
+
+from mexfdi.cli import main
+
+sys.exit(main())

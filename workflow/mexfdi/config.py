@@ -1,0 +1,171 @@
+"""Loading and validating the study configuration.
+
+The schema (``config/schema.yaml``) fixes the shape and the ranges; :func:`validate` adds the
+checks a schema cannot state (a positive-definite inertia, a fault time inside the horizon, a
+thruster layout that can produce every torque). Every error is a :class:`ConfigError` whose
+message names the key and the offending value.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import numpy as np
+import yaml
+
+from mexfdi.spacecraft.faults import Fault, FaultError
+
+#: The schema shipped with the workflow.
+SCHEMA_PATH = Path(__file__).resolve().parents[2] / "config" / "schema.yaml"
+
+
+class ConfigError(ValueError):
+    """A configuration value that the study cannot run with."""
+
+
+def _key(path: Any) -> str:
+    return ".".join(str(p) for p in path) or "<root>"
+
+
+def load_schema(path: str | os.PathLike[str] = SCHEMA_PATH) -> dict[str, Any]:
+    """The JSON schema of the configuration, as a dictionary."""
+    with open(path) as f:
+        return yaml.safe_load(f)
+
+
+def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """Deep merge of two configs, ``override`` winning (as Snakemake merges ``--configfile``)."""
+    out = dict(base)
+    for k, v in override.items():
+        out[k] = (
+            merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+        )
+    return out
+
+
+def load(*paths: str | os.PathLike[str]) -> dict[str, Any]:
+    """Load and merge YAML/JSON config files (later files override), then validate.
+
+    Raises
+    ------
+    ConfigError
+    """
+    cfg: dict[str, Any] = {}
+    for p in paths:
+        try:
+            with open(p) as f:
+                part = yaml.safe_load(f)
+        except OSError as exc:
+            raise ConfigError(f"cannot read config file {os.fspath(p)!r}: {exc}") from exc
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"config file {os.fspath(p)!r} is not valid YAML: {exc}") from exc
+        if not isinstance(part, dict):
+            raise ConfigError(f"config file {os.fspath(p)!r} must hold a mapping, got {part!r}")
+        cfg = merge(cfg, part)
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: Mapping[str, Any]) -> None:
+    """Check a configuration against the schema and the physical constraints.
+
+    Raises
+    ------
+    ConfigError
+        Naming the key and the value.
+    """
+    validator = jsonschema.Draft202012Validator(load_schema())
+    errors = sorted(validator.iter_errors(cfg), key=lambda e: (len(e.path), list(map(str, e.path))))
+    if errors:
+        e = errors[0]
+        if e.validator == "required":
+            missing = e.message.split("'")[1] if "'" in e.message else e.message
+            raise ConfigError(f"config key {_key([*e.path, missing])!r} is missing")
+        if e.validator == "additionalProperties":
+            raise ConfigError(f"config key {_key(e.path) or '<root>'!r}: {e.message}")
+        raise ConfigError(
+            f"config key {_key(e.path)!r}: value {e.instance!r} is invalid: {e.message}"
+        )
+
+    J = np.asarray(cfg["spacecraft"]["inertia"], dtype=float)
+    if not np.allclose(J, J.T):
+        raise ConfigError(f"config key 'spacecraft.inertia': value {J.tolist()} is not symmetric")
+    eig = np.linalg.eigvalsh(J)
+    if eig.min() <= 0.0:
+        raise ConfigError(
+            f"config key 'spacecraft.inertia': value {J.tolist()} is not positive definite "
+            f"(eigenvalues {np.round(eig, 3).tolist()} kg·m²)"
+        )
+    # Triangle inequality of principal moments: a physical body cannot violate it.
+    if eig[0] + eig[1] < eig[2] * (1.0 - 1e-9):
+        raise ConfigError(
+            f"config key 'spacecraft.inertia': principal moments {np.round(eig, 3).tolist()} "
+            "violate the triangle inequality (no physical body has them)"
+        )
+    flex = cfg["spacecraft"]["flexible"]
+    if flex["enabled"] and flex["modes"]:
+        delta = np.array([m["coupling"] for m in flex["modes"]], dtype=float).T
+        if np.linalg.eigvalsh(J - delta @ delta.T).min() <= 0.0:
+            raise ConfigError(
+                "config key 'spacecraft.flexible.modes': the couplings exceed the inertia "
+                "(J − ΔΔᵀ is not positive definite)"
+            )
+    for i, u in enumerate(cfg["spacecraft"]["thrusters"]["units"]):
+        if np.linalg.norm(u["direction"]) == 0.0:
+            raise ConfigError(
+                f"config key 'spacecraft.thrusters.units.{i}.direction': "
+                f"value {u['direction']} is zero"
+            )
+    ts, n = float(cfg["ts"]), int(cfg["n_samples"])
+    horizon = ts * n
+    for name in cfg["campaign"]["faults"]:
+        try:
+            Fault(name, 0.0)
+        except FaultError as exc:
+            raise ConfigError(f"config key 'campaign.faults': {exc}") from exc
+    for t in cfg["campaign"]["fault_times"]:
+        try:
+            Fault(cfg["campaign"]["faults"][0], float(t)).check_horizon(ts, n)
+        except FaultError as exc:
+            raise ConfigError(
+                f"config key 'campaign.fault_times': value {t} is past the horizon {horizon:g} s "
+                f"(n_samples × ts)"
+            ) from exc
+    for name, sc in cfg["scenarios"].items():
+        b0, b1 = sc["burn"]
+        if b1 < b0:
+            raise ConfigError(
+                f"config key 'scenarios.{name}.burn': value {sc['burn']} ends before it starts"
+            )
+
+
+def config_hash(cfg: Mapping[str, Any]) -> str:
+    """SHA-256 of the canonical JSON form of a config (first 16 hex digits)."""
+    return hashlib.sha256(canonical(cfg).encode()).hexdigest()[:16]
+
+
+def canonical(cfg: Mapping[str, Any]) -> str:
+    """Canonical JSON (sorted keys): equal configs give equal text."""
+    return json.dumps(cfg, sort_keys=True, separators=(",", ":"))
+
+
+def write_resolved(cfg: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
+    """Validate and write the merged config as JSON, atomically."""
+    validate(cfg)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(cfg, f, indent=1, sort_keys=True)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

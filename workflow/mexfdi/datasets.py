@@ -1,0 +1,67 @@
+"""The ``datasets`` stage: simulate a scenario's fault-free runs and write them as telemetry."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from mexfdi import telemetry
+from mexfdi.config import config_hash
+from mexfdi.spacecraft import Fault, Scenario, Spacecraft, simulate
+
+
+def simulate_scenario(
+    cfg: Mapping[str, Any],
+    scenario: str,
+    fault: Fault | None = None,
+    runs: Sequence[int] | None = None,
+) -> telemetry.Telemetry:
+    """Simulate the runs of a configured scenario and return them as telemetry.
+
+    Parameters
+    ----------
+    cfg : mapping
+        Validated configuration.
+    scenario : str
+        Key of ``cfg["scenarios"]``.
+    fault : Fault, optional
+    runs : sequence of int, optional
+        Global run indices; default ``range(cfg["scenarios"][scenario]["runs"])``.
+
+    Returns
+    -------
+    Telemetry
+        With metadata ``config_hash``, ``seed``, ``scenario``, ``fault``, ``fault_time``,
+        ``runs`` (first:stop of the global run indices).
+    """
+    sc = Spacecraft.from_config(dict(cfg))
+    scen = Scenario.from_config(scenario, dict(cfg))
+    if runs is None:
+        runs = range(int(cfg["scenarios"][scenario].get("runs", 1)))
+    runs = list(runs)
+    result = simulate(sc, scen, int(cfg["seed"]), runs, fault)
+    meta = {
+        "config_hash": config_hash(cfg),
+        "seed": str(cfg["seed"]),
+        "scenario": scenario,
+        "fault": fault.name if fault else "None",
+        "fault_time": f"{fault.onset_s:g}" if fault else "",
+        "runs": ",".join(str(r) for r in runs),
+        "criterion": ",".join(result.criterion),
+    }
+    return result.to_telemetry(meta)
+
+
+def write_all(t: telemetry.Telemetry, paths: Sequence[str | os.PathLike[str]]) -> None:
+    """Write one telemetry object to several files; on any failure none of them is left."""
+    done: list[Path] = []
+    try:
+        for p in paths:
+            telemetry.write(p, t)
+            done.append(Path(p))
+    except BaseException:
+        for p in done:
+            p.unlink(missing_ok=True)
+        raise

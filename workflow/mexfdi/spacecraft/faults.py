@@ -1,0 +1,90 @@
+"""Fault cases: names, what they act on, and their parsing.
+
+The lecture's seven cases are ``Thruster2Open``, ``Thruster2Closed``, ``Thruster4Open``,
+``Thruster4Closed``, ``Gyro1Null``, ``Gyro1Drift`` and ``Gyro1Const``; the same grammar names a
+fault of any thruster (1–8) or gyro channel (1–6): ``Thruster<k>(Open|Closed)``,
+``Gyro<k>(Null|Drift|Const)``.
+
+- *Open*: the valve sticks open from the onset: the thruster fires continuously.
+- *Closed*: the valve never opens again.
+- *Null*: the channel reads 0.
+- *Drift*: a bias ramp of ``faults.gyro_drift_deg_s_per_s`` is added from the onset.
+- *Const*: the channel is frozen at its reading at the onset sample.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+LECTURE_FAULTS = (
+    "Thruster2Open",
+    "Thruster2Closed",
+    "Thruster4Open",
+    "Thruster4Closed",
+    "Gyro1Null",
+    "Gyro1Drift",
+    "Gyro1Const",
+)
+
+_PATTERN = re.compile(r"^(?:Thruster([1-8])(Open|Closed)|Gyro([1-6])(Null|Drift|Const))$")
+
+
+class FaultError(ValueError):
+    """An unknown fault name or an onset outside the run."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A single fault.
+
+    Attributes
+    ----------
+    name : str
+        Contract name, e.g. ``"Thruster2Open"``.
+    onset_s : float
+        Fault time from the start of the run, s.
+    """
+
+    name: str
+    onset_s: float
+
+    def __post_init__(self) -> None:
+        if _PATTERN.match(self.name) is None:
+            raise FaultError(
+                f"unknown fault name {self.name!r}: expected Thruster<1-8>(Open|Closed) or "
+                f"Gyro<1-6>(Null|Drift|Const), e.g. {', '.join(LECTURE_FAULTS)}"
+            )
+        if not self.onset_s >= 0.0:
+            raise FaultError(f"fault time {self.onset_s!r} s of {self.name} is negative")
+
+    @property
+    def component(self) -> str:
+        """``"thruster"`` or ``"gyro"``."""
+        return "thruster" if self.name.startswith("Thruster") else "gyro"
+
+    @property
+    def index(self) -> int:
+        """Zero-based thruster or gyro-channel index."""
+        m = _PATTERN.match(self.name)
+        assert m is not None
+        return int(m.group(1) or m.group(3)) - 1
+
+    @property
+    def mode(self) -> str:
+        """``"Open"``, ``"Closed"``, ``"Null"``, ``"Drift"`` or ``"Const"``."""
+        m = _PATTERN.match(self.name)
+        assert m is not None
+        return m.group(2) or m.group(4)
+
+    def onset_sample(self, ts: float) -> int:
+        """First sample index at or after the onset."""
+        return round(self.onset_s / ts)
+
+    def check_horizon(self, ts: float, n_samples: int) -> None:
+        """Raise :class:`FaultError` if the onset is at or past the last sample."""
+        if self.onset_sample(ts) >= n_samples:
+            raise FaultError(
+                f"fault time {self.onset_s} s of {self.name} is past the horizon "
+                f"{n_samples * ts:g} s (n_samples={n_samples}, ts={ts})"
+            )

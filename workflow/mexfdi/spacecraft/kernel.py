@@ -1,0 +1,385 @@
+"""The compiled per-run loop of the simulator.
+
+Runs are independent, so the batch is a loop over runs around a loop over control cycles,
+compiled with numba: a run's numbers depend only on its own inputs (batch invariance by
+construction), and a run that meets a failure criterion stops there. The equations are those
+of :mod:`~mexfdi.spacecraft.dynamics`, :mod:`~mexfdi.spacecraft.thrusters`,
+:mod:`~mexfdi.spacecraft.sensors` and :mod:`~mexfdi.spacecraft.quaternion`, whose numpy forms
+are the readable reference (``tests/test_spacecraft.py`` checks the two agree). Why compiled:
+a cycle is ~100 small-array operations per substep, and numpy's per-call overhead on arrays
+of a few elements would make 100 runs × 10000 samples take minutes instead of seconds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Failure criterion codes (index into simulate.CRITERIA; -1 = none).
+_ATTITUDE, _TORQUE, _RATE = 0, 1, 2
+# Fault encoding.
+NO_FAULT, THRUSTER_FAULT, GYRO_FAULT = 0, 1, 2
+OPEN, CLOSED = 0, 1
+NULL, DRIFT, CONST = 0, 1, 2
+
+
+@njit(cache=True)
+def _qmul(p, q, out):
+    # Hamilton product p ⊗ q, scalar first.
+    out[0] = p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3]
+    out[1] = p[0] * q[1] + p[1] * q[0] + p[2] * q[3] - p[3] * q[2]
+    out[2] = p[0] * q[2] - p[1] * q[3] + p[2] * q[0] + p[3] * q[1]
+    out[3] = p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0]
+
+
+@njit(cache=True)
+def _qexp(v, out):
+    # exp of the rotation vector v: [cos(|v|/2), sin(|v|/2) v/|v|].
+    a = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    half = 0.5 * a
+    s = 0.5 if a < 1e-12 else math.sin(half) / a
+    out[0] = math.cos(half)
+    out[1] = s * v[0]
+    out[2] = s * v[1]
+    out[3] = s * v[2]
+
+
+@njit(cache=True)
+def _qerr(qr, q, out):
+    # δθ = 2 sign(δq0) δq_vec with δq = qr* ⊗ q; returns the total angle 2 acos|δq0|.
+    d0 = qr[0] * q[0] + qr[1] * q[1] + qr[2] * q[2] + qr[3] * q[3]
+    d1 = qr[0] * q[1] - qr[1] * q[0] - qr[2] * q[3] + qr[3] * q[2]
+    d2 = qr[0] * q[2] + qr[1] * q[3] - qr[2] * q[0] - qr[3] * q[1]
+    d3 = qr[0] * q[3] - qr[1] * q[2] + qr[2] * q[1] - qr[3] * q[0]
+    sg = -2.0 if d0 < 0.0 else 2.0
+    out[0] = sg * d1
+    out[1] = sg * d2
+    out[2] = sg * d3
+    return 2.0 * math.acos(min(1.0, abs(d0)))
+
+
+@njit(cache=True)
+def _derivative(s, T, J, Jinv, delta, c1, c0, out):
+    m = c1.size
+    w0, w1, w2 = s[4], s[5], s[6]
+    # h = Jω + Δη̇ (total angular momentum, body frame)
+    h0 = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2
+    h1 = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2
+    h2 = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
+    f0 = 0.0
+    f1 = 0.0
+    f2 = 0.0
+    for i in range(m):
+        ed = s[7 + m + i]
+        h0 += delta[0, i] * ed
+        h1 += delta[1, i] * ed
+        h2 += delta[2, i] * ed
+        # Δ(2ζΩη̇ + Ω²η)
+        fi = c1[i] * ed + c0[i] * s[7 + i]
+        f0 += delta[0, i] * fi
+        f1 += delta[1, i] * fi
+        f2 += delta[2, i] * fi
+    # rhs = T − ω × h + Δ(2ζΩη̇ + Ω²η)
+    r0 = T[0] - (w1 * h2 - w2 * h1) + f0
+    r1 = T[1] - (w2 * h0 - w0 * h2) + f1
+    r2 = T[2] - (w0 * h1 - w1 * h0) + f2
+    # (J − ΔΔᵀ) ω̇ = rhs
+    a0 = Jinv[0, 0] * r0 + Jinv[0, 1] * r1 + Jinv[0, 2] * r2
+    a1 = Jinv[1, 0] * r0 + Jinv[1, 1] * r1 + Jinv[1, 2] * r2
+    a2 = Jinv[2, 0] * r0 + Jinv[2, 1] * r1 + Jinv[2, 2] * r2
+    # q̇ = ½ q ⊗ [0, ω]
+    out[0] = 0.5 * (-s[1] * w0 - s[2] * w1 - s[3] * w2)
+    out[1] = 0.5 * (s[0] * w0 + s[2] * w2 - s[3] * w1)
+    out[2] = 0.5 * (s[0] * w1 - s[1] * w2 + s[3] * w0)
+    out[3] = 0.5 * (s[0] * w2 + s[1] * w1 - s[2] * w0)
+    out[4] = a0
+    out[5] = a1
+    out[6] = a2
+    for i in range(m):
+        out[7 + i] = s[7 + m + i]
+        # η̈ = −2ζΩη̇ − Ω²η − Δᵀω̇
+        out[7 + m + i] = -(c1[i] * s[7 + m + i] + c0[i] * s[7 + i]) - (
+            delta[0, i] * a0 + delta[1, i] * a1 + delta[2, i] * a2
+        )
+
+
+@njit(cache=True)
+def rk4(s, T, h, J, Jinv, delta, c1, c0, work):
+    """One RK4 step of length ``h`` in place on ``s`` (n,), torque ``T`` (3,) held."""
+    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
+    n = s.size
+    _derivative(s, T, J, Jinv, delta, c1, c0, k1)
+    for i in range(n):
+        tmp[i] = s[i] + 0.5 * h * k1[i]
+    _derivative(tmp, T, J, Jinv, delta, c1, c0, k2)
+    for i in range(n):
+        tmp[i] = s[i] + 0.5 * h * k2[i]
+    _derivative(tmp, T, J, Jinv, delta, c1, c0, k3)
+    for i in range(n):
+        tmp[i] = s[i] + h * k3[i]
+    _derivative(tmp, T, J, Jinv, delta, c1, c0, k4)
+    for i in range(n):
+        s[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(cache=True)
+def integrate(s0, torques, h, J, Jinv, delta, c1, c0):
+    """Integrate one run under a torque history: ``torques`` (steps, 3), returns (steps+1, n).
+
+    The kernel's plant alone, for tests of the dynamics (conservation laws).
+    """
+    n = s0.size
+    out = np.empty((torques.shape[0] + 1, n))
+    s = s0.copy()
+    work = np.empty((5, n))
+    out[0] = s
+    for k in range(torques.shape[0]):
+        rk4(s, torques[k], h, J, Jinv, delta, c1, c0, work)
+        out[k + 1] = s
+    return out
+
+
+@njit(cache=True)
+def run_batch(
+    ts,
+    substeps,
+    J,
+    Jinv,
+    delta,
+    c1,
+    c0,
+    alloc_pos,
+    alloc_neg,
+    min_on,
+    tau_on,
+    kp,
+    kd,
+    ki,
+    feedforward,
+    st_gain,
+    arw,
+    bias_step,
+    quantum,
+    gyro_axes,
+    gyro_bias0,
+    gyro_scale,
+    star_every,
+    star_noise,
+    star_bias,
+    dist_noise,
+    dist_walk,
+    engine_torque,
+    burn0,
+    burn1,
+    noise,
+    prbs,
+    setpoint,
+    fail_att,
+    fail_rate,
+    fail_sat,
+    f_comp,
+    f_idx,
+    f_mode,
+    k_fault,
+    drift_rate,
+    off,
+    data,
+    q_hist,
+    w_hist,
+    n_valid,
+    crit,
+    fail_t,
+    max_dep,
+    max_rate,
+):  # pragma: no cover - compiled; exercised through simulate()
+    R, N = noise.shape[0], noise.shape[1]
+    m = c1.size
+    n = 7 + 2 * m
+    h = ts / substeps
+    rad2deg = 180.0 / math.pi
+    o_cpse, o_torque, o_thr, o_gyro, o_att, o_quat, o_dist, o_fail = (
+        off[0],
+        off[1],
+        off[2],
+        off[3],
+        off[4],
+        off[5],
+        off[6],
+        off[7],
+    )
+    for r in range(R):
+        s = np.zeros(n)
+        s[0] = 1.0
+        work = np.empty((5, n))
+        bias = gyro_bias0[r].copy()
+        angle = np.zeros(6)
+        rates = np.zeros(6)
+        prev = np.zeros(3)
+        q_est = np.array([1.0, 0.0, 0.0, 0.0])
+        q_star = np.zeros(4)
+        dq = np.zeros(4)
+        qtmp = np.zeros(4)
+        err = np.zeros(3)
+        vec = np.zeros(3)
+        integ = np.zeros(3)
+        demand = np.zeros(3)
+        d_est = np.zeros(3)
+        dist_err = np.zeros(3)
+        frac = np.zeros(8)
+        dur = np.zeros(8)
+        sub = np.zeros((8, substeps))
+        Tsub = np.zeros((substeps, 3))
+        frozen = 0.0
+        sat_time = 0.0
+        crit[r] = -1
+        n_valid[r] = N
+        max_dep[r] = 0.0
+        max_rate[r] = 0.0
+        for k in range(N):
+            nz = noise[r, k]
+            burning = burn0 <= k < burn1
+            # -- sensors: gyro ω_c = (1+s)ω + b + (ARW/√Ts)n, integrating quantiser ----------
+            for j in range(6):
+                wc = (
+                    (1.0 + gyro_scale[r, j]) * s[4 + gyro_axes[j]]
+                    + bias[j]
+                    + arw / math.sqrt(ts) * nz[j]
+                )
+                new = angle[j] + wc * ts
+                if quantum > 0.0:
+                    rates[j] = (
+                        (math.floor(new / quantum) - math.floor(angle[j] / quantum)) * quantum / ts
+                    )
+                else:
+                    rates[j] = wc
+                angle[j] = new
+                bias[j] += bias_step * nz[6 + j]  # bias random walk
+            if f_comp == GYRO_FAULT and k >= k_fault:
+                if f_mode == NULL:
+                    rates[f_idx] = 0.0
+                elif f_mode == DRIFT:
+                    rates[f_idx] += drift_rate * (k - k_fault) * ts
+                else:
+                    if k == k_fault:
+                        frozen = rates[f_idx]
+                    rates[f_idx] = frozen
+            if k % star_every == 0:
+                # q_st = q ⊗ exp(½(b + n)), sign fixed to q0 ≥ 0
+                for i in range(3):
+                    vec[i] = star_bias[r, i] + star_noise[i] * nz[12 + i]
+                _qexp(vec, dq)
+                _qmul(s[0:4], dq, q_star)
+                if q_star[0] < 0.0:
+                    for i in range(4):
+                        q_star[i] = -q_star[i]
+            for i in range(3):
+                dist_err[i] += dist_walk * math.sqrt(ts) * nz[18 + i]
+                d_est[i] = dist_noise * nz[15 + i]
+                if burning:
+                    d_est[i] += engine_torque[r, i] + dist_err[i]
+            # -- on-board estimate: q̂ ← q̂ ⊗ exp(½ ω_{k−1} Ts), star correction ------------
+            if k > 0:
+                for i in range(3):
+                    vec[i] = prev[i] * ts
+                _qexp(vec, dq)
+                _qmul(q_est, dq, qtmp)
+                q_est[:] = qtmp
+            if k % star_every == 0:
+                _qerr(q_est, q_star, err)
+                for i in range(3):
+                    vec[i] = st_gain * err[i]
+                _qexp(vec, dq)
+                _qmul(q_est, dq, qtmp)
+                q_est[:] = qtmp
+            for i in range(3):
+                prev[i] = rates[i]
+            qr = setpoint[r, k]
+            _qerr(qr, q_est, err)
+            # -- PID: τ = −Kp θe − Kd ω − Ki ∫θe + dither − d̂ ---------------------------------
+            for i in range(3):
+                integ[i] += err[i] * ts
+                demand[i] = -kp[i] * err[i] - kd[i] * rates[i] - ki[i] * integ[i] + prbs[r, k, i]
+                if feedforward:
+                    demand[i] -= d_est[i]
+            # -- allocation f = τ⁺ P + τ⁻ N, scaled into the cycle --------------------------
+            peak = 0.0
+            for j in range(8):
+                f = 0.0
+                for i in range(3):
+                    if demand[i] > 0.0:
+                        f += demand[i] * alloc_pos[i, j]
+                    else:
+                        f -= demand[i] * alloc_neg[i, j]
+                frac[j] = f
+                peak = max(peak, f)
+            saturated = peak > 1.0
+            longest = 0.0
+            for j in range(8):
+                d = ts * (frac[j] / peak if saturated else frac[j])
+                dur[j] = 0.0 if d < min_on else d  # minimum impulse bit
+                longest = max(longest, dur[j])
+            delay = 0.5 * (ts - longest)
+            # -- valve-open fraction of each substep (exact impulse) ------------------------
+            for j in range(8):
+                for i in range(substeps):
+                    a = max(delay, i * h)
+                    b = min(delay + dur[j], (i + 1) * h)
+                    sub[j, i] = max(b - a, 0.0) / h
+                if f_comp == THRUSTER_FAULT and j == f_idx and k >= k_fault:
+                    for i in range(substeps):
+                        sub[j, i] = 1.0 if f_mode == OPEN else 0.0
+            for i in range(substeps):
+                for c in range(3):
+                    acc = engine_torque[r, c] if burning else 0.0
+                    for j in range(8):
+                        acc += sub[j, i] * tau_on[r, j, c]
+                    Tsub[i, c] = acc
+            # -- failure criteria on the true state at t_k ----------------------------------
+            dep = _qerr(qr, s[0:4], vec)
+            rate = math.sqrt(s[4] ** 2 + s[5] ** 2 + s[6] ** 2)
+            sat_time = sat_time + ts if saturated else 0.0
+            fa = dep > fail_att
+            ft = sat_time > fail_sat
+            fr = rate > fail_rate
+            max_dep[r] = max(max_dep[r], dep)
+            max_rate[r] = max(max_rate[r], rate)
+            # -- telemetry row k --------------------------------------------------------------
+            row = data[r, k]
+            for j in range(8):
+                row[o_cpse + j] = 1.0 if dur[j] > 0.0 else 0.0
+                row[o_cpse + 8 + j] = dur[j]
+                opened = 0.0
+                for i in range(substeps):
+                    if sub[j, i] > 0.0:
+                        opened = 1.0
+                row[o_thr + j] = opened
+            row[o_cpse + 16] = delay
+            row[o_cpse + 17] = 1.0 if burning else 0.0
+            for c in range(3):
+                row[o_torque + c] = demand[c]
+                acc = 0.0
+                for i in range(substeps):
+                    acc += Tsub[i, c] - (engine_torque[r, c] if burning else 0.0)
+                row[o_torque + 3 + c] = acc / substeps
+                row[o_att + c] = vec[c] * rad2deg
+                row[o_dist + c] = d_est[c]
+            for j in range(6):
+                row[o_gyro + j] = rates[j] * rad2deg
+            for i in range(4):
+                row[o_quat + i] = q_star[i]
+                q_hist[r, k, i] = s[i]
+            for i in range(3):
+                w_hist[r, k, i] = s[4 + i]
+            row[o_fail] = 1.0 if fa else 0.0
+            row[o_fail + 1] = 1.0 if ft else 0.0
+            row[o_fail + 2] = 1.0 if fr else 0.0
+            if fa or ft or fr:
+                crit[r] = _ATTITUDE if fa else (_TORQUE if ft else _RATE)
+                fail_t[r] = k * ts
+                n_valid[r] = k + 1
+                break
+            # -- plant over the cycle ---------------------------------------------------------
+            for i in range(substeps):
+                rk4(s, Tsub[i], h, J[r], Jinv[r], delta, c1, c0, work)

@@ -1,0 +1,227 @@
+"""Plant, sensor, controller and failure parameters, built once from the validated config.
+
+Units are SI except where the field name says otherwise (``*_deg``, ``*_arcsec``, …): the
+names carry the unit so that a config value cannot be read in the wrong one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+ARCSEC = np.pi / (180.0 * 3600.0)  # rad per arcsecond
+DEG = np.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Flexible:
+    """Flexible solar-array modes: coupling ``delta`` (3, modes), kg^0.5·m; ``omega`` (modes,),
+    rad/s; ``zeta`` (modes,), –. Zero modes when disabled."""
+
+    delta: Array
+    omega: Array
+    zeta: Array
+
+
+@dataclass(frozen=True)
+class Thrusters:
+    """Attitude thrusters: ``positions`` (8, 3) m from the bus centre, ``directions`` (8, 3)
+    unit force directions, ``force_n`` N, ``min_on_time_s`` = minimum impulse bit / force."""
+
+    positions: Array
+    directions: Array
+    force_n: float
+    min_on_time_s: float
+
+
+@dataclass(frozen=True)
+class Engine:
+    """Main engine: thrust (N), nozzle position (3,) m, nominal force direction (3,),
+    misalignment 3σ (tilt in rad, lateral offset in m)."""
+
+    thrust_n: float
+    position: Array
+    direction: Array
+    tilt_3sigma_rad: float
+    offset_3sigma_m: float
+
+
+@dataclass(frozen=True)
+class Gyro:
+    """Gyro error model in SI: ARW (rad/√s), bias instability (rad/s, the 1σ of the bias
+    random walk after one hour), turn-on bias 1σ (rad/s), scale factor (–), quantum (rad)."""
+
+    arw: float
+    bias_instability: float
+    bias_sigma: float
+    scale_factor: float
+    quantum: float
+
+
+@dataclass(frozen=True)
+class StarTracker:
+    """Star tracker: update period (s), 1σ noise (rad) per body axis, slow bias 1σ (rad)."""
+
+    period_s: float
+    noise: Array
+    bias: float
+
+
+@dataclass(frozen=True)
+class DisturbanceEstimate:
+    """On-board estimate of the engine torque: white noise 1σ (N·m), error random walk
+    (N·m/√s)."""
+
+    noise: float
+    bias_walk: float
+
+
+@dataclass(frozen=True)
+class Controller:
+    """PID on the quaternion error with rate feedback; gains per axis from the nominal inertia."""
+
+    kp: Array
+    kd: Array
+    ki: Array
+    feedforward: bool
+    star_tracker_gain: float
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """1σ per-run scatter: principal inertia (fraction), products of inertia (kg·m²), thrust
+    (fraction), thruster pointing (rad), centre of mass (m)."""
+
+    inertia: float
+    products: float
+    thrust: float
+    thruster_misalignment: float
+    center_of_mass: float
+
+
+@dataclass(frozen=True)
+class Failure:
+    """Safe-mode triggers: depointing (rad), rate (rad/s), continuous torque saturation (s)."""
+
+    attitude: float
+    rate: float
+    torque_saturation_s: float
+
+
+@dataclass(frozen=True)
+class Spacecraft:
+    """Everything the simulator needs that does not change from run to run."""
+
+    ts: float
+    n_samples: int
+    substeps: int
+    inertia: Array
+    center_of_mass: Array
+    flexible: Flexible
+    thrusters: Thrusters
+    engine: Engine
+    gyro: Gyro
+    star_tracker: StarTracker
+    disturbance_estimate: DisturbanceEstimate
+    controller: Controller
+    uncertainty: Uncertainty
+    failure: Failure
+    gyro_drift_rate: float  # rad/s per s
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any]) -> Spacecraft:
+        """Build from a config dictionary already validated against ``config/schema.yaml``."""
+        sc = cfg["spacecraft"]
+        J = np.asarray(sc["inertia"], dtype=float)
+        flex = sc["flexible"]
+        modes = flex["modes"] if flex["enabled"] else []
+        flexible = Flexible(
+            delta=np.array([m["coupling"] for m in modes], dtype=float).reshape(-1, 3).T.copy(),
+            omega=2.0 * np.pi * np.array([m["frequency_hz"] for m in modes], dtype=float),
+            zeta=np.array([m["damping"] for m in modes], dtype=float),
+        )
+        th = sc["thrusters"]
+        units = th["units"]
+        dirs = np.array([u["direction"] for u in units], dtype=float)
+        thrusters = Thrusters(
+            positions=np.array([u["position"] for u in units], dtype=float),
+            directions=dirs / np.linalg.norm(dirs, axis=1, keepdims=True),
+            force_n=float(th["force_n"]),
+            min_on_time_s=float(th["min_impulse_bit_ns"]) / float(th["force_n"]),
+        )
+        en = sc["engine"]
+        e_dir = np.asarray(en["direction"], dtype=float)
+        engine = Engine(
+            thrust_n=float(en["thrust_n"]),
+            position=np.asarray(en["position"], dtype=float),
+            direction=e_dir / np.linalg.norm(e_dir),
+            tilt_3sigma_rad=float(en["tilt_3sigma_deg"]) * DEG,
+            offset_3sigma_m=float(en["offset_3sigma_m"]),
+        )
+        se = cfg["sensors"]
+        g = se["gyro"]
+        gyro = Gyro(
+            # ARW °/√h → rad/√s; bias instability °/h → rad/s.
+            arw=float(g["arw_deg_per_sqrt_h"]) * DEG / 60.0,
+            bias_instability=float(g["bias_instability_deg_per_h"]) * DEG / 3600.0,
+            bias_sigma=float(g["bias_sigma_deg_per_h"]) * DEG / 3600.0,
+            scale_factor=float(g["scale_factor_ppm"]) * 1e-6,
+            quantum=float(g["quantisation_arcsec"]) * ARCSEC,
+        )
+        st = se["star_tracker"]
+        noise = np.full(3, float(st["cross_boresight_arcsec"]) * ARCSEC)
+        noise[int(st["boresight_axis"])] = float(st["about_boresight_arcsec"]) * ARCSEC
+        star = StarTracker(
+            period_s=1.0 / float(st["rate_hz"]), noise=noise, bias=float(st["bias_arcsec"]) * ARCSEC
+        )
+        de = se["disturbance_estimate"]
+        dist = DisturbanceEstimate(
+            noise=float(de["noise_nm"]), bias_walk=float(de["bias_walk_nm_per_sqrt_s"])
+        )
+        co = cfg["controller"]
+        wn, zeta = float(co["bandwidth_rad_s"]), float(co["damping"])
+        Jd = np.diag(J)
+        kp = Jd * wn**2
+        controller = Controller(
+            kp=kp,
+            kd=2.0 * zeta * wn * Jd,
+            ki=kp / float(co["integral_time_s"]),
+            feedforward=bool(co["disturbance_feedforward"]),
+            star_tracker_gain=float(co["star_tracker_gain"]),
+        )
+        un = cfg["uncertainty"]
+        unc = Uncertainty(
+            inertia=float(un["inertia_pct"]) / 100.0,
+            products=float(un["products_nm2"]),
+            thrust=float(un["thrust_pct"]) / 100.0,
+            thruster_misalignment=float(un["thruster_misalignment_deg"]) * DEG,
+            center_of_mass=float(un["center_of_mass_m"]),
+        )
+        fa = cfg["failure"]
+        failure = Failure(
+            attitude=float(fa["attitude_deg"]) * DEG,
+            rate=float(fa["rate_deg_s"]) * DEG,
+            torque_saturation_s=float(fa["torque_saturation_s"]),
+        )
+        return cls(
+            ts=float(cfg["ts"]),
+            n_samples=int(cfg["n_samples"]),
+            substeps=int(sc["integrator"]["substeps"]),
+            inertia=J,
+            center_of_mass=np.asarray(sc["center_of_mass"], dtype=float),
+            flexible=flexible,
+            thrusters=thrusters,
+            engine=engine,
+            gyro=gyro,
+            star_tracker=star,
+            disturbance_estimate=dist,
+            controller=controller,
+            uncertainty=unc,
+            failure=failure,
+            gyro_drift_rate=float(cfg["faults"]["gyro_drift_deg_s_per_s"]) * DEG,
+        )

@@ -1,0 +1,191 @@
+"""The batch simulator: closed-loop attitude control of a batch of spacecraft.
+
+One control cycle per sample (``Ts``). At sample ``k`` (time ``t_k = k·Ts``):
+
+1. sensors read the true state at ``t_k`` (gyros, star tracker every ``1/rate`` s, the
+   disturbance estimate), with any gyro fault applied;
+2. the on-board attitude estimate is propagated with gyro triad A and corrected at
+   star-tracker updates;
+3. the controller computes the torque demand; the thrusters are selected and modulated;
+4. thruster faults override the valves; the plant is integrated over the cycle by
+   ``substeps`` RK4 steps, each with the exact average thrust of its substep, plus the
+   main-engine torque during the burn;
+5. the failure criteria are checked on the true state at ``t_k``: the first one met stops the
+   run (its data end at that sample).
+
+Telemetry row ``k`` holds the measurements at ``t_k`` and the commands and thruster states of
+cycle ``k``; outputs therefore respond to inputs one sample later.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mexfdi import telemetry
+from mexfdi.spacecraft import kernel
+from mexfdi.spacecraft.dynamics import Body
+from mexfdi.spacecraft.faults import Fault
+from mexfdi.spacecraft.params import DEG, Spacecraft
+from mexfdi.spacecraft.scenario import Draws, Scenario, draw
+from mexfdi.spacecraft.sensors import GYRO_AXES, bias_walk_step
+from mexfdi.spacecraft.thrusters import allocation_table, torque_per_newton
+
+Array = NDArray[np.float64]
+
+#: Failure criteria in the order they are checked (and reported when several fire at once).
+CRITERIA = ("Attitude", "Torque", "Rate")
+_GROUP_ORDER = (
+    "cpse",
+    "torque",
+    "thruster",
+    "gyro",
+    "attitude",
+    "quaternion",
+    "disturbance",
+    "failure",
+)
+_OFFSETS = np.array([telemetry.indices(g).start for g in _GROUP_ORDER], dtype=np.int64)
+_FAULT_MODES = {
+    "Open": kernel.OPEN,
+    "Closed": kernel.CLOSED,
+    "Null": kernel.NULL,
+    "Drift": kernel.DRIFT,
+    "Const": kernel.CONST,
+}
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A simulated batch.
+
+    Attributes
+    ----------
+    time : ndarray, shape (samples,)
+        s.
+    data : ndarray, shape (runs, samples, signals)
+        Telemetry in :data:`mexfdi.telemetry.COLUMNS` order and units; NaN after a run stops.
+    n_valid : ndarray of int, shape (runs,)
+        Samples before the run stopped (all of them if no failure criterion was met).
+    criterion : tuple of str, length runs
+        First failure criterion met (``"Attitude"``, ``"Torque"``, ``"Rate"``) or ``"None"``.
+    failure_time : ndarray, shape (runs,)
+        s; NaN if none.
+    max_depointing_deg : ndarray, shape (runs,)
+    max_rate_deg_s : ndarray, shape (runs,)
+    q_true : ndarray, shape (runs, samples, 4)
+        True attitude (body→inertial, scalar first).
+    omega_true : ndarray, shape (runs, samples, 3)
+        True body rate, rad/s.
+    runs : tuple of int
+        Global run indices.
+    """
+
+    time: Array
+    data: Array
+    n_valid: NDArray[np.int64]
+    criterion: tuple[str, ...]
+    failure_time: Array
+    max_depointing_deg: Array
+    max_rate_deg_s: Array
+    q_true: Array
+    omega_true: Array
+    runs: tuple[int, ...]
+
+    def to_telemetry(self, metadata: dict[str, str]) -> telemetry.Telemetry:
+        """The telemetry part, for writing."""
+        return telemetry.Telemetry.from_arrays(self.time, self.data, self.n_valid, metadata)
+
+
+def simulate(
+    sc: Spacecraft,
+    scenario: Scenario,
+    root_seed: int,
+    runs: Sequence[int],
+    fault: Fault | None = None,
+    draws: Draws | None = None,
+) -> SimulationResult:
+    """Simulate a batch of runs of one scenario, optionally with one fault.
+
+    Parameters
+    ----------
+    sc : Spacecraft
+    scenario : Scenario
+    root_seed : int
+    runs : sequence of int
+        Global run indices; run ``r`` always gets the same random numbers.
+    fault : Fault, optional
+    draws : Draws, optional
+        Pre-computed :func:`~mexfdi.spacecraft.scenario.draw` output for these runs (to share
+        one set of draws between fault cases).
+
+    Returns
+    -------
+    SimulationResult
+    """
+    runs = tuple(int(r) for r in runs)
+    if fault is not None:
+        fault.check_horizon(sc.ts, sc.n_samples)
+    d = draws if draws is not None else draw(sc, scenario, root_seed, runs)
+    R, N, ts = len(runs), sc.n_samples, sc.ts
+    fl = sc.flexible
+    body = Body(d.J, fl.delta, fl.omega, fl.zeta)
+    table = allocation_table(
+        torque_per_newton(sc.thrusters.positions, sc.thrusters.directions, sc.center_of_mass),
+        sc.thrusters.force_n,
+    )
+    # The controller allocates with the nominal geometry; the plant fires the run's own
+    # (scattered thrust, pointing and centre of mass): part of the model-reality mismatch.
+    tau_on = (
+        torque_per_newton(sc.thrusters.positions, d.directions, d.center_of_mass)
+        * d.thrust[:, :, None]
+    )
+    comp, idx, mode, k_fault = kernel.NO_FAULT, 0, 0, N
+    if fault is not None:
+        comp = kernel.THRUSTER_FAULT if fault.component == "thruster" else kernel.GYRO_FAULT
+        idx = fault.index
+        mode = _FAULT_MODES[fault.mode]
+        k_fault = fault.onset_sample(ts)
+    data = np.full((R, N, len(telemetry.COLUMNS)), np.nan)
+    q_hist = np.full((R, N, 4), np.nan)
+    w_hist = np.full((R, N, 3), np.nan)
+    n_valid = np.zeros(R, dtype=np.int64)
+    crit = np.zeros(R, dtype=np.int64)
+    fail_t = np.full(R, np.nan)
+    max_dep = np.zeros(R)
+    max_rate = np.zeros(R)
+    ctrl, gy, st, de, fa = (
+        sc.controller,
+        sc.gyro,
+        sc.star_tracker,
+        sc.disturbance_estimate,
+        sc.failure,
+    )
+    burn0, burn1 = (round(t / ts) for t in scenario.burn)
+    kernel.run_batch(
+        ts, sc.substeps, d.J, body.J_eff_inv, fl.delta, body._c1, body._c0,
+        table.positive, table.negative, sc.thrusters.min_on_time_s, tau_on,
+        ctrl.kp, ctrl.kd, ctrl.ki, ctrl.feedforward, ctrl.star_tracker_gain,
+        gy.arw, bias_walk_step(gy, ts), gy.quantum, GYRO_AXES, d.gyro_bias, d.gyro_scale,
+        max(1, round(st.period_s / ts)), st.noise, d.star_bias,
+        de.noise, de.bias_walk, d.engine_torque, burn0, burn1,
+        d.noise, d.prbs, d.setpoint,
+        fa.attitude, fa.rate, fa.torque_saturation_s,
+        comp, idx, mode, k_fault, sc.gyro_drift_rate,
+        _OFFSETS, data, q_hist, w_hist, n_valid, crit, fail_t, max_dep, max_rate,
+    )  # fmt: skip
+    return SimulationResult(
+        time=ts * np.arange(N),
+        data=data,
+        n_valid=n_valid,
+        criterion=tuple("None" if c < 0 else CRITERIA[c] for c in crit),
+        failure_time=fail_t,
+        max_depointing_deg=max_dep / DEG,
+        max_rate_deg_s=max_rate / DEG,
+        q_true=q_hist,
+        omega_true=w_hist,
+        runs=runs,
+    )

@@ -1,0 +1,27 @@
+# Stage 1: telemetry datasets from the simulator (identification, validation, tuning).
+SCENARIOS = ["ident", "valid", "tune"]
+
+
+rule dataset:
+    input:
+        RESOLVED,
+    output:
+        parquet="results/data/{scenario}.parquet",
+        mcap="results/data/{scenario}.mcap",
+    wildcard_constraints:
+        scenario="|".join(SCENARIOS),
+    log:
+        "results/logs/datasets/{scenario}.log",
+    benchmark:
+        "results/benchmarks/datasets/{scenario}.tsv"
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        "{MEXFDI} datasets --config {input} --scenario {wildcards.scenario}"
+        " --out {output.parquet} {output.mcap} 2> {log}"
+
+
+rule datasets:
+    input:
+        expand("results/data/{scenario}.{ext}", scenario=SCENARIOS, ext=["parquet", "mcap"]),
