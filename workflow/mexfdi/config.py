@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 
 from mexfdi.spacecraft.faults import Fault, FaultError
+from mexfdi.spacecraft.thrusters import allocation_table, torque_per_newton
 
 #: The schema shipped with the workflow.
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "config" / "schema.yaml"
@@ -94,6 +95,7 @@ def validate(cfg: Mapping[str, Any]) -> None:
             f"config key {_key(e.path)!r}: value {e.instance!r} is invalid: {e.message}"
         )
 
+    _check_finite(cfg, [])
     J = np.asarray(cfg["spacecraft"]["inertia"], dtype=float)
     if not np.allclose(J, J.T):
         raise ConfigError(f"config key 'spacecraft.inertia': value {J.tolist()} is not symmetric")
@@ -123,6 +125,20 @@ def validate(cfg: Mapping[str, Any]) -> None:
                 f"config key 'spacecraft.thrusters.units.{i}.direction': "
                 f"value {u['direction']} is zero"
             )
+    th = cfg["spacecraft"]["thrusters"]
+    units = th["units"]
+    dirs = np.array([u["direction"] for u in units], dtype=float)
+    try:
+        allocation_table(
+            torque_per_newton(
+                np.array([u["position"] for u in units], dtype=float),
+                dirs / np.linalg.norm(dirs, axis=1, keepdims=True),
+                np.asarray(cfg["spacecraft"]["center_of_mass"], dtype=float),
+            ),
+            float(th["force_n"]),
+        )
+    except ValueError as exc:
+        raise ConfigError(f"config key 'spacecraft.thrusters.units': {exc}") from exc
     ts, n = float(cfg["ts"]), int(cfg["n_samples"])
     horizon = ts * n
     for name in cfg["campaign"]["faults"]:
@@ -144,6 +160,18 @@ def validate(cfg: Mapping[str, Any]) -> None:
             raise ConfigError(
                 f"config key 'scenarios.{name}.burn': value {sc['burn']} ends before it starts"
             )
+
+
+def _check_finite(node: Any, path: list[Any]) -> None:
+    # YAML's .nan/.inf are numbers to the schema; no key of the study accepts them.
+    if isinstance(node, Mapping):
+        for k, v in node.items():
+            _check_finite(v, [*path, k])
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            _check_finite(v, [*path, i])
+    elif isinstance(node, float) and not np.isfinite(node):
+        raise ConfigError(f"config key {_key(path)!r}: value {node!r} is not a finite number")
 
 
 def config_hash(cfg: Mapping[str, Any]) -> str:

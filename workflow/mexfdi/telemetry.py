@@ -111,11 +111,16 @@ def _catalogue() -> tuple[Signal, ...]:
     # The lecture counts 18 CPSE signals as "command flag, delay, duration and mode"; with 8
     # thrusters this reads as 8 flags + 8 durations + one delay common to all thrusters + mode.
     out += [
-        Signal("cpse", f"flag{k}", "-", f"1 if thruster {k} is commanded to fire in this cycle")
+        Signal("cpse", f"flag{k}", "-", f"1 if the controller commands thruster {k} in this cycle")
         for k in range(1, 9)
     ]
     out += [
-        Signal("cpse", f"duration{k}", "s", f"commanded on-time of thruster {k} inside the cycle")
+        Signal(
+            "cpse",
+            f"duration{k}",
+            "s",
+            f"commanded on-time of thruster {k} (before the minimum-impulse filter)",
+        )
         for k in range(1, 9)
     ]
     out += [
@@ -132,13 +137,16 @@ def _catalogue() -> tuple[Signal, ...]:
         Signal("torque", f"demand_{a}", "N·m", f"controller torque demand, body {a}") for a in "xyz"
     ]
     out += [
-        Signal(
-            "torque", f"applied_{a}", "N·m", f"thruster torque delivered, cycle average, body {a}"
-        )
+        Signal("torque", f"applied_{a}", "N·m", f"torque expected from the driven pulses, body {a}")
         for a in "xyz"
     ]
     out += [
-        Signal("thruster", f"t{k}", "-", f"1 if thruster {k}'s valve was open during the sample")
+        Signal(
+            "thruster",
+            f"t{k}",
+            "-",
+            f"1 if valve {k} is driven open in the sample (a stuck valve does not show)",
+        )
         for k in range(1, 9)
     ]
     out += [
@@ -198,7 +206,8 @@ GROUPS: Mapping[str, tuple[str, ...]] = MappingProxyType(
 GROUP_DESCRIPTIONS: Mapping[str, str] = MappingProxyType(
     {
         "cpse": "commands to the propulsion electronics for the current 0.1 s control cycle",
-        "torque": "controller torque demand and delivered thruster torque, body frame",
+        "torque": "controller torque demand and the torque the flight computer expects from the "
+        "driven pulses (nominal geometry, cycle average), body frame",
         "thruster": "thruster valve on/off state",
         "gyro": "gyro rate measurements, two redundant triads",
         "attitude": "depointing (attitude error) angles",

@@ -14,6 +14,7 @@ fault of any thruster (1–8) or gyro channel (1–6): ``Thruster<k>(Open|Closed
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 
@@ -79,7 +80,9 @@ class Fault:
 
     def onset_sample(self, ts: float) -> int:
         """First sample index at or after the onset."""
-        return round(self.onset_s / ts)
+        # The slack keeps onsets that are whole multiples of ts on their own sample despite
+        # binary rounding (0.3 / 0.1 = 2.9999999999999996).
+        return math.ceil(self.onset_s / ts - 1e-9)
 
     def check_horizon(self, ts: float, n_samples: int) -> None:
         """Raise :class:`FaultError` if the onset is at or past the last sample."""

@@ -153,6 +153,7 @@ def run_batch(
     alloc_pos,
     alloc_neg,
     min_on,
+    tau_nom,
     tau_on,
     kp,
     kd,
@@ -194,6 +195,16 @@ def run_batch(
     max_dep,
     max_rate,
 ):  # pragma: no cover - compiled; exercised through simulate()
+    """Simulate runs ``0…R−1`` of a batch in place (inputs as prepared by ``simulate``).
+
+    Shapes: ``J``, ``Jinv`` (R, 3, 3); ``delta`` (3, m); ``alloc_pos``/``alloc_neg`` (3, 8);
+    ``tau_nom`` (8, 3) nominal and ``tau_on`` (R, 8, 3) true thruster torques (N·m);
+    ``gyro_bias0``/``gyro_scale`` (R, 6); ``star_bias``/``engine_torque`` (R, 3);
+    ``noise`` (R, N, 21); ``prbs`` (R, N, 3); ``setpoint`` (R, N, 4); ``off`` (8,) group
+    offsets in the telemetry row. Outputs: ``data`` (R, N, 51), ``q_hist`` (R, N, 4),
+    ``w_hist`` (R, N, 3), and per run ``n_valid``, ``crit``, ``fail_t``, ``max_dep``,
+    ``max_rate``. SI units throughout except the telemetry row (deg, deg/s as catalogued).
+    """
     R, N = noise.shape[0], noise.shape[1]
     m = c1.size
     n = 7 + 2 * m
@@ -228,11 +239,13 @@ def run_batch(
         d_est = np.zeros(3)
         dist_err = np.zeros(3)
         frac = np.zeros(8)
+        cmd = np.zeros(8)
+        carry = np.zeros(8)
         dur = np.zeros(8)
         sub = np.zeros((8, substeps))
         Tsub = np.zeros((substeps, 3))
         frozen = 0.0
-        sat_time = 0.0
+        sat_count = 0
         crit[r] = -1
         n_valid[r] = N
         max_dep[r] = 0.0
@@ -317,8 +330,17 @@ def run_batch(
             saturated = peak > 1.0
             longest = 0.0
             for j in range(8):
-                d = ts * (frac[j] / peak if saturated else frac[j])
-                dur[j] = 0.0 if d < min_on else d  # minimum impulse bit
+                want = ts * (frac[j] / peak if saturated else frac[j])
+                # Impulse accumulation: an on-time too short for the minimum impulse bit is
+                # carried to the next cycle instead of lost, so the average impulse follows the
+                # demand without a dead band; a thruster the demand no longer uses drops it.
+                carry[j] = carry[j] + want if want > 0.0 else 0.0
+                if carry[j] >= min_on:
+                    cmd[j] = min(carry[j], ts)
+                    carry[j] -= cmd[j]
+                else:
+                    cmd[j] = 0.0
+                dur[j] = cmd[j]
                 longest = max(longest, dur[j])
             delay = 0.5 * (ts - longest)
             # -- valve-open fraction of each substep (exact impulse) ------------------------
@@ -339,30 +361,28 @@ def run_batch(
             # -- failure criteria on the true state at t_k ----------------------------------
             dep = _qerr(qr, s[0:4], vec)
             rate = math.sqrt(s[4] ** 2 + s[5] ** 2 + s[6] ** 2)
-            sat_time = sat_time + ts if saturated else 0.0
+            sat_count = sat_count + 1 if saturated else 0
             fa = dep > fail_att
-            ft = sat_time > fail_sat
+            ft = sat_count > fail_sat
             fr = rate > fail_rate
             max_dep[r] = max(max_dep[r], dep)
             max_rate[r] = max(max_rate[r], rate)
             # -- telemetry row k --------------------------------------------------------------
+            # Telemetry carries what the flight computer knows: its commands, the valve drive
+            # and the torque it expects from them; a stuck valve shows only through the dynamics.
             row = data[r, k]
             for j in range(8):
-                row[o_cpse + j] = 1.0 if dur[j] > 0.0 else 0.0
-                row[o_cpse + 8 + j] = dur[j]
-                opened = 0.0
-                for i in range(substeps):
-                    if sub[j, i] > 0.0:
-                        opened = 1.0
-                row[o_thr + j] = opened
+                row[o_cpse + j] = 1.0 if cmd[j] > 0.0 else 0.0
+                row[o_cpse + 8 + j] = cmd[j]
+                row[o_thr + j] = 1.0 if dur[j] > 0.0 else 0.0
             row[o_cpse + 16] = delay
             row[o_cpse + 17] = 1.0 if burning else 0.0
             for c in range(3):
                 row[o_torque + c] = demand[c]
                 acc = 0.0
-                for i in range(substeps):
-                    acc += Tsub[i, c] - (engine_torque[r, c] if burning else 0.0)
-                row[o_torque + 3 + c] = acc / substeps
+                for j in range(8):
+                    acc += dur[j] / ts * tau_nom[j, c]
+                row[o_torque + 3 + c] = acc
                 row[o_att + c] = vec[c] * rad2deg
                 row[o_dist + c] = d_est[c]
             for j in range(6):

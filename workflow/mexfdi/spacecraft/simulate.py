@@ -133,10 +133,11 @@ def simulate(
     R, N, ts = len(runs), sc.n_samples, sc.ts
     fl = sc.flexible
     body = Body(d.J, fl.delta, fl.omega, fl.zeta)
-    table = allocation_table(
-        torque_per_newton(sc.thrusters.positions, sc.thrusters.directions, sc.center_of_mass),
-        sc.thrusters.force_n,
+    tau_nom = (
+        torque_per_newton(sc.thrusters.positions, sc.thrusters.directions, sc.center_of_mass)
+        * sc.thrusters.force_n
     )
+    table = allocation_table(tau_nom / sc.thrusters.force_n, sc.thrusters.force_n)
     # The controller allocates with the nominal geometry; the plant fires the run's own
     # (scattered thrust, pointing and centre of mass): part of the model-reality mismatch.
     tau_on = (
@@ -167,13 +168,13 @@ def simulate(
     burn0, burn1 = (round(t / ts) for t in scenario.burn)
     kernel.run_batch(
         ts, sc.substeps, d.J, body.J_eff_inv, fl.delta, body._c1, body._c0,
-        table.positive, table.negative, sc.thrusters.min_on_time_s, tau_on,
+        table.positive, table.negative, sc.thrusters.min_on_time_s, tau_nom, tau_on,
         ctrl.kp, ctrl.kd, ctrl.ki, ctrl.feedforward, ctrl.star_tracker_gain,
         gy.arw, bias_walk_step(gy, ts), gy.quantum, GYRO_AXES, d.gyro_bias, d.gyro_scale,
         max(1, round(st.period_s / ts)), st.noise, d.star_bias,
         de.noise, de.bias_walk, d.engine_torque, burn0, burn1,
         d.noise, d.prbs, d.setpoint,
-        fa.attitude, fa.rate, fa.torque_saturation_s,
+        fa.attitude, fa.rate, round(fa.torque_saturation_s / ts),
         comp, idx, mode, k_fault, sc.gyro_drift_rate,
         _OFFSETS, data, q_hist, w_hist, n_valid, crit, fail_t, max_dep, max_rate,
     )  # fmt: skip

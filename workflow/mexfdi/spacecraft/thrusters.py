@@ -7,10 +7,11 @@ on-time, i.e. propellant). A demand is the non-negative combination of the six a
 solutions; if any thruster would need more than the whole cycle, all fractions are scaled
 down together (the torque direction is kept) and the cycle is flagged saturated.
 
-Pulses are placed inside the control cycle by the propulsion electronics: all start after a
-common ``delay`` that centres the longest pulse. Each integrator substep receives the exact
-fraction of its length during which each valve is open, so the impulse of every pulse is
-integrated exactly, whatever its timing.
+On-times shorter than the minimum impulse bit are accumulated over cycles rather than
+dropped (:func:`modulate`). Pulses are placed inside the control cycle by the propulsion
+electronics: all start after a common ``delay`` that centres the longest pulse. Each
+integrator substep receives the exact fraction of its length during which each valve is open,
+so the impulse of every pulse is integrated exactly, whatever its timing.
 
 References
 ----------
@@ -126,29 +127,54 @@ def allocate(table: Allocation, demand: Array) -> tuple[Array, Array]:
     return f / np.where(saturated, peak, 1.0)[:, None], saturated
 
 
-def modulate(fractions: Array, ts: float, min_on_time_s: float) -> tuple[Array, Array]:
-    """Pulse-width modulation of the on-time fractions inside one control cycle.
+@dataclass(frozen=True)
+class Pulses:
+    """One control cycle's pulse commands.
 
-    Pulses shorter than the minimum on-time (minimum impulse bit / thrust) are not fired.
+    Attributes
+    ----------
+    durations : ndarray, shape (runs, 8)
+        On-times sent to the propulsion electronics, s (0 or at least the minimum on-time).
+    delay : ndarray, shape (runs,)
+        Common start of the pulses after the cycle start, s (centres the longest pulse).
+    carry : ndarray, shape (runs, 8)
+        On-time demanded but not yet fired, s: the accumulator carried to the next cycle.
+    """
+
+    durations: Array
+    delay: Array
+    carry: Array
+
+
+def modulate(fractions: Array, carry: Array, ts: float, min_on_time_s: float) -> Pulses:
+    """Pulse-width modulation with minimum-impulse-bit accumulation, one control cycle.
+
+    The demanded on-time ``fraction·Ts`` is added to the thruster's accumulator; the
+    accumulator fires when it reaches the minimum on-time (capped at the cycle), otherwise it
+    waits, so the average impulse follows the demand without a dead band. A thruster the
+    demand no longer uses (fraction 0) drops its accumulator, so no stale impulse fires
+    against a reversed demand.
 
     Parameters
     ----------
     fractions : ndarray, shape (runs, 8)
+        From :func:`allocate`.
+    carry : ndarray, shape (runs, 8)
+        Accumulator from the previous cycle, s (zeros at the start).
     ts : float
         Cycle length, s.
     min_on_time_s : float
+        Minimum impulse bit / thrust, s.
 
     Returns
     -------
-    durations : ndarray, shape (runs, 8)
-        Commanded on-times, s.
-    delay : ndarray, shape (runs,)
-        Common start of the pulses after the cycle start, s (centres the longest pulse).
+    Pulses
     """
-    durations = fractions * ts
-    durations = np.where(durations < min_on_time_s, 0.0, durations)
+    want = fractions * ts
+    acc = np.where(want > 0.0, carry + want, 0.0)
+    durations = np.where(acc >= min_on_time_s, np.minimum(acc, ts), 0.0)
     delay = 0.5 * (ts - durations.max(axis=1))
-    return durations, delay
+    return Pulses(durations=durations, delay=delay, carry=acc - durations)
 
 
 def substep_fractions(delay: Array, durations: Array, ts: float, substeps: int) -> Array:
