@@ -1,0 +1,134 @@
+"""Timing figures for mexfdi.ident (prints; asserts nothing).
+
+Usage (from the project root)::
+
+    python benchmarks/bench_ident.py            # OpenBLAS pinned to 1 thread (default)
+    python benchmarks/bench_ident.py --threads 0  # leave the BLAS thread count alone
+
+Case: random stable order-8 innovation model, 4 inputs, 3 outputs, N = 10000 samples,
+20 block rows. Every figure is the best of several runs and is also given as a ratio to a
+plain-numpy N4SID written below (explicit block-Hankel matrix, one QR of it for the LQ
+factor, pseudo-inverse oblique projection, SVD, shift invariance, least squares for B,
+DARE for the gain), timed in the same run.
+
+The figures are dominated by many small dense operations; on a small shared machine the
+start-up cost of a multi-threaded BLAS dominates those, hence one thread by default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import timeit
+
+
+def _setup_threads() -> tuple[str, int]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=1,
+                    help="BLAS threads (0 = do not touch the environment)")
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    if args.threads > 0:
+        # Must happen before numpy is imported to take effect.
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ[var] = str(args.threads)
+    return f"{args.threads}" if args.threads > 0 else "default", args.repeat
+
+
+THREADS, REPEAT = _setup_threads()
+
+import numpy as np  # noqa: E402
+
+import mexfdi.ident as mi  # noqa: E402
+from mexfdi.ident.errors import as_io_data  # noqa: E402
+from mexfdi.ident.model import run_state_recursion  # noqa: E402
+from mexfdi.ident.subspace import N4sidSweep, _sweep_from_factor  # noqa: E402
+
+
+def random_model(n: int, m: int, nl: int, rng: np.random.Generator) -> mi.StateSpaceModel:
+    while True:
+        A = rng.normal(size=(n, n))
+        A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))
+        B = rng.normal(size=(n, m))
+        C = rng.normal(size=(nl, n))
+        H = 0.3 * rng.normal(size=(n, nl))
+        if np.max(np.abs(np.linalg.eigvals(A - H @ C))) < 0.95:
+            return mi.StateSpaceModel(A, B, C, np.zeros((nl, m)), H, np.zeros(n))
+
+
+def plain_lq_n4sid(u: np.ndarray, y: np.ndarray, orders, i: int) -> N4sidSweep:
+    """Reference: explicit block-Hankel data matrix, LQ by one numpy QR, then the same
+    projection/SVD/least-squares algebra as the library (so only the route to the factor
+    differs: O(N·(2i(m+l))²) QR of the data instead of lagged correlations + Cholesky)."""
+    N = u.shape[0]
+    j = N - 2 * i + 1
+    z = np.hstack([u, y])
+    # rows ordered (block row, channel), as the library's factor
+    Hk = np.vstack([z[s : s + j].T for s in range(2 * i)])
+    L = np.linalg.qr(Hk.T, mode="r").T / np.sqrt(j)
+    d = as_io_data(u, y)
+    ords = tuple(orders) if not isinstance(orders, int) else tuple(range(1, orders + 1))
+    return _sweep_from_factor(L, "numpy-lq", d, i, ords, "N4SID", False, True, "moesp", 1.0)
+
+
+def best(fn, repeat: int) -> float:
+    return min(timeit.repeat(fn, number=1, repeat=repeat))
+
+
+def main() -> None:
+    rng = np.random.default_rng(2024)
+    n, m, nl, N, i = 8, 4, 3, 10000, 20
+    true = random_model(n, m, nl, rng)
+    u = rng.normal(size=(N, m))
+    e = 0.3 * rng.normal(size=(N, nl))
+    X = run_state_recursion(true.A, u @ true.B.T + e @ true.H.T, np.zeros(n))
+    y = X @ true.C.T + e
+
+    # Sanity: both implementations find the same system.
+    ours = mi.n4sid(u, y, n, block_rows=i)
+    ref = plain_lq_n4sid(u, y, [n], i).models[0]
+    gm = ours.markov(30)
+    dmk = np.max(np.abs(gm - ref.markov(30))) / np.max(np.abs(gm))
+
+    t_ref = best(lambda: plain_lq_n4sid(u, y, [n], i), REPEAT)
+    t_ref_sweep = best(lambda: plain_lq_n4sid(u, y, 30, i), REPEAT)
+    t_one = best(lambda: mi.n4sid(u, y, n, block_rows=i), REPEAT)
+    t_sweep = best(lambda: mi.n4sid_sweep(u, y, 30, block_rows=i), REPEAT)
+    t_arx = best(lambda: mi.arx_sweep(u, y, 30), REPEAT)
+    init20 = mi.n4sid(u, y, 20, block_rows=i)
+    res = {}
+
+    def run_pem() -> None:
+        res["m"] = mi.pem(u, y, init20)
+
+    t_pem = best(run_pem, max(1, min(REPEAT, 2)))
+    pm = res["m"]
+
+    print(f"mexfdi.ident benchmark: n={n}, m={m}, l={nl}, N={N}, block rows={i}, "
+          f"BLAS threads={THREADS}, best of {REPEAT}")
+    print(f"python {sys.version.split()[0]}, numpy {np.__version__}")
+    print(f"agreement with the plain LQ route: max relative Markov difference {dmk:.1e}")
+    print()
+    print(f"{'figure':42s} {'time':>10s} {'target':>10s} {'÷ plain N4SID':>14s}")
+    rows = [
+        ("plain numpy LQ+SVD N4SID, order 8", t_ref, None),
+        ("plain numpy LQ+SVD N4SID, sweep 1..30", t_ref_sweep, None),
+        ("n4sid, order 8", t_one, 0.030),
+        ("n4sid_sweep, orders 1..30", t_sweep, None),
+        ("arx_sweep, orders 1..30", t_arx, 0.2),
+        ("pem, order 20 from n4sid", t_pem, 10.0),
+    ]
+    for name, t, target in rows:
+        tgt = f"<= {target:g} s" if target else ""
+        print(f"{name:42s} {t * 1e3:8.1f}ms {tgt:>10s} {t / t_ref:14.2f}")
+    print()
+    print(f"sweep / one order = {t_sweep / t_one:.2f} (target <= 3); plain LQ route: "
+          f"{t_ref_sweep / t_ref:.2f}")
+    print(f"pem order 20: {pm.meta['iterations']} iterations, stop={pm.meta['stop']}, "
+          f"cost {pm.meta['initial_cost']:.4e} -> {pm.meta['cost']:.4e} "
+          f"(true model {mi.pem_cost(true, u, y):.4e}), {pm.meta['n_params']} free parameters")
+
+
+if __name__ == "__main__":
+    main()

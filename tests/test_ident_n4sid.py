@@ -1,0 +1,149 @@
+"""N4SID / MOESP / CVA: correlation algebra, exact recovery, noisy consistency, sweep."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_ident_systems import innovation_data, markov_close, poles_close, random_system
+
+import mexfdi.ident as mi
+from mexfdi.ident import kalman_gain, n4sid, n4sid_sweep
+from mexfdi.ident.subspace import hankel_correlation
+
+
+def test_hankel_correlation_equals_explicit_product() -> None:
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(257, 3))
+    for r in (1, 2, 7):
+        j = 257 - r + 1
+        Hk = np.vstack([z[s : s + j].T for s in range(r)])
+        np.testing.assert_allclose(hankel_correlation(z, r), Hk @ Hk.T / j, atol=1e-13)
+
+
+@pytest.fixture(scope="module")
+def exact_case():
+    rng = np.random.default_rng(21)
+    true = random_system(4, 2, 2, rng)
+    u = rng.normal(size=(1500, 2))
+    y = innovation_data(true, u, np.zeros((1500, 2)))
+    return true, u, y
+
+
+@pytest.mark.parametrize("weighting", ["N4SID", "MOESP", "CVA"])
+@pytest.mark.parametrize("bd", ["moesp", "data"])
+def test_exact_recovery_noise_free(exact_case, weighting, bd) -> None:
+    true, u, y = exact_case
+    est = n4sid(u, y, 4, block_rows=8, weighting=weighting, bd=bd)
+    assert poles_close(est, true) < 1e-9
+    assert markov_close(true, est, 30) < 1e-9
+    np.testing.assert_allclose(est.simulate(u), y, atol=1e-8 * np.abs(y).max())
+    assert est.meta["weighting"] == weighting
+
+
+def test_singular_values_reveal_order_noise_free(exact_case) -> None:
+    _, u, y = exact_case
+    sw = n4sid_sweep(u, y, [2, 3, 4, 5], block_rows=8)
+    sv = sw.singular_values
+    assert sv[3] > 1e-3 * sv[0]
+    # The correlation route squares the data, so the "zero" singular values sit at the
+    # sqrt(eps) level of the factor rather than eps; still a gap of more than 6 decades.
+    assert sv[4] < 1e-6 * sv[0]
+
+
+def test_feedthrough_recovery() -> None:
+    rng = np.random.default_rng(22)
+    true = random_system(3, 2, 2, rng, feedthrough=True)
+    u = rng.normal(size=(1200, 2))
+    y = innovation_data(true, u, np.zeros((1200, 2)))
+    est = n4sid(u, y, 3, block_rows=6, feedthrough=True)
+    np.testing.assert_allclose(est.D, true.D, atol=1e-9)
+    assert markov_close(true, est, 20) < 1e-9
+
+
+@pytest.fixture(scope="module")
+def noisy_case():
+    rng = np.random.default_rng(23)
+    true = random_system(4, 2, 2, rng, gain=0.4)
+    N = 8000
+    u = rng.normal(size=(N, 2))
+    e = 0.5 * rng.normal(size=(N, 2))
+    y = innovation_data(true, u, e)
+    return true, u, y
+
+
+@pytest.mark.parametrize("weighting", ["N4SID", "MOESP", "CVA"])
+def test_noisy_validation_vaf_within_one_point_of_truth(noisy_case, weighting) -> None:
+    true, u, y = noisy_case
+    h = 4000
+    est = n4sid(u[:h], y[:h], 4, block_rows=10, weighting=weighting)
+    uv, yv = u[h:], y[h:]
+    x0 = est.estimate_initial_state(uv, yv)
+    v_est = mi.vaf(yv, est.predict(uv, yv, x0))
+    v_true = mi.vaf(yv, true.predict(uv, yv, true.estimate_initial_state(uv, yv)))
+    assert np.all(v_est >= v_true - 1.0), (v_est, v_true)
+    assert est.meta["kalman"] == "dare"
+    assert np.max(np.abs(est.predictor_poles())) < 1.0
+    # the deterministic part is consistent too (Markov parameters are realisation-free;
+    # a weakly excited mode makes individual poles a poor yardstick at this noise level)
+    assert markov_close(true, est, 20) < 0.05
+
+
+def test_sweep_models_equal_single_order_fits(noisy_case) -> None:
+    _, u, y = noisy_case
+    sw = n4sid_sweep(u[:3000], y[:3000], 6, block_rows=10)
+    assert sw.orders == tuple(range(1, 7))
+    for n in (2, 4, 6):
+        single = n4sid(u[:3000], y[:3000], n, block_rows=10)
+        assert markov_close(single, sw[n], 20) < 1e-10
+        np.testing.assert_allclose(np.asarray(sw[n].H), np.asarray(single.H), atol=1e-10)
+    # shift invariance: singular values are sorted and shared by all orders
+    assert np.all(np.diff(sw.singular_values) <= 0)
+
+
+def test_kalman_gain_matches_scipy_reference() -> None:
+    rng = np.random.default_rng(24)
+    n, nl = 3, 2
+    A = np.diag([0.9, 0.5, -0.3])
+    C = rng.normal(size=(nl, n))
+    G = rng.normal(size=(n + nl, n + nl))
+    J = G @ G.T
+    Q, S, R = J[:n, :n], J[:n, n:], J[n:, n:]
+    H, Re, path = kalman_gain(A, C, Q, R, S)
+    P = sla.solve_discrete_are(A.T, C.T, Q, R, s=S)
+    np.testing.assert_allclose(H, (A @ P @ C.T + S) @ np.linalg.inv(C @ P @ C.T + R), atol=1e-10)
+    np.testing.assert_allclose(Re, C @ P @ C.T + R, atol=1e-10)
+    assert path == "dare"
+    # Riccati fixed point of the predicted-error covariance
+    np.testing.assert_allclose(
+        P, A @ P @ A.T + Q - (A @ P @ C.T + S) @ np.linalg.solve(Re, (A @ P @ C.T + S).T),
+        atol=1e-9,
+    )
+
+
+def test_kalman_gain_falls_back_on_zero_covariances() -> None:
+    A = np.array([[1.2, 0.0], [0.3, 0.5]])  # unstable A: H must stabilise A - HC
+    C = np.array([[1.0, 0.0]])
+    H, _, path = kalman_gain(A, C, np.zeros((2, 2)), np.zeros((1, 1)), np.zeros((2, 1)))
+    assert path in ("dare-regularised", "dare-fallback")
+    assert np.max(np.abs(np.linalg.eigvals(A - H @ C))) < 1.0
+
+
+def test_meta_records_paths(noisy_case) -> None:
+    _, u, y = noisy_case
+    est = n4sid(u[:2000], y[:2000], 3, block_rows=8)
+    for key in ("method", "order", "block_rows", "weighting", "factor", "kalman", "bd"):
+        assert key in est.meta
+    assert est.meta["factor"] == "cholesky"
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 400), st.integers(1, 3), st.integers(1, 6), st.integers(0, 10_000))
+def test_hankel_correlation_property(extra, d, r, seed) -> None:
+    N = r + extra
+    z = np.random.default_rng(seed).normal(size=(N, d))
+    j = N - r + 1
+    Hk = np.vstack([z[s : s + j].T for s in range(r)])
+    np.testing.assert_allclose(hankel_correlation(z, r), Hk @ Hk.T / j, atol=1e-12)

@@ -1,0 +1,117 @@
+"""PEM: never worse than its start, recovers from a perturbed start, exact gradients."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_ident_systems import innovation_data, markov_close, random_system
+
+import mexfdi.ident as mi
+from mexfdi.ident import pem, pem_cost
+from mexfdi.ident.prediction_error import _ddlc_basis, _Layout, _normal_equations, _residuals
+
+
+@pytest.fixture(scope="module")
+def case():
+    rng = np.random.default_rng(31)
+    true = random_system(3, 2, 2, rng, gain=0.5)
+    N = 3000
+    u = rng.normal(size=(N, 2))
+    y = innovation_data(true, u, 0.4 * rng.normal(size=(N, 2)))
+    return true, u, y
+
+
+def test_pem_never_worse_than_n4sid_start(case) -> None:
+    _, u, y = case
+    start = mi.n4sid(u, y, 3, block_rows=8)
+    est = pem(u, y, start)
+    assert est.meta["cost"] <= est.meta["initial_cost"]
+    assert est.meta["initial_cost"] == pytest.approx(pem_cost(start, u, y))
+    assert est.meta["cost"] == pytest.approx(pem_cost(est, u, y))
+    assert np.all(np.diff(est.meta["cost_history"]) < 0)
+    assert np.max(np.abs(est.predictor_poles())) < 1.0
+
+
+def test_pem_recovers_from_perturbed_start(case) -> None:
+    true, u, y = case
+    good = mi.n4sid(u, y, 3, block_rows=8)
+    bad = good.replace(A=0.7 * good.A, B=1.5 * good.B, H=0.3 * good.H)
+    assert np.max(np.abs(bad.predictor_poles())) < 1.0
+    j_bad = pem_cost(bad, u, y)
+    est = pem(u, y, bad, max_iter=50)
+    j_true = pem_cost(true, u, y)
+    assert j_bad > 2 * j_true  # the perturbation is large
+    # converges to the ML estimate: no worse than the true parameters on this record (to 0.5%)
+    assert est.meta["cost"] <= 1.005 * j_true
+    assert markov_close(true, est, 20) < 0.05
+
+
+def test_pem_from_arx_start(case) -> None:
+    _, u, y = case
+    a = mi.arx(u, y, 2)
+    est = pem(u, y, a)
+    assert est.n_states == 4
+    assert est.meta["cost"] < pem_cost(a, u, y)
+    assert est.meta["init_method"] == "arx"
+
+
+def test_pem_zero_iterations_returns_start(case) -> None:
+    _, u, y = case
+    start = mi.n4sid(u, y, 2, block_rows=8)
+    est = pem(u, y, start, max_iter=0)
+    np.testing.assert_array_equal(est.A, start.A)
+    assert est.meta["cost"] == est.meta["initial_cost"]
+
+
+def test_pem_estimates_feedthrough_when_present() -> None:
+    rng = np.random.default_rng(32)
+    true = random_system(2, 1, 1, rng, gain=0.5, feedthrough=True)
+    u = rng.normal(size=(2000, 1))
+    y = innovation_data(true, u, 0.3 * rng.normal(size=(2000, 1)))
+    start = mi.n4sid(u, y, 2, block_rows=6, feedthrough=True)
+    est = pem(u, y, start)
+    assert est.meta["cost"] <= est.meta["initial_cost"]
+    np.testing.assert_allclose(est.D, true.D, atol=0.05)
+
+
+@pytest.mark.parametrize("with_d", [False, True])
+def test_analytic_gradient_matches_finite_differences(with_d) -> None:
+    rng = np.random.default_rng(33)
+    M = random_system(3, 2, 2, rng, gain=0.4, feedthrough=with_d)
+    M = M.replace(x0=rng.normal(size=3))
+    u = rng.normal(size=(400, 2))
+    y = innovation_data(M, u, 0.5 * rng.normal(size=(400, 2)))
+    # evaluate the gradient away from the optimum
+    M = M.replace(A=M.A * 0.95, H=M.H * 0.8)
+    lay = _Layout(3, 2, 2, with_d)
+    p0 = lay.pack(M)
+    D0 = np.asarray(M.D)
+    Qb = _ddlc_basis(lay, M.A, M.B, M.C, M.H, M.x0)
+    assert Qb.shape[1] == lay.size - 9
+    E, X = _residuals(M.A, M.B, M.C, M.D, M.H, M.x0, u, y)
+    W = np.diag([1.0, 2.0])
+    Lw = np.linalg.cholesky(W)
+    JtJ, Jte = _normal_equations(lay, Qb, M.A, M.B, M.C, M.D, M.H, M.x0, X, E, u, y, Lw)
+
+    def half_cost(beta: np.ndarray) -> float:
+        A, B, C, D, H, x0 = lay.unpack(p0 + Qb @ beta, D0)
+        e, _ = _residuals(A, B, C, D, H, x0, u, y)
+        return 0.5 * float(np.sum((e @ W) * e))
+
+    h = 1e-6
+    fd = np.array([(half_cost(h * ek) - half_cost(-h * ek)) / (2 * h)
+                   for ek in np.eye(Qb.shape[1])])
+    np.testing.assert_allclose(Jte, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+    assert np.all(np.linalg.eigvalsh(JtJ) > 0)  # DDLC removed the similarity null space
+
+
+def test_pem_on_exact_data_stops_cleanly() -> None:
+    rng = np.random.default_rng(34)
+    true = random_system(2, 1, 1, rng)
+    u = rng.normal(size=(500, 1))
+    y = innovation_data(true, u, np.zeros((500, 1)))
+    start = mi.n4sid(u, y, 2, block_rows=5)
+    est = pem(u, y, start)
+    assert est.meta["cost"] <= est.meta["initial_cost"]
+    assert est.meta["stop"] in ("zero-cost", "singular-residual-covariance", "no-decrease",
+                                "converged")

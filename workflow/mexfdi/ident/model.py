@@ -1,0 +1,459 @@
+"""Innovation-form state-space model shared by every estimator.
+
+The model is
+
+.. math::
+
+    x(t+1) = A x(t) + B u(t) + H e(t), \\qquad y(t) = C x(t) + D u(t) + e(t),
+
+with ``e`` the innovation (one-step prediction error). Its one-step predictor is the
+observer of the lecture's "Residual Generation" slides,
+
+.. math::
+
+    \\hat x(t+1) = (A - HC)\\hat x(t) + (B - HD) u(t) + H y(t), \\qquad
+    \\hat y(t) = C\\hat x(t) + D u(t).
+
+References
+----------
+L. Ljung, *System Identification: Theory for the User*, 2nd ed., Prentice Hall, 1999, ch. 4.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import IdentificationError, ModelFileError
+
+__all__ = ["FILE_FORMAT", "StateSpaceModel", "free_response", "run_state_recursion"]
+
+#: Tag stored in every model file, checked on load.
+FILE_FORMAT = "mexfdi.ident.StateSpaceModel/1"
+
+_ARRAY_FIELDS = ("A", "B", "C", "D", "H", "x0")
+
+
+def run_state_recursion(
+    F: NDArray[np.float64], W: NDArray[np.float64], x0: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """States of ``x(t+1) = F x(t) + w(t)``.
+
+    Parameters
+    ----------
+    F : ndarray, shape (n, n)
+    W : ndarray, shape (N, n)
+        Drive term ``w(t)`` for t = 0 .. N-1 (already multiplied by the input matrices).
+    x0 : ndarray, shape (n,)
+
+    Returns
+    -------
+    ndarray, shape (N, n)
+        ``x(0) .. x(N-1)``.
+    """
+    N, n = W.shape
+    X = np.empty((N, n))
+    if n == 0:
+        return X
+    # Row-vector form x^T(t+1) = x^T(t) F^T + w^T(t): one small GEMV per step; the drive
+    # term is computed for all samples at once by the caller.
+    Ft = np.ascontiguousarray(F.T)
+    x = np.array(x0, dtype=np.float64)
+    for t in range(N):
+        X[t] = x
+        x = x @ Ft + W[t]
+    return X
+
+
+def free_response(C: NDArray[np.float64], F: NDArray[np.float64], T: int) -> NDArray[np.float64]:
+    """``[C, CF, CF², ...]`` for t = 0 .. T-1, shape (T', l, n) with ``T' <= T``.
+
+    Built by doubling (``O_{2k} = [O_k; O_k F^k]``), log₂T matrix products instead of T
+    small ones. Rows are cut where the response has decayed below 1e-15 of its start or
+    stops being finite (unstable F).
+    """
+    Obs = C[None].copy()
+    Fk = F.copy()
+    with np.errstate(all="ignore"):
+        while Obs.shape[0] < T:
+            Obs = np.concatenate([Obs, Obs @ Fk])
+            Fk = Fk @ Fk
+            mag = np.abs(Obs).reshape(Obs.shape[0], -1).max(axis=1)
+            ok = np.isfinite(mag)
+            if not ok.all():
+                Obs = Obs[: int(np.argmin(ok))]
+                break
+            if mag[-1] < 1e-15 * mag[0] and np.all(np.abs(Fk) < 1e-15):
+                break
+    Obs = Obs[:T]
+    if Obs.shape[0] == 0:
+        Obs = C[None].copy()
+    return Obs
+
+
+def _frozen(a: ArrayLike, name: str, ndim: int) -> NDArray[np.float64]:
+    arr = np.array(a, dtype=np.float64)
+    if arr.ndim != ndim:
+        raise IdentificationError(f"{name}: expected ndim={ndim}, got shape {arr.shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Mapping):
+        return dict(obj)
+    if isinstance(obj, tuple | set):
+        return list(obj)
+    raise TypeError(f"meta value of type {type(obj).__name__} is not JSON serialisable")
+
+
+@dataclass(frozen=True, eq=False)
+class StateSpaceModel:
+    """Discrete-time innovation-form model ``(A, B, C, D, H, x0)``.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, m)
+    C : ndarray, shape (l, n)
+    D : ndarray, shape (l, m)
+    H : ndarray, shape (n, l)
+        Innovation (Kalman) gain.
+    x0 : ndarray, shape (n,)
+        Initial state of the record the model was estimated on.
+    ts : float
+        Sample time in seconds.
+    meta : mapping
+        JSON-serialisable provenance (method, order, fallbacks taken, costs ...).
+
+    Notes
+    -----
+    Arrays are copied and made read-only, and ``meta`` is wrapped in a read-only mapping,
+    so a model is immutable once built.
+    """
+
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+    D: NDArray[np.float64]
+    H: NDArray[np.float64]
+    x0: NDArray[np.float64]
+    ts: float = 1.0
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name, nd in zip(_ARRAY_FIELDS, (2, 2, 2, 2, 2, 1), strict=True):
+            object.__setattr__(self, name, _frozen(getattr(self, name), name, nd))
+        n, m, nl = self.A.shape[0], self.B.shape[1], self.C.shape[0]
+        expected = {"A": (n, n), "B": (n, m), "C": (nl, n), "D": (nl, m), "H": (n, nl), "x0": (n,)}
+        for name, shp in expected.items():
+            if getattr(self, name).shape != shp:
+                raise IdentificationError(
+                    f"{name}: expected shape {shp}, got {getattr(self, name).shape}"
+                )
+        ts = float(self.ts)
+        if not np.isfinite(ts) or ts <= 0:
+            raise IdentificationError(f"ts: must be a positive finite sample time, got {ts!r}")
+        object.__setattr__(self, "ts", ts)
+        object.__setattr__(self, "meta", MappingProxyType(dict(self.meta)))
+
+    # ----------------------------------------------------------------- dimensions
+    @property
+    def n_states(self) -> int:
+        return int(self.A.shape[0])
+
+    @property
+    def n_inputs(self) -> int:
+        return int(self.B.shape[1])
+
+    @property
+    def n_outputs(self) -> int:
+        return int(self.C.shape[0])
+
+    @property
+    def n_params(self) -> int:
+        """Identifiable parameters for AIC/FPE: ``n(m + 2l)`` (+ ``lm`` if ``D`` is used).
+
+        The full parametrisation has ``n² + n(m + 2l)`` entries in ``A, B, C, H``; ``n²``
+        of them only change the state basis (McKelvey et al. 2004). ``x0`` is a nuisance
+        parameter of one record and is not counted.
+        """
+        n, m, nl = self.n_states, self.n_inputs, self.n_outputs
+        return n * (m + 2 * nl) + (nl * m if np.any(self.D != 0) else 0)
+
+    def replace(self, **changes: Any) -> StateSpaceModel:
+        """Copy with some fields changed (``meta`` is merged, not replaced)."""
+        kw: dict[str, Any] = {k: getattr(self, k) for k in (*_ARRAY_FIELDS, "ts")}
+        meta = dict(self.meta)
+        meta.update(changes.pop("meta", {}))
+        kw.update(changes)
+        return StateSpaceModel(**kw, meta=meta)
+
+    # ----------------------------------------------------------------- analysis
+    def poles(self) -> NDArray[np.complex128]:
+        """Eigenvalues of ``A`` (discrete-time poles), shape (n,)."""
+        return np.linalg.eigvals(self.A)
+
+    def predictor_poles(self) -> NDArray[np.complex128]:
+        """Eigenvalues of ``A - HC``; inside the unit circle for a stable predictor."""
+        return np.linalg.eigvals(self.A - self.H @ self.C)
+
+    def markov(self, k: int) -> NDArray[np.float64]:
+        """First ``k`` Markov parameters of the input-output map.
+
+        Returns
+        -------
+        ndarray, shape (k, l, m)
+            ``[D, CB, CAB, ..., C A^{k-2} B]``: the impulse response at lags 0 .. k-1.
+        """
+        out = np.empty((k, self.n_outputs, self.n_inputs))
+        if k == 0:
+            return out
+        out[0] = self.D
+        CA = self.C.copy()
+        for i in range(1, k):
+            out[i] = CA @ self.B
+            CA = CA @ self.A
+        return out
+
+    # ----------------------------------------------------------------- responses
+    def _check_u(self, u: ArrayLike) -> NDArray[np.float64]:
+        ua = np.asarray(u, dtype=np.float64)
+        if ua.ndim == 1 and self.n_inputs == 1:
+            ua = ua[:, None]
+        if ua.ndim != 2 or ua.shape[1] != self.n_inputs:
+            raise IdentificationError(
+                f"u: expected shape (samples, {self.n_inputs}), got {ua.shape}"
+            )
+        return ua
+
+    def _check_y(self, y: ArrayLike, n_samples: int) -> NDArray[np.float64]:
+        ya = np.asarray(y, dtype=np.float64)
+        if ya.ndim == 1 and self.n_outputs == 1:
+            ya = ya[:, None]
+        if ya.ndim != 2 or ya.shape != (n_samples, self.n_outputs):
+            raise IdentificationError(
+                f"y: expected shape ({n_samples}, {self.n_outputs}), got {ya.shape}"
+            )
+        return ya
+
+    def _x0(self, x0: ArrayLike | None) -> NDArray[np.float64]:
+        if x0 is None:
+            return np.asarray(self.x0)
+        xa = np.asarray(x0, dtype=np.float64).reshape(-1)
+        if xa.shape != (self.n_states,):
+            raise IdentificationError(f"x0: expected shape ({self.n_states},), got {xa.shape}")
+        return xa
+
+    def simulate(self, u: ArrayLike, x0: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Free-run (noise-free) response.
+
+        Parameters
+        ----------
+        u : array_like, shape (samples, inputs)
+        x0 : array_like, shape (n,), optional
+            Initial state; defaults to ``self.x0``.
+
+        Returns
+        -------
+        ndarray, shape (samples, outputs)
+        """
+        ua = self._check_u(u)
+        X = run_state_recursion(self.A, ua @ self.B.T, self._x0(x0))
+        return X @ self.C.T + ua @ self.D.T
+
+    def predict(
+        self, u: ArrayLike, y: ArrayLike, x0: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
+        """One-step-ahead prediction ``ŷ(t | t-1)`` from the innovation-form observer.
+
+        Parameters
+        ----------
+        u : array_like, shape (samples, inputs)
+        y : array_like, shape (samples, outputs)
+        x0 : array_like, shape (n,), optional
+            Initial predictor state; defaults to ``self.x0``.
+
+        Returns
+        -------
+        ndarray, shape (samples, outputs)
+        """
+        ua = self._check_u(u)
+        ya = self._check_y(y, ua.shape[0])
+        K = self.H
+        F = self.A - K @ self.C
+        W = ua @ (self.B - K @ self.D).T + ya @ K.T
+        X = run_state_recursion(F, W, self._x0(x0))
+        return X @ self.C.T + ua @ self.D.T
+
+    def estimate_initial_state(
+        self, u: ArrayLike, y: ArrayLike, *, mode: str = "predict"
+    ) -> NDArray[np.float64]:
+        """Least-squares initial state for a record (e.g. validation data).
+
+        Parameters
+        ----------
+        u, y : array_like
+            Record of shape (samples, inputs) and (samples, outputs).
+        mode : {"predict", "simulate"}
+            Fit the one-step predictor (dynamics ``A - HC``) or the free run (``A``).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
+        ua = self._check_u(u)
+        ya = self._check_y(y, ua.shape[0])
+        n, nl = self.n_states, self.n_outputs
+        zero = np.zeros(n)
+        if mode == "predict":
+            F = self.A - self.H @ self.C
+            base = self.predict(ua, ya, zero)
+        elif mode == "simulate":
+            F = self.A
+            base = self.simulate(ua, zero)
+        else:
+            raise IdentificationError(f"mode: expected 'predict' or 'simulate', got {mode!r}")
+        Phi = free_response(self.C, F, ua.shape[0])
+        T = Phi.shape[0]
+        # The response to x0 is C F^t x0; for a stable F it dies out, so only the rows up
+        # to where it is still finite and not yet negligible carry information.
+        x0, *_ = np.linalg.lstsq(Phi.reshape(T * nl, n), (ya[:T] - base[:T]).reshape(-1),
+                                 rcond=None)
+        return x0
+
+    def to_statespace(self, *, noise_inputs: bool = False) -> Any:
+        """python-control ``StateSpace`` with ``dt = ts``.
+
+        Parameters
+        ----------
+        noise_inputs : bool
+            If true, the innovation ``e`` is appended to the inputs (``[B H]``, ``[D I]``);
+            otherwise only the deterministic part ``(A, B, C, D)`` is returned.
+        """
+        import control
+
+        if noise_inputs:
+            B = np.hstack([self.B, self.H])
+            D = np.hstack([self.D, np.eye(self.n_outputs)])
+        else:
+            B, D = self.B, self.D
+        return control.ss(self.A, B, self.C, D, dt=self.ts)
+
+    # ----------------------------------------------------------------- file I/O
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the model to an ``.npz`` file atomically.
+
+        The file holds the arrays ``A, B, C, D, H, x0``, a 0-d ``ts``, a 0-d string
+        ``format`` (:data:`FILE_FORMAT`) and a 0-d string ``meta`` with the metadata as
+        JSON, so it loads with ``allow_pickle=False``. The data go to a temporary file in
+        the target directory that is then renamed over the target, so a reader never sees
+        a half-written model.
+        """
+        target = Path(path)
+        try:
+            meta_json = json.dumps(dict(self.meta), default=_json_default, sort_keys=True)
+        except TypeError as exc:
+            raise ModelFileError(f"meta: cannot be stored as JSON ({exc})") from exc
+        arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAY_FIELDS}
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(
+                    fh,
+                    **arrays,
+                    ts=np.float64(self.ts),
+                    format=np.str_(FILE_FORMAT),
+                    meta=np.str_(meta_json),
+                )
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return target
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> StateSpaceModel:
+        """Read a model written by :meth:`save`.
+
+        Raises
+        ------
+        ModelFileError
+            Unreadable file, wrong format tag, missing array, wrong shape, non-finite entry,
+            invalid ``ts`` or metadata that is not a JSON object.
+        """
+        p = Path(path)
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except FileNotFoundError as exc:
+            raise ModelFileError(f"{p}: no such model file") from exc
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise ModelFileError(f"{p}: not a readable .npz model file ({exc})") from exc
+
+        fmt = data.get("format")
+        if fmt is None or str(fmt) != FILE_FORMAT:
+            raise ModelFileError(f"{p}: field 'format' is {fmt!r}, expected {FILE_FORMAT!r}")
+        for name in (*_ARRAY_FIELDS, "ts", "meta"):
+            if name not in data:
+                raise ModelFileError(f"{p}: missing field {name!r}")
+        arr: dict[str, NDArray[np.float64]] = {}
+        for name in _ARRAY_FIELDS:
+            a = data[name]
+            if a.dtype.kind not in "fiu":
+                raise ModelFileError(f"{p}: field {name!r} has non-numeric dtype {a.dtype}")
+            a = a.astype(np.float64)
+            if not np.all(np.isfinite(a)):
+                bad = np.argwhere(~np.isfinite(np.atleast_1d(a)))[0]
+                raise ModelFileError(
+                    f"{p}: field {name!r} has a non-finite entry "
+                    f"{float(np.atleast_1d(a)[tuple(bad)])!r} at index {tuple(int(i) for i in bad)}"
+                )
+            arr[name] = a
+        A = arr["A"]
+        if A.ndim != 2 or A.shape[0] != A.shape[1]:
+            raise ModelFileError(f"{p}: field 'A' must be square, got shape {A.shape}")
+        n = A.shape[0]
+        B, C = arr["B"], arr["C"]
+        if B.ndim != 2 or B.shape[0] != n:
+            raise ModelFileError(f"{p}: field 'B' must have shape ({n}, m), got {B.shape}")
+        if C.ndim != 2 or C.shape[1] != n:
+            raise ModelFileError(f"{p}: field 'C' must have shape (l, {n}), got {C.shape}")
+        m, nl = B.shape[1], C.shape[0]
+        expected = {"D": (nl, m), "H": (n, nl), "x0": (n,)}
+        for name, shp in expected.items():
+            if arr[name].shape != shp:
+                raise ModelFileError(
+                    f"{p}: field {name!r} must have shape {shp}, got {arr[name].shape}"
+                )
+        ts_arr = data["ts"]
+        try:
+            ts = float(ts_arr)
+        except (TypeError, ValueError) as exc:
+            raise ModelFileError(f"{p}: field 'ts' is not a scalar: {ts_arr!r}") from exc
+        if not np.isfinite(ts) or ts <= 0:
+            raise ModelFileError(f"{p}: field 'ts' must be positive and finite, got {ts!r}")
+        try:
+            meta = json.loads(str(data["meta"]))
+        except json.JSONDecodeError as exc:
+            raise ModelFileError(f"{p}: field 'meta' is not valid JSON ({exc})") from exc
+        if not isinstance(meta, dict):
+            raise ModelFileError(f"{p}: field 'meta' must be a JSON object, got {meta!r}")
+        return cls(**arr, ts=ts, meta=meta)
