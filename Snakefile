@@ -11,9 +11,11 @@ configfile: str(Path(workflow.basedir) / "config" / "config.yaml")
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/datasets.smk"
+include: "workflow/rules/models.smk"
 
 
 rule all:
     default_target: True
     input:
         rules.datasets.input,
+        rules.models.input,

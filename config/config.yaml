@@ -94,10 +94,29 @@ scenarios:
   # Identification/validation: nominal plant, the burn and a PRBS torque dither so that every
   # thruster fires often; different seeds and dither amplitudes. Tuning: held-out campaign-like
   # runs on scattered plants.
-  ident: {runs: 1, plant: nominal, burn: [100.0, 900.0], prbs_torque_nm: 0.5, prbs_hold_s: 0.5, setpoint_deg: 0.3, setpoint_period_s: 120.0}
-  valid: {runs: 1, plant: nominal, burn: [50.0, 850.0], prbs_torque_nm: 0.4, prbs_hold_s: 0.7, setpoint_deg: 0.2, setpoint_period_s: 90.0}
+  ident: {runs: 1, plant: nominal, burn: [100.0, 900.0], prbs_torque_nm: 1.0, prbs_hold_s: 0.5, setpoint_deg: 0.5, setpoint_period_s: 20.0}
+  valid: {runs: 1, plant: nominal, burn: [50.0, 850.0], prbs_torque_nm: 0.8, prbs_hold_s: 0.7, setpoint_deg: 0.4, setpoint_period_s: 25.0}
   tune: {runs: 4, plant: scattered, burn: [0.0, 700.0], prbs_torque_nm: 0.0, prbs_hold_s: 0.5, setpoint_deg: 0.0, setpoint_period_s: 100.0}
   campaign: {plant: scattered, burn: [0.0, 700.0], prbs_torque_nm: 0.0, prbs_hold_s: 0.5, setpoint_deg: 0.0, setpoint_period_s: 100.0}
+
+ident:
+  # Model sets of the order sweep (the lecture's table, ../paper/vaf_order_selection.tsv).
+  # method: arx | eiv | n4sid | pem (pem refines the n4sid model of the same order).
+  orders: [1, 30]             # sweep range (arx, n4sid)
+  pem_orders: [4, 6, 8, 10, 12, 16, 20]   # PEM is costlier: a subset of the range
+  eiv_orders: [1, 2, 3, 4, 6, 8]
+  block_rows: 20
+  select_by: ppcre            # ppcre | vaf, on the validation data
+  tolerance_pct: 1.0          # smallest order within this many points of the best
+  pem_iterations: 10
+  models:
+    - {name: ss_cpse_gyro, method: n4sid, inputs: [cpse], outputs: [gyro], exclude: [cpse.mode, cpse.delay]}
+    - {name: ss_thruster_gyro, method: n4sid, inputs: [thruster], outputs: [gyro]}
+    - {name: pem_thruster_gyro, method: pem, inputs: [thruster], outputs: [gyro]}
+    - {name: arx_thruster_gyro, method: arx, inputs: [thruster], outputs: [gyro]}
+    - {name: arx_cpse_gyro, method: arx, inputs: [cpse], outputs: [gyro], exclude: [cpse.mode, cpse.delay]}
+    - {name: eiv_thruster_gyro, method: eiv, inputs: [thruster], outputs: [gyro]}
+    - {name: arx_thruster_quaternion, method: arx, inputs: [thruster], outputs: [quaternion]}
 
 campaign:
   faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed, Gyro1Null, Gyro1Drift, Gyro1Const]

@@ -3,7 +3,7 @@ description: >
   mexfdi study configuration. Units are in the key names or comments of config/config.yaml.
 type: object
 additionalProperties: false
-required: [seed, ts, n_samples, spacecraft, controller, sensors, uncertainty, failure, faults, scenarios, campaign]
+required: [seed, ts, n_samples, spacecraft, controller, sensors, uncertainty, failure, faults, scenarios, ident, campaign]
 definitions:
   vec3:
     type: array
@@ -165,6 +165,35 @@ properties:
     type: object
     required: [ident, valid, tune, campaign]
     additionalProperties: {$ref: "#/definitions/scenario"}
+  ident:
+    type: object
+    additionalProperties: false
+    required: [orders, pem_orders, eiv_orders, block_rows, select_by, tolerance_pct, pem_iterations, models]
+    properties:
+      orders:
+        type: array
+        items: {type: integer, minimum: 1, maximum: 200}
+        minItems: 2
+        maxItems: 2
+      pem_orders: {type: array, items: {type: integer, minimum: 1, maximum: 200}, minItems: 1}
+      eiv_orders: {type: array, items: {type: integer, minimum: 1, maximum: 200}, minItems: 1}
+      block_rows: {type: integer, minimum: 2, maximum: 200}
+      select_by: {enum: [ppcre, vaf]}
+      tolerance_pct: {type: number, minimum: 0}
+      pem_iterations: {type: integer, minimum: 0}
+      models:
+        type: array
+        minItems: 1
+        items:
+          type: object
+          additionalProperties: false
+          required: [name, method, inputs, outputs]
+          properties:
+            name: {type: string, pattern: "^[A-Za-z0-9_-]+$"}
+            method: {enum: [arx, eiv, n4sid, pem]}
+            inputs: {type: array, items: {type: string}, minItems: 1}
+            outputs: {type: array, items: {type: string}, minItems: 1}
+            exclude: {type: array, items: {type: string}}
   campaign:
     type: object
     additionalProperties: false

@@ -1,11 +1,17 @@
 # Tiny study for tests and CI: merged over config/config.yaml (snakemake --configfile).
 n_samples: 1500
 scenarios:
-  ident: {runs: 1, plant: nominal, burn: [20.0, 130.0], prbs_torque_nm: 0.5, prbs_hold_s: 0.5, setpoint_deg: 0.3, setpoint_period_s: 40.0}
-  valid: {runs: 1, plant: nominal, burn: [10.0, 120.0], prbs_torque_nm: 0.4, prbs_hold_s: 0.7, setpoint_deg: 0.2, setpoint_period_s: 30.0}
+  ident: {runs: 1, plant: nominal, burn: [20.0, 130.0], prbs_torque_nm: 1.0, prbs_hold_s: 0.5, setpoint_deg: 0.5, setpoint_period_s: 20.0}
+  valid: {runs: 1, plant: nominal, burn: [10.0, 120.0], prbs_torque_nm: 0.8, prbs_hold_s: 0.7, setpoint_deg: 0.4, setpoint_period_s: 25.0}
   tune: {runs: 2, plant: scattered, burn: [0.0, 100.0], prbs_torque_nm: 0.0, prbs_hold_s: 0.5, setpoint_deg: 0.0, setpoint_period_s: 100.0}
   campaign: {plant: scattered, burn: [0.0, 100.0], prbs_torque_nm: 0.0, prbs_hold_s: 0.5, setpoint_deg: 0.0, setpoint_period_s: 100.0}
 campaign:
   faults: [Thruster2Open, Gyro1Null]
   fault_times: [50.0, 100.0]
   runs: 2
+ident:
+  orders: [1, 8]
+  pem_orders: [4]
+  eiv_orders: [2]
+  block_rows: 10
+  pem_iterations: 3

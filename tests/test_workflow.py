@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 import subprocess
 import sys
@@ -13,6 +14,8 @@ import yaml
 
 from mexfdi import config, telemetry
 from mexfdi.datasets import simulate_scenario
+from mexfdi.ident import StateSpaceModel
+from mexfdi.ident.study import columns
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.workflow
@@ -36,7 +39,9 @@ def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess[str]:
 @pytest.fixture(scope="module")
 def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     work = tmp_path_factory.mktemp("study")
-    proc = _snakemake(work, "datasets", "--configfile", str(ROOT / "config" / "test.yaml"))
+    proc = _snakemake(
+        work, "datasets", "models", "--configfile", str(ROOT / "config" / "test.yaml")
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return work
 
@@ -56,6 +61,45 @@ def test_datasets_written_and_equal_to_direct_simulation(study: Path) -> None:
     for log in ("ident", "valid", "tune"):
         assert (study / "results" / "logs" / "datasets" / f"{log}.log").stat().st_size > 0
         assert (study / "results" / "benchmarks" / "datasets" / f"{log}.tsv").exists()
+
+
+def test_models_tables_and_files(study: Path) -> None:
+    cfg = config.load(ROOT / "config" / "config.yaml", ROOT / "config" / "test.yaml")
+    res = study / "results"
+    lecture = ROOT.parent / "shared" / "paper" / "vaf_order_selection.tsv"
+    with open(res / "ident" / "vaf_table.tsv") as f:
+        table = list(csv.DictReader(f, delimiter="\t"))
+    with open(res / "ident" / "order_sweep.tsv") as f:
+        sweep = list(csv.DictReader(f, delimiter="\t"))
+    header = list(table[0])
+    lecture_cols = ["type", "inputs", "outputs", "order", "vaf_ident_pct", "vaf_valid_pct"]
+    if lecture.exists():
+        lecture_cols = lecture.read_text().splitlines()[0].split("\t")
+    assert header[: len(lecture_cols)] == lecture_cols
+    names = [m["name"] for m in cfg["ident"]["models"]]
+    assert [r["model"] for r in table] == names
+    for r in table:
+        rows = [s for s in sweep if s["model"] == r["model"]]
+        chosen = [s for s in rows if s["selected"] == "1"]
+        assert len(chosen) == 1 and chosen[0]["order"] == r["order"]
+        # The selection rule: the smallest order within the tolerance of the best PPCRE.
+        best = max(float(s["ppcre_valid_pct"]) for s in rows)
+        ok = [
+            int(s["order"])
+            for s in rows
+            if float(s["ppcre_valid_pct"]) >= best - cfg["ident"]["tolerance_pct"]
+        ]
+        assert int(r["order"]) == min(ok)
+        model = StateSpaceModel.load(res / "models" / f"{r['model']}.npz")
+        assert model.n_states == int(r["order"]) or model.meta["method"] in ("arx", "eiv")
+        assert model.meta["outputs"] == columns(
+            next(m for m in cfg["ident"]["models"] if m["name"] == r["model"])["outputs"]
+        )
+        sys_ = model.to_statespace()
+        assert sys_.dt == cfg["ts"]
+        assert np.all(np.abs(np.linalg.eigvals(model.A - model.H @ model.C)) < 1.0)
+        for plot in ("vaf", "sv"):
+            assert (res / "ident" / f"{r['model']}_{plot}.png").stat().st_size > 1000
 
 
 def test_bad_config_stops_the_workflow_and_writes_nothing(tmp_path: Path) -> None:

@@ -14,13 +14,20 @@ from collections.abc import Sequence
 
 from mexfdi import __version__
 from mexfdi import config as cfgmod
+from mexfdi.ident.errors import IdentificationError, ModelFileError
 from mexfdi.spacecraft.faults import FaultError
 from mexfdi.telemetry import TelemetryError
 
 log = logging.getLogger("mexfdi")
 
 #: Errors that mean "bad input", reported without a traceback.
-_INPUT_ERRORS: tuple[type[Exception], ...] = (cfgmod.ConfigError, FaultError, TelemetryError)
+_INPUT_ERRORS: tuple[type[Exception], ...] = (
+    cfgmod.ConfigError,
+    FaultError,
+    TelemetryError,
+    IdentificationError,
+    ModelFileError,
+)
 
 
 def _config(args: argparse.Namespace) -> dict:
@@ -58,6 +65,81 @@ def cmd_datasets(args: argparse.Namespace) -> None:
     log.info("wrote %s", ", ".join(args.out))
 
 
+def cmd_models(args: argparse.Namespace) -> None:
+    """Order sweep of one model set: fit, score, select; write the sweep, plots and model."""
+    from mexfdi import plots, telemetry
+    from mexfdi.ident.study import SWEEP_COLUMNS, ModelSpec, sweep, tsv
+
+    cfg = _config(args)
+    ic = cfg["ident"]
+    entries = {m["name"]: m for m in ic["models"]}
+    if args.model not in entries:
+        raise cfgmod.ConfigError(
+            f"config key 'ident.models': no model set named {args.model!r} "
+            f"(known: {', '.join(entries)})"
+        )
+    spec = ModelSpec.from_config(entries[args.model])
+    orders = {
+        "pem": ic["pem_orders"],
+        "eiv": ic["eiv_orders"],
+    }.get(spec.method, range(ic["orders"][0], ic["orders"][1] + 1))
+    t0 = time.perf_counter()
+    res = sweep(
+        spec,
+        telemetry.read(args.ident),
+        telemetry.read(args.valid),
+        list(orders),
+        ts=float(cfg["ts"]),
+        block_rows=int(ic["block_rows"]),
+        select_by=ic["select_by"],
+        tolerance_pct=float(ic["tolerance_pct"]),
+        pem_iterations=int(ic["pem_iterations"]),
+    )
+    log.info(
+        "%s: %d orders in %.1f s, selected order %d",
+        spec.name,
+        len(res.rows),
+        time.perf_counter() - t0,
+        res.selected,
+    )
+    title = f"{spec.method.upper()} {spec.label_inputs} → {spec.label_outputs}"
+    plots.vaf_vs_order(res.rows, title, args.vaf_plot)
+    plots.singular_values(res.singular_values, res.selected, title, args.sv_plot)
+    _write_text(args.sweep, tsv(res.rows, SWEEP_COLUMNS))
+    res.model.save(args.out)
+
+
+def cmd_vaf_table(args: argparse.Namespace) -> None:
+    """Merge the per-model sweeps into order_sweep.tsv and the lecture-style vaf_table.tsv."""
+    import csv
+
+    from mexfdi.ident.study import SWEEP_COLUMNS, VAF_COLUMNS, tsv, vaf_table
+
+    rows: list[dict] = []
+    for p in args.sweeps:
+        with open(p, newline="") as f:
+            rows.extend(csv.DictReader(f, delimiter="\t"))
+    _write_text(args.order_sweep, tsv(rows, SWEEP_COLUMNS))
+    _write_text(args.vaf_table, tsv(vaf_table(rows), VAF_COLUMNS))
+
+
+def _write_text(path: str, text: str) -> None:
+    import os
+    import tempfile
+    from pathlib import Path
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="mexfdi",
@@ -84,6 +166,23 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("datasets", cmd_datasets, "simulate a scenario's telemetry dataset")
     sp.add_argument("--scenario", required=True, help="scenario key, e.g. ident, valid, tune")
     sp.add_argument("--out", nargs="+", required=True, help="output files (.parquet, .mcap)")
+    sp = add("models", cmd_models, "order sweep and selection of one model set")
+    sp.add_argument("--model", required=True, help="name of the model set in ident.models")
+    sp.add_argument("--ident", required=True, help="identification telemetry")
+    sp.add_argument("--valid", required=True, help="validation telemetry")
+    sp.add_argument("--sweep", required=True, help="order-sweep TSV of this model set")
+    sp.add_argument("--vaf-plot", required=True, help="VAF against order, PNG")
+    sp.add_argument("--sv-plot", required=True, help="singular values, PNG")
+    sp.add_argument("--out", required=True, help="selected model, .npz")
+    sp = sub.add_parser(
+        "vaf-table",
+        help="merge the sweeps into the lecture-style tables",
+        description=cmd_vaf_table.__doc__,
+    )
+    sp.set_defaults(func=cmd_vaf_table)
+    sp.add_argument("--sweeps", nargs="+", required=True, help="per-model sweep TSVs")
+    sp.add_argument("--order-sweep", required=True, help="all orders of all model sets, TSV")
+    sp.add_argument("--vaf-table", required=True, help="the selected models, lecture's columns")
     return p
 
 

@@ -154,12 +154,32 @@ def validate(cfg: Mapping[str, Any]) -> None:
                 f"config key 'campaign.fault_times': value {t} is past the horizon {horizon:g} s "
                 f"(n_samples × ts)"
             ) from exc
+    _check_ident(cfg["ident"])
     for name, sc in cfg["scenarios"].items():
         b0, b1 = sc["burn"]
         if b1 < b0:
             raise ConfigError(
                 f"config key 'scenarios.{name}.burn': value {sc['burn']} ends before it starts"
             )
+
+
+def _check_ident(ident: Mapping[str, Any]) -> None:
+    from mexfdi import telemetry
+
+    lo, hi = ident["orders"]
+    if lo > hi:
+        raise ConfigError(f"config key 'ident.orders': value {[lo, hi]} is not [min, max]")
+    names = [m["name"] for m in ident["models"]]
+    for i, m in enumerate(ident["models"]):
+        if names.count(m["name"]) > 1:
+            raise ConfigError(f"config key 'ident.models.{i}.name': value {m['name']!r} repeats")
+        for key in ("inputs", "outputs", "exclude"):
+            for sig in m.get(key, []):
+                if sig not in telemetry.GROUPS and sig not in telemetry.COLUMNS:
+                    raise ConfigError(
+                        f"config key 'ident.models.{i}.{key}': value {sig!r} is neither a "
+                        f"telemetry group ({', '.join(telemetry.GROUPS)}) nor a column"
+                    )
 
 
 def _check_finite(node: Any, path: list[Any]) -> None:

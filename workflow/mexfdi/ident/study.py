@@ -1,0 +1,299 @@
+"""The ``models`` stage: order sweeps on telemetry, selection, the lecture's VAF table.
+
+For each model set of the config (method, input signals, output signals) the models of every
+order are fitted on the identification dataset and scored on it and on the validation
+dataset; the order is then chosen by :func:`~mexfdi.ident.metrics.select_order` on a
+validation one-step-prediction score (PPCRE by default, or VAF).
+
+Why one-step prediction: the identified innovation model *is* the residual generator, whose
+output error is the one-step prediction error, so its VAF is the figure of merit of the
+detector. Free-run simulation VAF is reported too, but the attitude plant contains rigid-body
+integrators (rate = ∫ torque / J), so a free run of any model drifts and that VAF is not a
+usable selection criterion.
+
+Signals are mean-removed with the identification means before fitting; the means are stored
+with the model (``meta["u_mean"]``, ``meta["y_mean"]``) so residual generators apply the same
+offsets. Inputs constant over the identification record (a thruster never fired) cannot be
+identified and are dropped; the kept columns are stored in ``meta["inputs"]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mexfdi import telemetry
+from mexfdi.ident.equation_error import ArxModel, arx_sweep
+from mexfdi.ident.errors import IdentificationError
+from mexfdi.ident.errors_in_variables import frisch
+from mexfdi.ident.metrics import aic, fpe, ppcre, select_order, vaf
+from mexfdi.ident.model import StateSpaceModel
+from mexfdi.ident.prediction_error import pem
+from mexfdi.ident.subspace import n4sid_sweep
+
+#: The lecture's names of the signal groups (``vaf_order_selection.tsv``).
+LECTURE_LABELS = {
+    "cpse": "CPSE Commands",
+    "thruster": "Thrusters On/Off",
+    "gyro": "Gyro Measurements",
+    "quaternion": "Measured Quaternions",
+    "torque": "Torques",
+    "attitude": "Attitude",
+}
+#: Method → the lecture's model type.
+TYPES = {"arx": "ARX", "eiv": "EIV", "n4sid": "SS", "pem": "SS"}
+#: Columns of the order-sweep table, in order.
+SWEEP_COLUMNS = (
+    "model", "method", "type", "inputs", "outputs", "order", "n_params",
+    "vaf_pred_ident_pct", "vaf_pred_valid_pct", "vaf_sim_ident_pct", "vaf_sim_valid_pct",
+    "ppcre_valid_pct", "aic_ident", "fpe_ident", "singular_value", "selected",
+)  # fmt: skip
+#: Columns of the lecture-style table: the lecture's six, then ours.
+VAF_COLUMNS = (
+    "type", "inputs", "outputs", "order", "vaf_ident_pct", "vaf_valid_pct",
+    "model", "method", "vaf_sim_valid_pct", "ppcre_valid_pct",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One model set of the config.
+
+    Attributes
+    ----------
+    name : str
+        File stem of the selected model (``results/models/{name}.npz``).
+    method : {"arx", "eiv", "n4sid", "pem"}
+    inputs, outputs : tuple of str
+        Telemetry groups (``"thruster"``) or columns (``"cpse.duration1"``).
+    exclude : tuple of str
+        Columns removed from the inputs (e.g. ``cpse.mode``).
+    """
+
+    name: str
+    method: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    exclude: tuple[str, ...] = ()
+
+    @classmethod
+    def from_config(cls, entry: Mapping[str, Any]) -> ModelSpec:
+        def as_tuple(v: Any) -> tuple[str, ...]:
+            return (v,) if isinstance(v, str) else tuple(v)
+
+        return cls(
+            name=entry["name"],
+            method=entry["method"],
+            inputs=as_tuple(entry["inputs"]),
+            outputs=as_tuple(entry["outputs"]),
+            exclude=as_tuple(entry.get("exclude", ())),
+        )
+
+    @property
+    def label_inputs(self) -> str:
+        return " + ".join(LECTURE_LABELS.get(g, g) for g in self.inputs)
+
+    @property
+    def label_outputs(self) -> str:
+        return " + ".join(LECTURE_LABELS.get(g, g) for g in self.outputs)
+
+
+def columns(names: Sequence[str], exclude: Sequence[str] = ()) -> list[str]:
+    """Expand group names to their columns (catalogue order) and drop ``exclude``."""
+    out: list[str] = []
+    for n in names:
+        out.extend(telemetry.GROUPS[n] if n in telemetry.GROUPS else [telemetry.signal(n).column])
+    return [c for c in out if c not in set(exclude)]
+
+
+@dataclass(frozen=True)
+class Record:
+    """Mean-removed input–output arrays of run 0 of a dataset.
+
+    ``u`` (samples, inputs) and ``y`` (samples, outputs) in telemetry units, minus the
+    identification means ``u_mean``, ``y_mean``; ``inputs``/``outputs`` their columns.
+    """
+
+    u: NDArray[np.float64]
+    y: NDArray[np.float64]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    u_mean: NDArray[np.float64]
+    y_mean: NDArray[np.float64]
+
+
+def records(
+    spec: ModelSpec, ident: telemetry.Telemetry, valid: telemetry.Telemetry
+) -> tuple[Record, Record]:
+    """Identification and validation records of a model set (run 0, valid samples)."""
+    cols_u = columns(spec.inputs, spec.exclude)
+    cols_y = columns(spec.outputs)
+
+    def take(t: telemetry.Telemetry, cols: Sequence[str]) -> NDArray[np.float64]:
+        return t.data[0, : t.n_valid[0], [telemetry.index(c) for c in cols]].T
+
+    u_id, y_id = take(ident, cols_u), take(ident, cols_y)
+    keep = np.std(u_id, axis=0) > 0.0
+    if not keep.any():
+        raise IdentificationError(
+            f"model {spec.name!r}: every input of {spec.inputs} is constant in the "
+            "identification data"
+        )
+    cols_u = [c for c, k in zip(cols_u, keep, strict=True) if k]
+    u_id = u_id[:, keep]
+    mu, my = u_id.mean(axis=0), y_id.mean(axis=0)
+    u_va, y_va = take(valid, cols_u), take(valid, cols_y)
+    make = lambda u, y: Record(u - mu, y - my, tuple(cols_u), tuple(cols_y), mu, my)  # noqa: E731
+    return make(u_id, y_id), make(u_va, y_va)
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """Scores of every order of one model set, and the selected model.
+
+    ``rows``: one dict per order with :data:`SWEEP_COLUMNS`; ``singular_values``: (k,) for
+    subspace methods, else empty; ``selected``: the chosen order; ``model``: the chosen model
+    as a state-space model carrying its signal columns and offsets in ``meta``.
+    """
+
+    rows: tuple[dict[str, Any], ...]
+    singular_values: NDArray[np.float64]
+    selected: int
+    model: StateSpaceModel
+
+
+def _scores(m: StateSpaceModel | ArxModel, rec: Record, skip: int) -> tuple[float, float]:
+    if isinstance(m, StateSpaceModel):
+        yp = m.predict(rec.u, rec.y, m.estimate_initial_state(rec.u, rec.y, mode="predict"))
+        with np.errstate(all="ignore"):
+            ys = m.simulate(rec.u, m.estimate_initial_state(rec.u, rec.y, mode="simulate"))
+    else:
+        yp = m.predict(rec.u, rec.y)
+        with np.errstate(all="ignore"):
+            ys = m.simulate(rec.u)
+    sl = slice(skip, None)
+    with np.errstate(all="ignore"):
+        sim = float(np.mean(vaf(rec.y[sl], np.nan_to_num(ys[sl], nan=0.0, posinf=0.0, neginf=0.0))))
+    return float(np.mean(vaf(rec.y[sl], yp[sl]))), sim
+
+
+def sweep(
+    spec: ModelSpec,
+    ident: telemetry.Telemetry,
+    valid: telemetry.Telemetry,
+    orders: Sequence[int],
+    *,
+    ts: float,
+    block_rows: int = 20,
+    select_by: str = "ppcre",
+    tolerance_pct: float = 1.0,
+    pem_iterations: int = 10,
+) -> SweepResult:
+    """Fit, score and select one model set over ``orders``.
+
+    Parameters
+    ----------
+    spec : ModelSpec
+    ident, valid : Telemetry
+        Identification and validation datasets (run 0 of each is used).
+    orders : sequence of int
+    ts : float
+        Sample time, s (stored in the models).
+    block_rows : int
+        Block rows of the subspace methods.
+    select_by : {"ppcre", "vaf"}
+        Validation score the order is selected on: PPCRE (the one-step prediction cost
+        reduction over the naive predictor ŷ(t) = y(t−1), which separates orders better than
+        VAF on smooth signals such as gyro rates, where even the naive predictor has a high
+        VAF) or the one-step-prediction VAF.
+    tolerance_pct : float
+        Selection tolerance: the smallest order within this many points of the best.
+    pem_iterations : int
+        Gauss–Newton iterations of each PEM refinement.
+
+    Returns
+    -------
+    SweepResult
+    """
+    rid, rva = records(spec, ident, valid)
+    orders = sorted(set(int(o) for o in orders))
+    sv = np.zeros(0)
+    models: dict[int, StateSpaceModel | ArxModel] = {}
+    if spec.method in ("n4sid", "pem"):
+        sw = n4sid_sweep(rid.u, rid.y, orders, block_rows=block_rows, ts=ts)
+        sv = sw.singular_values
+        for n in orders:
+            models[n] = (
+                pem(rid.u, rid.y, sw[n], max_iter=pem_iterations) if spec.method == "pem" else sw[n]
+            )
+    elif spec.method == "arx":
+        asw = arx_sweep(rid.u, rid.y, orders, ts=ts)
+        models = {n: asw[n] for n in orders}
+    elif spec.method == "eiv":
+        models = {n: frisch(rid.u, rid.y, n, ts=ts) for n in orders}
+    else:
+        raise IdentificationError(f"model {spec.name!r}: unknown method {spec.method!r}")
+
+    rows: list[dict[str, Any]] = []
+    skip = max(orders)
+    for n in orders:
+        m = models[n]
+        p_id, s_id = _scores(m, rid, skip)
+        p_va, s_va = _scores(m, rva, skip)
+        ss = m if isinstance(m, StateSpaceModel) else m.to_statespace_model()
+        e = rid.y - ss.predict(rid.u, rid.y)
+        e_va = rva.y - ss.predict(rva.u, rva.y, ss.estimate_initial_state(rva.u, rva.y))
+        rows.append({
+            "model": spec.name, "method": spec.method, "type": TYPES[spec.method],
+            "inputs": spec.label_inputs, "outputs": spec.label_outputs, "order": n,
+            "n_params": m.n_params,
+            "vaf_pred_ident_pct": p_id, "vaf_pred_valid_pct": p_va,
+            "vaf_sim_ident_pct": s_id, "vaf_sim_valid_pct": s_va,
+            "ppcre_valid_pct": ppcre(rva.y[skip:], rva.y[skip:] - e_va[skip:]),
+            "aic_ident": aic(e[skip:], m.n_params), "fpe_ident": fpe(e[skip:], m.n_params),
+            "singular_value": float(sv[n - 1]) if sv.size >= n else float("nan"),
+        })  # fmt: skip
+    key = {"ppcre": "ppcre_valid_pct", "vaf": "vaf_pred_valid_pct"}[select_by]
+    best = select_order({r["order"]: r[key] for r in rows}, tol=tolerance_pct)
+    for r in rows:
+        r["selected"] = int(r["order"] == best)
+    chosen = models[best]
+    ss = chosen if isinstance(chosen, StateSpaceModel) else chosen.to_statespace_model()
+    meta = dict(ss.meta)
+    meta.update(
+        name=spec.name, method=spec.method, order=best,
+        inputs=list(rid.inputs), outputs=list(rid.outputs),
+        u_mean=rid.u_mean.tolist(), y_mean=rid.y_mean.tolist(),
+    )  # fmt: skip
+    return SweepResult(tuple(rows), sv, best, ss.replace(meta=meta))
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "nan" if not np.isfinite(v) else f"{v:.4f}"
+    return str(v)
+
+
+def tsv(rows: Sequence[Mapping[str, Any]], cols: Sequence[str]) -> str:
+    """Tab-separated text of ``rows`` with header ``cols``."""
+    lines = ["\t".join(cols)] + ["\t".join(_fmt(r[c]) for c in cols) for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def vaf_table(sweep_rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The lecture-style table: the selected order of each model set."""
+    out = []
+    for r in sweep_rows:
+        if int(r["selected"]):
+            out.append({
+                "type": r["type"], "inputs": r["inputs"], "outputs": r["outputs"],
+                "order": r["order"], "vaf_ident_pct": r["vaf_pred_ident_pct"],
+                "vaf_valid_pct": r["vaf_pred_valid_pct"], "model": r["model"],
+                "method": r["method"], "vaf_sim_valid_pct": r["vaf_sim_valid_pct"],
+                "ppcre_valid_pct": r["ppcre_valid_pct"],
+            })  # fmt: skip
+    return out

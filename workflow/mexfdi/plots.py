@@ -1,0 +1,74 @@
+"""Figures of the pipeline (PNG, matplotlib's Agg backend: no display needed)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from numpy.typing import NDArray
+
+
+def _save(fig: Any, path: str | os.PathLike[str]) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def vaf_vs_order(
+    rows: Sequence[Mapping[str, Any]], title: str, path: str | os.PathLike[str]
+) -> None:
+    """VAF (one-step prediction, identification and validation) and PPCRE against order.
+
+    ``rows`` are the order-sweep rows of one model set (:data:`mexfdi.ident.study.SWEEP_COLUMNS`).
+    """
+    order = np.array([r["order"] for r in rows])
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for key, label, style in (
+        ("vaf_pred_ident_pct", "VAF ident (1-step)", "o-"),
+        ("vaf_pred_valid_pct", "VAF valid (1-step)", "s-"),
+        ("ppcre_valid_pct", "PPCRE valid", "^--"),
+    ):
+        ax.plot(order, [r[key] for r in rows], style, ms=3, label=label)
+    sel = [r["order"] for r in rows if int(r["selected"])]
+    for s in sel:
+        ax.axvline(s, color="k", lw=0.8, ls=":", label=f"selected order {s}")
+    ax.set_xlabel("model order")
+    ax.set_ylabel("%")
+    finite = [r[k] for r in rows for k in ("vaf_pred_valid_pct", "ppcre_valid_pct")
+              if np.isfinite(r[k])]  # fmt: skip
+    if finite:
+        ax.set_ylim(max(min(finite) - 5.0, -100.0), 101.0)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def singular_values(
+    sv: NDArray[np.float64], selected: int, title: str, path: str | os.PathLike[str]
+) -> None:
+    """Singular values of the subspace projection (log scale), the selected order marked."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    if sv.size:
+        k = np.arange(1, sv.size + 1)
+        ax.semilogy(k, sv / sv[0], "o-", ms=3)
+        ax.axvline(selected, color="k", lw=0.8, ls=":", label=f"selected order {selected}")
+        ax.legend(fontsize=8)
+        ax.set_xlabel("index")
+        ax.set_ylabel("σ_k / σ_1")
+    else:
+        ax.text(0.5, 0.5, "no subspace step for this method", ha="center", va="center")
+        ax.set_axis_off()
+    ax.set_title(title)
+    ax.grid(alpha=0.3, which="both")
+    _save(fig, path)

@@ -1,0 +1,50 @@
+# Stage 2: order sweeps of the configured model sets, selection, the lecture's VAF table.
+MODELS = [m["name"] for m in config["ident"]["models"]]
+
+
+rule model_sweep:
+    input:
+        cfg=RESOLVED,
+        ident="results/data/ident.parquet",
+        valid="results/data/valid.parquet",
+    output:
+        sweep="results/ident/sweep/{model}.tsv",
+        vaf_plot="results/ident/{model}_vaf.png",
+        sv_plot="results/ident/{model}_sv.png",
+        model="results/models/{model}.npz",
+    wildcard_constraints:
+        model="|".join(MODELS),
+    log:
+        "results/logs/models/{model}.log",
+    benchmark:
+        "results/benchmarks/models/{model}.tsv"
+    resources:
+        mem_mb=4000,
+        runtime=20,
+    shell:
+        "{MEXFDI} models --config {input.cfg} --model {wildcards.model}"
+        " --ident {input.ident} --valid {input.valid} --sweep {output.sweep}"
+        " --vaf-plot {output.vaf_plot} --sv-plot {output.sv_plot} --out {output.model}"
+        " 2> {log}"
+
+
+rule vaf_table:
+    input:
+        expand("results/ident/sweep/{model}.tsv", model=MODELS),
+    output:
+        order_sweep="results/ident/order_sweep.tsv",
+        vaf_table="results/ident/vaf_table.tsv",
+    log:
+        "results/logs/models/vaf_table.log",
+    benchmark:
+        "results/benchmarks/models/vaf_table.tsv"
+    shell:
+        "{MEXFDI} vaf-table --sweeps {input} --order-sweep {output.order_sweep}"
+        " --vaf-table {output.vaf_table} 2> {log}"
+
+
+rule models:
+    input:
+        rules.vaf_table.output,
+        expand("results/models/{model}.npz", model=MODELS),
+        expand("results/ident/{model}_{plot}.png", model=MODELS, plot=["vaf", "sv"]),
