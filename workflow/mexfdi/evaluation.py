@@ -1,0 +1,414 @@
+"""Residual evaluation: threshold bands, alarms, detection decisions, CUSUM, χ² and adaptive
+thresholds.
+
+Every threshold is computed from fault-free residuals of the *tuning* data, never from the
+run it judges. Residual arrays are ``(runs, samples, k)`` with NaN after a run stops.
+
+Definitions (used by the tuning and the Monte-Carlo campaign alike)
+-------------------------------------------------------------------
+- **Alarm**: the first sample at which a residual has been outside its band for
+  ``persistence`` consecutive samples (default 1: the first sample outside).
+- **False alarm**: an alarm before the fault onset, or any alarm in a fault-free run.
+- **Detection time**: first alarm at or after the onset minus the onset, s; a run with an
+  alarm before the onset is a false alarm and is not counted as a detection.
+- **Missed fault**: no alarm from the onset to the end of the run's valid data.
+- **Isolation time**: the time from the onset until the decided fault becomes the true one
+  and stays so until the end of the run's valid data (see :mod:`mexfdi.isolation`).
+
+The ``th`` band
+---------------
+The lecture writes ``(1 − th)·min r_h ≤ r_f ≤ (1 + th)·max r_h``. Taken literally this is
+*narrower* than the fault-free range whenever ``min r_h < 0`` (the common case for a zero-mean
+residual): the lower bound ``(1 − th)·min`` lies above ``min``. We widen by ``th`` on both
+sides, ``lower = min − th·|min|``, ``upper = max + th·|max|``, which equals the lecture's formula
+wherever ``min > 0`` (and ``max > 0``) and keeps its intent — a margin of ``th`` times the
+fault-free extreme — everywhere.
+
+References
+----------
+.. [1] M. Basseville, I. V. Nikiforov, *Detection of Abrupt Changes*, Prentice Hall 1993,
+       §2.2 (CUSUM), §5.2 (ARL), Siegmund's approximation eq. (5.2.44).
+.. [2] J. Chen, R. J. Patton, *Robust Model-Based Fault Diagnosis for Dynamic Systems*,
+       Kluwer 1999, ch. 7 (adaptive thresholds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import optimize, stats
+
+Arr = NDArray[np.float64]
+
+
+class EvaluationError(ValueError):
+    """A threshold parameter or residual array that cannot be evaluated."""
+
+
+@dataclass(frozen=True)
+class Band:
+    """A fixed band per residual channel.
+
+    Attributes
+    ----------
+    lower, upper : ndarray, shape (k,)
+        Residual units.
+    kind : {"th", "sigma"}
+    parameter : float
+        ``th`` or ``σ``.
+    """
+
+    lower: Arr
+    upper: Arr
+    kind: str
+    parameter: float
+
+    def describe(self) -> str:
+        """The lecture's sentence for this band."""
+        if self.kind == "th":
+            return (
+                f"Maximum threshold is {1 + self.parameter:.3f} and minimum threshold is "
+                f"{1 - self.parameter:.3f}."
+            )
+        return (
+            "Standard deviation parameter for false alarm rate optimisation is "
+            f"{self.parameter:.3f}."
+        )
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "kind": self.kind,
+            "parameter": self.parameter,
+            "lower": self.lower.tolist(),
+            "upper": self.upper.tolist(),
+            "text": self.describe(),
+        }
+
+
+def _flat(r_h: ArrayLike) -> Arr:
+    r = np.asarray(r_h, dtype=np.float64)
+    if r.ndim == 2:
+        r = r[None]
+    if r.ndim != 3:
+        raise EvaluationError(f"residuals: expected (runs, samples, k), got shape {r.shape}")
+    flat = r.reshape(-1, r.shape[2])
+    flat = flat[~np.isnan(flat).any(axis=1)]
+    if flat.shape[0] < 2:
+        raise EvaluationError("residuals: fewer than two fault-free samples to set a band from")
+    if not np.isfinite(flat).all():
+        raise EvaluationError("residuals: infinite values in the fault-free residuals")
+    return flat
+
+
+def th_band(r_h: ArrayLike, th: float) -> Band:
+    """The ``th`` band around the fault-free min/max (widened on both sides, see module notes).
+
+    Parameters
+    ----------
+    r_h : array_like, shape (runs, samples, k) or (samples, k)
+        Fault-free residuals of the tuning data; NaN rows (stopped runs) are ignored.
+    th : float
+        Relative margin, ≥ 0.
+
+    Returns
+    -------
+    Band
+    """
+    if not (np.isfinite(th) and th >= 0.0):
+        raise EvaluationError(f"th: must be a finite number >= 0, got {th!r}")
+    flat = _flat(r_h)
+    lo, hi = flat.min(axis=0), flat.max(axis=0)
+    return Band(lo - th * np.abs(lo), hi + th * np.abs(hi), "th", float(th))
+
+
+def sigma_band(r_h: ArrayLike, sigma: float) -> Band:
+    """The ``σ`` band ``mean ± σ·std`` of the fault-free residuals.
+
+    Parameters
+    ----------
+    r_h : array_like, shape (runs, samples, k) or (samples, k)
+    sigma : float
+        > 0.
+    """
+    if not (np.isfinite(sigma) and sigma > 0.0):
+        raise EvaluationError(f"sigma: must be a finite number > 0, got {sigma!r}")
+    flat = _flat(r_h)
+    m, s = flat.mean(axis=0), flat.std(axis=0, ddof=1)
+    return Band(m - sigma * s, m + sigma * s, "sigma", float(sigma))
+
+
+def outside(r: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> NDArray[np.bool_]:
+    """``r < lower or r > upper``, elementwise; NaN is never outside.
+
+    ``lower``/``upper`` broadcast against ``r`` of shape (runs, samples, k): constant bands
+    are (k,), time-varying ones (runs, samples, k).
+    """
+    r = np.asarray(r, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return (r < lower) | (r > upper)
+
+
+def persistent(flags: NDArray[np.bool_], persistence: int = 1) -> NDArray[np.bool_]:
+    """True where ``flags`` has held for ``persistence`` consecutive samples (axis 1).
+
+    Parameters
+    ----------
+    flags : ndarray of bool, shape (runs, samples, k)
+    persistence : int
+        ≥ 1; 1 returns ``flags``.
+    """
+    if persistence < 1:
+        raise EvaluationError(f"persistence: must be >= 1, got {persistence!r}")
+    if persistence == 1:
+        return flags
+    c = np.cumsum(flags, axis=1, dtype=np.int64)
+    prev = np.zeros_like(c)
+    prev[:, persistence:] = c[:, :-persistence]
+    return (c - prev) >= persistence
+
+
+def first_true(flags: NDArray[np.bool_], start: int | NDArray[np.int64] = 0) -> NDArray[np.int64]:
+    """Index of the first True along axis 1 at or after ``start``, −1 where none.
+
+    Parameters
+    ----------
+    flags : ndarray of bool, shape (runs, samples)
+    start : int or ndarray, shape (runs,)
+    """
+    runs, n = flags.shape
+    start = np.broadcast_to(np.asarray(start, dtype=np.int64), (runs,))
+    mask = flags & (np.arange(n)[None, :] >= start[:, None])
+    idx = np.argmax(mask, axis=1)
+    return np.where(mask[np.arange(runs), idx], idx, -1)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Per-run detection outcome of one fault case.
+
+    Attributes
+    ----------
+    false_alarm : ndarray of bool, shape (runs,)
+    detected : ndarray of bool, shape (runs,)
+        An alarm at or after the onset and none before it.
+    detection_time : ndarray, shape (runs,)
+        s after the onset; NaN where not detected.
+    first_alarm : ndarray of int, shape (runs,)
+        Sample of the first alarm over the whole run, −1 if none.
+    """
+
+    false_alarm: NDArray[np.bool_]
+    detected: NDArray[np.bool_]
+    detection_time: Arr
+    first_alarm: NDArray[np.int64]
+
+
+def detect(alarm: NDArray[np.bool_], onset: int | None, ts: float) -> Detection:
+    """Detection decisions from a per-sample alarm (any residual).
+
+    Parameters
+    ----------
+    alarm : ndarray of bool, shape (runs, samples)
+        True where any residual alarms (samples after a run stops must be False).
+    onset : int or None
+        Onset sample; None for a fault-free run.
+    ts : float
+        s.
+
+    Returns
+    -------
+    Detection
+    """
+    first = first_true(alarm, 0)
+    runs = alarm.shape[0]
+    if onset is None:
+        fa = first >= 0
+        return Detection(fa, np.zeros(runs, bool), np.full(runs, np.nan), first)
+    fa = (first >= 0) & (first < onset)
+    after = first_true(alarm, onset)
+    det = ~fa & (after >= 0)
+    dt = np.where(det, (after - onset) * ts, np.nan)
+    return Detection(fa, det, dt, first)
+
+
+# -- CUSUM ----------------------------------------------------------------------------------
+
+
+def siegmund_arl(h: float, k: float) -> float:
+    """Average run length (samples) of a one-sided CUSUM on N(0, 1) data.
+
+    Siegmund's approximation with drift ``k`` and threshold ``h`` (both in σ units):
+    ``ARL₀ ≈ (exp(2kb) − 2kb − 1) / (2k²)``, ``b = h + 1.166`` (Basseville & Nikiforov 1993,
+    eq. 5.2.44 with μ = −k).
+    """
+    b = h + 1.166
+    return (np.exp(2 * k * b) - 2 * k * b - 1) / (2 * k * k)
+
+
+def cusum_threshold(arl: float, k: float = 0.5) -> float:
+    """Threshold ``h`` of a two-sided CUSUM whose in-control ARL is ``arl`` samples.
+
+    The two one-sided tests alarm independently, so ``1/ARL = 2/ARL_one-sided``.
+    """
+    if not arl > 2.0:
+        raise EvaluationError(f"arl: must be > 2 samples, got {arl!r}")
+    if not k > 0.0:
+        raise EvaluationError(f"k: must be > 0, got {k!r}")
+    return float(optimize.brentq(lambda h: siegmund_arl(h, k) - 2.0 * arl, 0.0, 200.0))
+
+
+def cusum_alarms(z: ArrayLike, h: float, k: float = 0.5) -> NDArray[np.bool_]:
+    """Two-sided CUSUM on standardised residuals, reset after each alarm.
+
+    ``g⁺_t = max(0, g⁺_{t−1} + z_t − k)``, ``g⁻_t = max(0, g⁻_{t−1} − z_t − k)``; alarm where
+    either exceeds ``h``, after which both restart from 0.
+
+    Parameters
+    ----------
+    z : array_like, shape (runs, samples, k)
+        Residuals standardised by the fault-free mean and std (NaN after a stop).
+    h, k : float
+        Threshold and drift, σ units.
+
+    Returns
+    -------
+    ndarray of bool, shape (runs, samples, k)
+    """
+    z = np.asarray(z, dtype=np.float64)
+    out = np.zeros(z.shape, dtype=bool)
+    gp = np.zeros(z.shape[::2])
+    gm = np.zeros(z.shape[::2])
+    for t in range(z.shape[1]):
+        zt = np.nan_to_num(z[:, t], nan=0.0)
+        gp = np.maximum(0.0, gp + zt - k)
+        gm = np.maximum(0.0, gm - zt - k)
+        a = (gp > h) | (gm > h)
+        out[:, t] = a
+        gp = np.where(a, 0.0, gp)
+        gm = np.where(a, 0.0, gm)
+    return out
+
+
+# -- χ² test -----------------------------------------------------------------------------------
+
+
+def chi2_threshold(dof: int, arl: float) -> float:
+    """Threshold of ``zᵀz`` (χ²(dof) when fault-free) giving one false alarm per ``arl`` samples."""
+    if not arl > 1.0:
+        raise EvaluationError(f"arl: must be > 1 sample, got {arl!r}")
+    return float(stats.chi2.isf(1.0 / arl, dof))
+
+
+def chi2_statistic(r: ArrayLike, mean: ArrayLike, W: ArrayLike) -> Arr:
+    """``s_t = ‖W (r_t − mean)‖²`` per sample: χ²(k) for white Gaussian fault-free residuals
+    when ``W`` whitens their covariance.
+
+    Parameters
+    ----------
+    r : array_like, shape (runs, samples, k)
+    mean : array_like, shape (k,)
+    W : array_like, shape (k, k)
+
+    Returns
+    -------
+    ndarray, shape (runs, samples, 1)
+    """
+    e = (np.asarray(r, dtype=np.float64) - mean) @ np.asarray(W).T
+    return np.sum(e * e, axis=2, keepdims=True)
+
+
+# -- adaptive threshold ---------------------------------------------------------------------
+
+
+def activity(u: ArrayLike, window: int) -> Arr:
+    """Input activity ``a(t)``: moving average over ``window`` samples of ``Σ_j |u_j(t)|``.
+
+    Parameters
+    ----------
+    u : array_like, shape (runs, samples, m)
+        Inputs the residual generator is driven by (e.g. thruster on/off).
+    window : int
+
+    Returns
+    -------
+    ndarray, shape (runs, samples)
+    """
+    s = np.nansum(np.abs(np.asarray(u, dtype=np.float64)), axis=2)
+    c = np.cumsum(s, axis=1)
+    out = c.copy()
+    out[:, window:] = c[:, window:] - c[:, :-window]
+    return out / np.minimum(np.arange(1, s.shape[1] + 1), window)
+
+
+@dataclass(frozen=True)
+class AdaptiveBand:
+    """``Ψ(t) = centre ± (c + α·a(t))·(1 + th)`` per residual (Chen & Patton 1999, ch. 7).
+
+    Attributes
+    ----------
+    centre, c, alpha : ndarray, shape (k,)
+    th : float
+    window : int
+        Samples of the activity average.
+    """
+
+    centre: Arr
+    c: Arr
+    alpha: Arr
+    th: float
+    window: int
+
+    def bounds(self, a: Arr) -> tuple[Arr, Arr]:
+        """Lower and upper bounds, shape (runs, samples, k), for activity ``a`` (runs, samples)."""
+        half = (self.c + self.alpha * a[..., None]) * (1.0 + self.th)
+        return self.centre - half, self.centre + half
+
+
+def fit_adaptive(r_h: ArrayLike, a: ArrayLike, th: float, window: int) -> AdaptiveBand:
+    """The tightest envelope ``c + α·a(t) ≥ |r_h(t) − centre|`` over the fault-free tuning data.
+
+    A linear programme per residual (minimise the mean envelope subject to covering every
+    sample, ``c, α ≥ 0``): the threshold widens exactly as much as the model-reality mismatch
+    grows with input activity, and no more.
+
+    Parameters
+    ----------
+    r_h : array_like, shape (runs, samples, k)
+    a : array_like, shape (runs, samples)
+        From :func:`activity`.
+    th : float
+        Extra relative margin.
+    window : int
+        Recorded with the band so the same activity is computed when it is applied.
+    """
+    r = np.asarray(r_h, dtype=np.float64)
+    av = np.asarray(a, dtype=np.float64).reshape(-1)
+    flat = r.reshape(-1, r.shape[2])
+    ok = ~np.isnan(flat).any(axis=1) & np.isfinite(av)
+    flat, av = flat[ok], av[ok]
+    centre = 0.5 * (flat.min(axis=0) + flat.max(axis=0))
+    # Constraints thinned to 256 activity bins, each at its smallest activity with its
+    # largest deviation: with α ≥ 0 covering that point covers the whole bin (conservative).
+    edges = np.quantile(av, np.linspace(0.0, 1.0, 257))
+    which = np.clip(np.searchsorted(edges, av, side="right") - 1, 0, 255)
+    cs, al = [], []
+    for i in range(flat.shape[1]):
+        dev = np.abs(flat[:, i] - centre[i])
+        a_bin = np.full(256, np.inf)
+        d_bin = np.full(256, -np.inf)
+        np.minimum.at(a_bin, which, av)
+        np.maximum.at(d_bin, which, dev)
+        used = np.isfinite(a_bin)
+        res = optimize.linprog(
+            c=[1.0, float(av.mean())],
+            A_ub=-np.column_stack([np.ones(used.sum()), a_bin[used]]),
+            b_ub=-d_bin[used],
+            bounds=[(0.0, None), (0.0, None)],
+        )
+        if res.status != 0:
+            raise EvaluationError(f"adaptive threshold: linear programme failed ({res.message})")
+        cs.append(res.x[0])
+        al.append(res.x[1])
+    return AdaptiveBand(centre, np.array(cs), np.array(al), float(th), int(window))
