@@ -126,5 +126,7 @@ def test_bad_parameters_name_the_field() -> None:
         ev.sigma_band(r, 0.0)
     with pytest.raises(ev.EvaluationError, match="persistence"):
         ev.persistent(np.zeros((1, 3, 1), bool), 0)
+    with pytest.raises(ev.EvaluationError, match="residual 0 has lower"):
+        ev.Band(np.array([1.0]), np.array([0.0]))
     with pytest.raises(ev.EvaluationError, match="residuals"):
         ev.th_band(np.full((1, 5, 1), np.nan), 0.1)

@@ -55,15 +55,27 @@ class Band:
     ----------
     lower, upper : ndarray, shape (k,)
         Residual units.
-    kind : {"th", "sigma"}
+    kind : {"th", "sigma", "custom"}
     parameter : float
-        ``th`` or ``σ``.
+        ``th`` or ``σ`` (NaN for a custom band).
     """
 
     lower: Arr
     upper: Arr
-    kind: str
-    parameter: float
+    kind: str = "custom"
+    parameter: float = float("nan")
+
+    def __post_init__(self) -> None:
+        lo = np.atleast_1d(np.asarray(self.lower, dtype=np.float64))
+        hi = np.atleast_1d(np.asarray(self.upper, dtype=np.float64))
+        if lo.ndim != 1 or lo.shape != hi.shape:
+            raise EvaluationError(f"band: lower {lo.shape} and upper {hi.shape} must be equal 1-D")
+        bad = np.flatnonzero(~(lo <= hi))
+        if bad.size:
+            i = int(bad[0])
+            raise EvaluationError(f"band: residual {i} has lower {lo[i]} > upper {hi[i]} or NaN")
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", hi)
 
     def describe(self) -> str:
         """The lecture's sentence for this band."""
