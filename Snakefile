@@ -12,6 +12,7 @@ configfile: str(Path(workflow.basedir) / "config" / "config.yaml")
 include: "workflow/rules/common.smk"
 include: "workflow/rules/datasets.smk"
 include: "workflow/rules/models.smk"
+include: "workflow/rules/design.smk"
 
 
 rule all:
@@ -19,3 +20,4 @@ rule all:
     input:
         rules.datasets.input,
         rules.models.input,
+        rules.design.output,

@@ -118,6 +118,19 @@ ident:
     - {name: eiv_thruster_gyro, method: eiv, inputs: [thruster], outputs: [gyro]}
     - {name: arx_thruster_quaternion, method: arx, inputs: [thruster], outputs: [quaternion]}
 
+design:
+  # One detector per fault family (the lecture's thruster and gyro tables).
+  weighting: identity         # identity | whiten (W of r = W(y − C x̂))
+  burn_in_s: 20.0             # observer transient ignored at the start of every run
+  th: 0.1                     # band of the simulated signature (the lecture's empirical th)
+  onset_s: 300.0              # fault time of the simulated faulty tuning runs
+  runs: 8                     # faulty tuning runs per fault (seeds of the tune scenario)
+  min_fraction: 0.5           # a residual responds if it leaves its band in this share of runs
+  window_s: 20.0              # symptom memory of the isolation logic
+  detectors:
+    - {name: thruster, model: pem_thruster_gyro, scheme: full, faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed]}
+    - {name: gyro, model: arx_thruster_gyro, scheme: dos, outputs: [gyro.g1, gyro.g2, gyro.g3, gyro.g4, gyro.g5, gyro.g6], faults: [Gyro1Null, Gyro1Drift, Gyro1Const]}
+
 campaign:
   faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed, Gyro1Null, Gyro1Drift, Gyro1Const]
   fault_times: [100.0, 300.0, 500.0, 750.0]

@@ -3,7 +3,7 @@ description: >
   mexfdi study configuration. Units are in the key names or comments of config/config.yaml.
 type: object
 additionalProperties: false
-required: [seed, ts, n_samples, spacecraft, controller, sensors, uncertainty, failure, faults, scenarios, ident, campaign]
+required: [seed, ts, n_samples, spacecraft, controller, sensors, uncertainty, failure, faults, scenarios, ident, design, campaign]
 definitions:
   vec3:
     type: array
@@ -194,6 +194,31 @@ properties:
             inputs: {type: array, items: {type: string}, minItems: 1}
             outputs: {type: array, items: {type: string}, minItems: 1}
             exclude: {type: array, items: {type: string}}
+  design:
+    type: object
+    additionalProperties: false
+    required: [weighting, burn_in_s, th, onset_s, runs, min_fraction, window_s, detectors]
+    properties:
+      weighting: {enum: [identity, whiten]}
+      burn_in_s: {$ref: "#/definitions/nonneg"}
+      th: {$ref: "#/definitions/nonneg"}
+      onset_s: {$ref: "#/definitions/nonneg"}
+      runs: {type: integer, minimum: 1}
+      min_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
+      window_s: {$ref: "#/definitions/positive"}
+      detectors:
+        type: array
+        minItems: 1
+        items:
+          type: object
+          additionalProperties: false
+          required: [name, model, scheme, faults]
+          properties:
+            name: {type: string, pattern: "^[A-Za-z0-9_-]+$"}
+            model: {type: string}
+            scheme: {enum: [full, dos, gos]}
+            outputs: {type: array, items: {type: string}, minItems: 1}
+            faults: {type: array, items: {type: string}, minItems: 1, uniqueItems: true}
   campaign:
     type: object
     additionalProperties: false

@@ -15,3 +15,7 @@ ident:
   eiv_orders: [2]
   block_rows: 10
   pem_iterations: 3
+design:
+  onset_s: 60.0
+  runs: 2
+  burn_in_s: 10.0

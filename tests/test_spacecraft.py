@@ -92,6 +92,7 @@ def short(cfg: dict[str, Any]) -> None:
     """150 s horizon (1500 samples), faults at 50 s; the campaign burn covers all of it."""
     cfg["n_samples"] = 1500
     cfg["campaign"]["fault_times"] = [ONSET_S]
+    cfg["design"]["onset_s"] = ONSET_S
 
 
 def hamilton(p: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ import yaml
 
 from mexfdi import config, telemetry
 from mexfdi.datasets import simulate_scenario
+from mexfdi.detector import Detector
 from mexfdi.ident import StateSpaceModel
 from mexfdi.ident.study import columns
 
@@ -40,7 +41,7 @@ def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess[str]:
 def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     work = tmp_path_factory.mktemp("study")
     proc = _snakemake(
-        work, "datasets", "models", "--configfile", str(ROOT / "config" / "test.yaml")
+        work, "datasets", "models", "design", "--configfile", str(ROOT / "config" / "test.yaml")
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return work
@@ -100,6 +101,30 @@ def test_models_tables_and_files(study: Path) -> None:
         assert np.all(np.abs(np.linalg.eigvals(model.A - model.H @ model.C)) < 1.0)
         for plot in ("vaf", "sv"):
             assert (res / "ident" / f"{r['model']}_{plot}.png").stat().st_size > 1000
+
+
+def test_design_detectors_and_signatures(study: Path) -> None:
+    cfg = config.load(ROOT / "config" / "config.yaml", ROOT / "config" / "test.yaml")
+    res = study / "results" / "design"
+    tables: dict[str, list[dict[str, str]]] = {}
+    with open(res / "signatures.tsv") as f:
+        header: list[str] = []
+        for row in csv.reader(f, delimiter="\t"):
+            if row[1] == "fault_case":  # each detector's table has its own header
+                header = row
+            else:
+                tables.setdefault(row[0], []).append(dict(zip(header, row, strict=True)))
+    for spec in cfg["design"]["detectors"]:
+        det = Detector.load(res / f"{spec['name']}.json")
+        assert det.faults == tuple(spec["faults"])
+        table = tables[spec["name"]]
+        assert [r["fault_case"] for r in table] == spec["faults"]
+        # The chosen residuals' signature is the simulated signature's columns in the table.
+        for j, name in enumerate(det.residual_names):
+            assert [int(r[f"simulated_{name}"]) for r in table] == det.signature[:, j].tolist()
+        assert det.bank.observers
+    text = (res / "isolability.md").read_text()
+    assert all(f"`{d['name']}`" in text for d in cfg["design"]["detectors"])
 
 
 def test_bad_config_stops_the_workflow_and_writes_nothing(tmp_path: Path) -> None:

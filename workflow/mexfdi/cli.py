@@ -14,7 +14,11 @@ from collections.abc import Sequence
 
 from mexfdi import __version__
 from mexfdi import config as cfgmod
+from mexfdi.detector import DetectorError
+from mexfdi.evaluation import EvaluationError
 from mexfdi.ident.errors import IdentificationError, ModelFileError
+from mexfdi.isolation import IsolationError
+from mexfdi.residuals import ResidualError
 from mexfdi.spacecraft.faults import FaultError
 from mexfdi.telemetry import TelemetryError
 
@@ -27,6 +31,10 @@ _INPUT_ERRORS: tuple[type[Exception], ...] = (
     TelemetryError,
     IdentificationError,
     ModelFileError,
+    ResidualError,
+    IsolationError,
+    EvaluationError,
+    DetectorError,
 )
 
 
@@ -123,6 +131,44 @@ def cmd_vaf_table(args: argparse.Namespace) -> None:
     _write_text(args.vaf_table, tsv(vaf_table(rows), VAF_COLUMNS))
 
 
+def cmd_design(args: argparse.Namespace) -> None:
+    """Residual banks, fault signatures and residual-set choice of every detector."""
+    from pathlib import Path
+
+    from mexfdi import telemetry
+    from mexfdi.design import design_detector, isolability_md, signatures_tsv
+    from mexfdi.ident import StateSpaceModel
+    from mexfdi.residuals import save_bank
+
+    cfg = _config(args)
+    ident, tune = telemetry.read(args.ident), telemetry.read(args.tune)
+    models = {Path(p).stem: p for p in args.models}
+    out = Path(args.out_dir)
+    designs = []
+    for spec in cfg["design"]["detectors"]:
+        if spec["model"] not in models:
+            raise cfgmod.ConfigError(
+                f"config key 'design.detectors': model {spec['model']!r} not among the inputs"
+            )
+        d = design_detector(cfg, spec, StateSpaceModel.load(models[spec["model"]]), ident, tune)
+        save_bank(d.detector.bank, out / f"{spec['name']}_bank.npz")
+        d.detector.save(out / f"{spec['name']}.json", f"{spec['name']}_bank.npz")
+        log.info(
+            "%s: residuals %s, isolable %s",
+            spec["name"],
+            ", ".join(d.choice.signature.residuals),
+            d.choice.isolable,
+        )
+        designs.append(d)
+    paper = Path(args.paper) if args.paper else None
+    lecture = {
+        "thruster": str(paper / "signature_thruster_3res.tsv")
+        if paper and (paper / "signature_thruster_3res.tsv").exists() else None,
+    }  # fmt: skip
+    _write_text(out / "signatures.tsv", signatures_tsv(designs, lecture))
+    _write_text(out / "isolability.md", isolability_md(designs))
+
+
 def _write_text(path: str, text: str) -> None:
     import os
     import tempfile
@@ -183,6 +229,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--sweeps", nargs="+", required=True, help="per-model sweep TSVs")
     sp.add_argument("--order-sweep", required=True, help="all orders of all model sets, TSV")
     sp.add_argument("--vaf-table", required=True, help="the selected models, lecture's columns")
+    sp = add("design", cmd_design, "residual banks, signatures and isolability")
+    sp.add_argument("--ident", required=True, help="identification telemetry")
+    sp.add_argument("--tune", required=True, help="fault-free tuning telemetry")
+    sp.add_argument("--models", nargs="+", required=True, help="selected models (.npz)")
+    sp.add_argument("--paper", help="folder of the lecture's tables (optional)")
+    sp.add_argument("--out-dir", required=True, help="results/design")
     return p
 
 

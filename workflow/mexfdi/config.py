@@ -155,6 +155,7 @@ def validate(cfg: Mapping[str, Any]) -> None:
                 f"(n_samples × ts)"
             ) from exc
     _check_ident(cfg["ident"])
+    _check_design(cfg)
     for name, sc in cfg["scenarios"].items():
         b0, b1 = sc["burn"]
         if b1 < b0:
@@ -180,6 +181,29 @@ def _check_ident(ident: Mapping[str, Any]) -> None:
                         f"config key 'ident.models.{i}.{key}': value {sig!r} is neither a "
                         f"telemetry group ({', '.join(telemetry.GROUPS)}) nor a column"
                     )
+
+
+def _check_design(cfg: Mapping[str, Any]) -> None:
+    models = {m["name"] for m in cfg["ident"]["models"]}
+    names = [d["name"] for d in cfg["design"]["detectors"]]
+    for i, d in enumerate(cfg["design"]["detectors"]):
+        if names.count(d["name"]) > 1:
+            raise ConfigError(
+                f"config key 'design.detectors.{i}.name': value {d['name']!r} repeats"
+            )
+        if d["model"] not in models:
+            raise ConfigError(
+                f"config key 'design.detectors.{i}.model': value {d['model']!r} is not a model "
+                f"set of ident.models ({', '.join(sorted(models))})"
+            )
+        for f in d["faults"]:
+            try:
+                Fault(f, 0.0)
+            except FaultError as exc:
+                raise ConfigError(f"config key 'design.detectors.{i}.faults': {exc}") from exc
+    t = float(cfg["design"]["onset_s"])
+    if round(t / float(cfg["ts"])) >= int(cfg["n_samples"]):
+        raise ConfigError(f"config key 'design.onset_s': value {t} is past the horizon")
 
 
 def _check_finite(node: Any, path: list[Any]) -> None:

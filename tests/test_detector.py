@@ -1,0 +1,77 @@
+"""The run-time FDI chain on hand-made residuals: directional bands, decisions, times."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mexfdi import evaluation as ev
+from mexfdi.detector import (
+    Detector,
+    DetectorError,
+    directional,
+    directional_band,
+    judge,
+    symptom_memory,
+)
+
+
+def _detector(signature: list[list[int]], selected: tuple[int, ...], window: int = 1) -> Detector:
+    return Detector("t", None, ("A", "B"), selected, np.array(signature, np.int8),  # type: ignore[arg-type]
+                    tuple(f"d{i}" for i in selected), window, 0)  # fmt: skip
+
+
+def test_directional_band_is_the_two_sided_band_split_by_sign() -> None:
+    band = ev.Band(np.array([-1.0, -2.0]), np.array([3.0, 0.5]))
+    db = directional_band(band)
+    r = np.random.default_rng(0).uniform(-4, 4, (2, 500, 2))
+    two_sided = ev.outside(r, band.lower, band.upper)
+    split = ev.outside(directional(r), db.lower, db.upper)
+    np.testing.assert_array_equal(two_sided, split[..., :2] | split[..., 2:])
+    np.testing.assert_array_equal(split[..., :2], r > band.upper)  # r⁺ above the upper bound
+    np.testing.assert_array_equal(split[..., 2:], r < band.lower)  # r⁻ below the lower bound
+
+
+def test_symptom_memory() -> None:
+    a = np.zeros((1, 8, 1), bool)
+    a[0, 2, 0] = True
+    np.testing.assert_array_equal(symptom_memory(a, 3)[0, :, 0], [0, 0, 1, 1, 1, 0, 0, 0])
+
+
+def test_judge_decides_and_times_isolation() -> None:
+    # Residual 0 (direction +) is fault A's symptom, residual 0 (direction −) fault B's.
+    det = _detector([[1, 0], [0, 1]], selected=(0, 1), window=1)
+    band = ev.Band(np.array([-1.0]), np.array([1.0]))
+    r = np.zeros((3, 40, 1))
+    r[0, 12:, 0] = 2.0  # A from sample 12, onset 10: detected 0.2 s, isolated 0.2 s
+    r[1, 11:14, 0] = -2.0  # first looks like B ...
+    r[1, 20:, 0] = 2.0  # ... then A for good: isolation time from onset to sample 20
+    r[2, 5, 0] = 2.0  # false alarm before the onset
+    out = judge(det, directional(r), band, onset=10, truth=0, ts=0.1)
+    np.testing.assert_array_equal(out.false_alarm, [False, False, True])
+    np.testing.assert_array_equal(out.detected, [True, True, False])
+    np.testing.assert_allclose(out.detection_time, [0.2, 0.1, np.nan])
+    np.testing.assert_array_equal(out.decided, [0, 0, 0])
+    np.testing.assert_allclose(out.isolation_time, [0.2, 1.0, np.nan])
+
+
+def test_judge_wrong_isolation_and_fault_free() -> None:
+    det = _detector([[1, 0], [0, 1]], selected=(0, 1))
+    band = ev.Band(np.array([-1.0]), np.array([1.0]))
+    r = np.zeros((2, 30, 1))
+    r[0, 15:, 0] = -2.0  # looks like B when A is true
+    out = judge(det, directional(r), band, onset=10, truth=0, ts=0.1)
+    assert out.decided[0] == 1 and np.isnan(out.isolation_time[0])
+    assert out.detected[0] and not out.detected[1] and out.decided[1] == -1
+    free = judge(det, directional(r), band, onset=None, truth=None, ts=0.1)
+    np.testing.assert_array_equal(free.false_alarm, [True, False])
+
+
+def test_bad_detector_file(tmp_path) -> None:
+    p = tmp_path / "d.json"
+    p.write_text('{"format": "mexfdi.detector/1"}')
+    with pytest.raises(DetectorError, match="'name' is missing"):
+        Detector.load(p)
+    p.write_text("not json")
+    with pytest.raises(DetectorError, match="cannot read"):
+        Detector.load(p)

@@ -1,0 +1,182 @@
+"""The ``design`` stage: residual banks from the selected models, fault signatures, the
+residual set that isolates, and the isolability report.
+
+One detector per fault family, as in the lecture's tables: ``thruster`` (faults on the
+inputs) and ``gyro`` (faults on the outputs). A bank is either the selected model's own
+observer (``full``: one observer, one residual component per output) or a structured bank
+re-identified with the selected model's method and order on the identification data:
+``dos`` (observer i reads output i only) or ``gos`` (observer i reads every output but i).
+
+The simulated signature comes from held-out tuning runs (the ``tune`` scenario's seeds, never
+the campaign's) with each fault at ``design.onset_s``: a directional residual responds to a
+fault when it leaves its fault-free ``th`` band after the onset in at least
+``design.min_fraction`` of the runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mexfdi import evaluation as ev
+from mexfdi import isolation as iso
+from mexfdi import telemetry
+from mexfdi.datasets import simulate_scenario
+from mexfdi.detector import Detector, directional, directional_band, directional_labels
+from mexfdi.ident import StateSpaceModel, arx, n4sid, pem
+from mexfdi.residuals import Observer, ResidualBank, identify_bank, residuals, whiten_bank
+from mexfdi.spacecraft import Fault
+
+
+def identifier(method: str, ts: float) -> Callable[[np.ndarray, np.ndarray, int], Any]:
+    """The identification callable of a model method, for structured banks."""
+    if method == "arx":
+        return lambda u, y, n: arx(u, y, n, ts=ts).to_statespace_model()
+    if method == "pem":
+        return lambda u, y, n: pem(u, y, n4sid(u, y, n, ts=ts), max_iter=5)
+    # n4sid, and eiv (whose predictor is not the point of an EIV model): subspace
+    return lambda u, y, n: n4sid(u, y, n, ts=ts)
+
+
+def build_bank(
+    spec: Mapping[str, Any],
+    model: StateSpaceModel,
+    ident: telemetry.Telemetry,
+    tune: telemetry.Telemetry,
+    ts: float,
+    burn_in: int,
+    weighting: str,
+) -> ResidualBank:
+    """The residual bank of one detector (see the module docstring for the schemes)."""
+    ins = tuple(model.meta["inputs"])
+    outs = tuple(spec.get("outputs") or model.meta["outputs"])
+    scheme = spec["scheme"]
+    if scheme == "full":
+        if outs != tuple(model.meta["outputs"]):
+            raise ValueError(
+                f"design.detectors.{spec['name']}.outputs: a 'full' bank uses the model's "
+                f"outputs {list(model.meta['outputs'])}, got {list(outs)}"
+            )
+        bank = ResidualBank((Observer.from_model(model, name="r1"),), "full")
+    else:
+        subsets = (
+            [(ins, (o,)) for o in outs]
+            if scheme == "dos"
+            else [(ins, tuple(x for x in outs if x != o)) for o in outs]
+        )
+        bank = identify_bank(
+            identifier(model.meta["method"], ts), ident, None, subsets, int(model.meta["order"]),
+            scheme=scheme,
+        )  # fmt: skip
+    if weighting == "whiten":
+        bank = whiten_bank(bank, tune, burn_in=burn_in)
+    return bank
+
+
+@dataclass(frozen=True)
+class Design:
+    """Everything the design stage decides for one detector."""
+
+    detector: Detector
+    structural: iso.Signature
+    simulated: iso.Signature
+    choice: iso.ResidualSet
+    band: ev.Band
+
+
+def design_detector(
+    cfg: Mapping[str, Any],
+    spec: Mapping[str, Any],
+    model: StateSpaceModel,
+    ident: telemetry.Telemetry,
+    tune: telemetry.Telemetry,
+) -> Design:
+    """Build the bank, simulate the faulty tuning runs, derive the signatures and choose.
+
+    Parameters
+    ----------
+    cfg : mapping
+        Validated config (``design`` section and the simulator).
+    spec : mapping
+        One entry of ``design.detectors``.
+    model : StateSpaceModel
+        The selected model named by ``spec["model"]``.
+    ident, tune : Telemetry
+        Identification data (structured banks are identified on it) and fault-free tuning
+        data (bands and whitening).
+    """
+    dc = cfg["design"]
+    ts = float(cfg["ts"])
+    burn_in = round(float(dc["burn_in_s"]) / ts)
+    bank = build_bank(spec, model, ident, tune, ts, burn_in, dc["weighting"])
+    r_ff = residuals(bank, tune)
+    band = ev.th_band(r_ff[:, burn_in:], float(dc["th"]))
+    faults = list(spec["faults"])
+    onset = Fault(faults[0], float(dc["onset_s"])).onset_sample(ts)
+    runs = range(int(dc["runs"]))
+    faulty = {
+        f: directional(
+            residuals(bank, simulate_scenario(cfg, "tune", Fault(f, dc["onset_s"]), runs))
+        )
+        for f in faults
+    }
+    simulated = iso.simulated_signature(
+        faulty, directional_band(band), onset,
+        residual_names=directional_labels(bank.component_labels),
+        min_fraction=float(dc["min_fraction"]),
+    )  # fmt: skip
+    choice = iso.choose_residual_set(simulated)
+    column = (
+        "thruster.t{k}"
+        if any(c.startswith("thruster.") for c in bank.columns)
+        else ("cpse.duration{k}")
+    )
+    structural = iso.structural_signature(bank, faults, thruster_column=column)
+    detector = Detector(
+        name=spec["name"], bank=bank, faults=tuple(faults), selected=choice.indices,
+        signature=choice.signature.matrix, residual_names=choice.signature.residuals,
+        window=round(float(dc["window_s"]) / ts), burn_in=burn_in,
+    )  # fmt: skip
+    return Design(detector, structural, simulated, choice, band)
+
+
+def signatures_tsv(designs: Sequence[Design], lecture: Mapping[str, str | None]) -> str:
+    """One TSV for all detectors: a ``detector`` column before each detector's table."""
+    out: list[str] = []
+    for d in designs:
+        text = iso.signature_table(d.structural, d.simulated, lecture.get(d.detector.name))
+        lines = text.rstrip("\n").split("\n")
+        if not out:
+            out.append("detector\t" + lines[0])
+        elif lines[0] != out[0].split("\t", 1)[1]:
+            out.append("detector\t" + lines[0])
+        out.extend(f"{d.detector.name}\t{line}" for line in lines[1:])
+    return "\n".join(out) + "\n"
+
+
+def isolability_md(designs: Sequence[Design]) -> str:
+    """The isolability report of every detector, structural and simulated, and the choice."""
+    parts = ["# Isolability\n"]
+    for d in designs:
+        det = d.detector
+        parts.append(f"## Detector `{det.name}` ({det.bank.scheme} bank, "
+                     f"{len(det.bank.observers)} observer(s))\n")  # fmt: skip
+        parts.append(iso.isolability_report(d.structural, title="From the model structure"))
+        parts.append(iso.isolability_report(d.simulated, title="From the simulated tuning runs"))
+        ch = d.choice
+        names = ", ".join(ch.signature.residuals)
+        parts.append(
+            f"### Chosen residual set\n\n{len(ch.indices)} directional residual(s): {names} "
+            f"({ch.search} search). Every fault isolable: {'yes' if ch.isolable else 'no'}; "
+            f"minimum Hamming distance between rows: {ch.min_distance}.\n"
+        )
+        if ch.non_isolable_pairs:
+            parts.append("Pairs that the chosen set cannot tell apart: " + "; ".join(
+                f"{a} / {b}" for a, b in ch.non_isolable_pairs) + ".\n")  # fmt: skip
+        if ch.undetectable:
+            parts.append("Faults no chosen residual responds to: " + ", ".join(ch.undetectable)
+                         + ".\n")  # fmt: skip
+    return "\n".join(parts)

@@ -1,0 +1,227 @@
+"""The run-time FDI chain shared by the design, tuning and Monte-Carlo stages.
+
+telemetry → residual bank → *directional* residuals → bands → alarms → detection and
+isolation decisions, per run.
+
+Directional residuals: each signed residual component ``r_i`` is split into ``r_i⁺ = r_i``
+and ``r_i⁻ = −r_i``, each with a one-sided band (``r_i⁺`` alarms above the upper bound,
+``r_i⁻`` below the lower one). A stuck-open and a stuck-closed thruster push the residual in
+opposite directions, so the direction of the excursion is the symptom that tells them apart;
+the two-sided band of the lecture is the union of the two.
+
+Isolation uses a symptom memory: the alarm pattern at sample ``t`` is the OR of each
+residual's alarms over the last ``window`` samples, so a residual that fired and came back in
+band still counts; the decision is the signature row nearest to that pattern
+(:func:`mexfdi.isolation.isolate_signature`). The decided fault of a run is its last decision
+that names a fault; the isolation time is the time from the onset after which the decision is
+the true fault until the end of the run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mexfdi import evaluation as ev
+from mexfdi import isolation as iso
+from mexfdi.residuals import ResidualBank, load_bank, residuals
+
+Arr = NDArray[np.float64]
+
+
+class DetectorError(ValueError):
+    """A detector file or configuration that cannot be used."""
+
+
+def directional(r: Arr) -> Arr:
+    """``[r, −r]`` along the last axis: (runs, samples, k) → (runs, samples, 2k)."""
+    return np.concatenate((r, -r), axis=-1)
+
+
+def directional_labels(labels: Sequence[str]) -> tuple[str, ...]:
+    """``r1 … rk`` → ``r1+ … rk+ r1− … rk−`` (the order of :func:`directional`)."""
+    return tuple(f"{x}+" for x in labels) + tuple(f"{x}−" for x in labels)
+
+
+def directional_band(band: ev.Band) -> ev.Band:
+    """One-sided bands of the directional residuals: upper ``[upper, −lower]``, lower −∞."""
+    upper = np.concatenate((band.upper, -band.lower))
+    return ev.Band(np.full(upper.size, -np.inf), upper, band.kind, band.parameter)
+
+
+@dataclass(frozen=True)
+class Detector:
+    """A residual bank with its selected directional residuals and their signature.
+
+    Attributes
+    ----------
+    name : str
+        ``thruster`` or ``gyro`` (one detector per fault family, as in the lecture's tables).
+    bank : ResidualBank
+    faults : tuple of str
+        Rows of ``signature``.
+    selected : tuple of int
+        Indices into the directional residuals of the bank.
+    signature : ndarray of int8, shape (faults, len(selected))
+    residual_names : tuple of str
+        Names of the selected directional residuals.
+    window : int
+        Samples of symptom memory.
+    burn_in : int
+        Samples ignored at the start of a run (observer transient).
+    """
+
+    name: str
+    bank: ResidualBank
+    faults: tuple[str, ...]
+    selected: tuple[int, ...]
+    signature: NDArray[np.int8]
+    residual_names: tuple[str, ...]
+    window: int
+    burn_in: int
+
+    def channels(self, data: Any, columns: Sequence[str] | None = None, n_valid: Any = None) -> Arr:
+        """All directional residuals, (runs, samples, 2·components)."""
+        return directional(residuals(self.bank, data, columns, n_valid))
+
+    def save(self, path: str | os.PathLike[str], bank_path: str) -> None:
+        """Write the detector description as JSON (the bank is its own ``.npz``)."""
+        doc = {
+            "format": "mexfdi.detector/1",
+            "name": self.name,
+            "bank": bank_path,
+            "faults": list(self.faults),
+            "selected": list(self.selected),
+            "signature": self.signature.tolist(),
+            "residual_names": list(self.residual_names),
+            "window": self.window,
+            "burn_in": self.burn_in,
+        }
+        _write_json(path, doc)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Detector:
+        """Read a detector JSON and its bank (path relative to the JSON's folder or absolute)."""
+        try:
+            doc = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise DetectorError(f"{path}: cannot read detector file: {exc}") from exc
+        for key in ("format", "name", "bank", "faults", "selected", "signature", "window",
+                    "burn_in", "residual_names"):  # fmt: skip
+            if key not in doc:
+                raise DetectorError(f"{path}: field {key!r} is missing")
+        if doc["format"] != "mexfdi.detector/1":
+            raise DetectorError(f"{path}: field 'format' is {doc['format']!r}")
+        bank_path = Path(doc["bank"])
+        if not bank_path.is_absolute():
+            bank_path = Path(path).parent / bank_path
+        sig = np.asarray(doc["signature"], dtype=np.int8)
+        if sig.shape != (len(doc["faults"]), len(doc["selected"])):
+            raise DetectorError(
+                f"{path}: field 'signature' has shape {sig.shape}, expected "
+                f"({len(doc['faults'])}, {len(doc['selected'])})"
+            )
+        return cls(doc["name"], load_bank(bank_path), tuple(doc["faults"]),
+                   tuple(int(i) for i in doc["selected"]), sig, tuple(doc["residual_names"]),
+                   int(doc["window"]), int(doc["burn_in"]))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """Per-run outcome of one (fault case, threshold setting).
+
+    All arrays have shape (runs,). Times in s; NaN where undefined.
+    """
+
+    false_alarm: NDArray[np.bool_]
+    detected: NDArray[np.bool_]
+    detection_time: Arr
+    decided: NDArray[np.int64]
+    isolation_time: Arr
+    first_alarm: NDArray[np.int64]
+
+
+def symptom_memory(alarms: NDArray[np.bool_], window: int) -> NDArray[np.bool_]:
+    """OR of each residual's alarms over the last ``window`` samples (axis 1)."""
+    c = np.cumsum(alarms, axis=1, dtype=np.int64)
+    prev = np.zeros_like(c)
+    prev[:, window:] = c[:, :-window]
+    return (c - prev) > 0
+
+
+def judge(
+    det: Detector,
+    channels: Arr,
+    band: ev.Band,
+    onset: int | None,
+    truth: int | None,
+    ts: float,
+    persistence: int = 1,
+) -> Outcome:
+    """Alarms, detection and isolation for one fault case.
+
+    Parameters
+    ----------
+    det : Detector
+    channels : ndarray, shape (runs, samples, 2·components)
+        From :meth:`Detector.channels`.
+    band : Band
+        Two-sided band on the bank's residual components (``th`` or ``σ`` band, or a custom
+        one); made directional here and restricted to the selected residuals.
+    onset : int or None
+        Onset sample; None for fault-free runs.
+    truth : int or None
+        Row of the true fault in ``det.faults``.
+    ts : float
+    persistence : int
+        Consecutive samples outside before an alarm.
+
+    Returns
+    -------
+    Outcome
+    """
+    db = directional_band(band)
+    sel = list(det.selected)
+    r = channels[..., sel]
+    alarms = ev.persistent(ev.outside(r, db.lower[sel], db.upper[sel]), persistence)
+    alarms[:, : det.burn_in] = False
+    d = ev.detect(alarms.any(axis=2), onset, ts)
+    decisions = iso.isolate_signature(symptom_memory(alarms, det.window), det.signature)
+    runs, n = decisions.shape
+    named = decisions >= 0
+    last = np.where(named.any(axis=1), n - 1 - np.argmax(named[:, ::-1], axis=1), -1)
+    decided = np.where(last >= 0, decisions[np.arange(runs), np.maximum(last, 0)], -1)
+    iso_t = np.full(runs, np.nan)
+    if onset is not None and truth is not None:
+        valid = ~np.isnan(r[..., 0])
+        wrong = (decisions != truth) & valid
+        wrong[:, :onset] = False
+        # First sample after which the decision is right until the end of the valid data.
+        last_wrong = np.where(
+            wrong.any(axis=1), n - 1 - np.argmax(wrong[:, ::-1], axis=1), onset - 1
+        )
+        ok = (decided == truth) & d.detected
+        iso_t = np.where(ok, (last_wrong + 1 - onset) * ts, np.nan)
+    return Outcome(d.false_alarm, d.detected, d.detection_time, decided, iso_t, d.first_alarm)
+
+
+def _write_json(path: str | os.PathLike[str], doc: Any) -> None:
+    import tempfile
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(doc, f, indent=1)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
