@@ -126,7 +126,8 @@ design:
   onset_s: 300.0              # fault time of the simulated faulty tuning runs
   runs: 8                     # faulty tuning runs per fault (seeds of the tune scenario)
   min_fraction: 0.5           # a residual responds if it leaves its band in this share of runs
-  window_s: 20.0              # symptom memory of the isolation logic
+  window_s: 20.0              # symptom memory (signature) or vote window (voting)
+  isolation: signature        # signature | voting
   detectors:
     - {name: thruster, model: pem_thruster_gyro, scheme: full, faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed]}
     - {name: gyro, model: arx_thruster_gyro, scheme: dos, outputs: [gyro.g1, gyro.g2, gyro.g3, gyro.g4, gyro.g5, gyro.g6], faults: [Gyro1Null, Gyro1Drift, Gyro1Const]}

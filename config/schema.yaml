@@ -197,7 +197,7 @@ properties:
   design:
     type: object
     additionalProperties: false
-    required: [weighting, burn_in_s, th, onset_s, runs, min_fraction, window_s, detectors]
+    required: [weighting, burn_in_s, th, onset_s, runs, min_fraction, window_s, isolation, detectors]
     properties:
       weighting: {enum: [identity, whiten]}
       burn_in_s: {$ref: "#/definitions/nonneg"}
@@ -206,6 +206,7 @@ properties:
       runs: {type: integer, minimum: 1}
       min_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
       window_s: {$ref: "#/definitions/positive"}
+      isolation: {enum: [signature, voting]}
       detectors:
         type: array
         minItems: 1

@@ -67,6 +67,23 @@ def test_judge_wrong_isolation_and_fault_free() -> None:
     np.testing.assert_array_equal(free.false_alarm, [True, False])
 
 
+def test_voting_names_the_residual_with_the_largest_excursion() -> None:
+    # Fault A shows on d0 only, fault B on d0 and d1: d1 winning means B, d0 winning means A.
+    det = Detector("t", None, ("A", "B"), (0, 1), np.array([[1, 0], [1, 1]], np.int8),  # type: ignore[arg-type]
+                   ("d0", "d1"), 5, 0, "voting")  # fmt: skip
+    np.testing.assert_array_equal(det.voting_map(), [0, 1])
+    band = ev.Band(np.array([-1.0, -1.0]), np.array([1.0, 4.0]))
+    r = np.zeros((2, 30, 2))
+    r[0, 12:, 0] = 3.0  # 2 thresholds beyond on d0
+    r[0, 12:, 1] = 6.0  # 0.5 threshold beyond on d1: d0 wins → A
+    r[1, 12:, 1] = 20.0  # d1 far beyond → B
+    ch = np.concatenate((r, -r), axis=-1)[..., [0, 1, 2, 3]]
+    out = judge(det, ch, band, onset=10, truth=0, ts=0.1)
+    np.testing.assert_array_equal(out.decided, [0, 1])
+    with pytest.raises(DetectorError, match="isolation"):
+        Detector("t", None, (), (), np.zeros((0, 0), np.int8), (), 1, 0, "majority")  # type: ignore[arg-type]
+
+
 def test_bad_detector_file(tmp_path) -> None:
     p = tmp_path / "d.json"
     p.write_text('{"format": "mexfdi.detector/1"}')

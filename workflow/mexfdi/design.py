@@ -138,7 +138,7 @@ def design_detector(
     detector = Detector(
         name=spec["name"], bank=bank, faults=tuple(faults), selected=choice.indices,
         signature=choice.signature.matrix, residual_names=choice.signature.residuals,
-        window=round(float(dc["window_s"]) / ts), burn_in=burn_in,
+        window=round(float(dc["window_s"]) / ts), burn_in=burn_in, isolation=dc["isolation"],
     )  # fmt: skip
     return Design(detector, structural, simulated, choice, band)
 

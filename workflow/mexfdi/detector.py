@@ -76,6 +76,9 @@ class Detector:
         Samples of symptom memory.
     burn_in : int
         Samples ignored at the start of a run (observer transient).
+    isolation : {"signature", "voting"}
+        Signature matching on the symptom memory, or the lecture's voting scheme: the
+        selected residual with the largest windowed ``Σ (r/threshold)²`` names the fault.
     """
 
     name: str
@@ -86,6 +89,20 @@ class Detector:
     residual_names: tuple[str, ...]
     window: int
     burn_in: int
+    isolation: str = "signature"
+
+    def __post_init__(self) -> None:
+        if self.isolation not in iso.ISOLATION_METHODS:
+            raise DetectorError(
+                f"isolation: expected one of {iso.ISOLATION_METHODS}, got {self.isolation!r}"
+            )
+
+    def voting_map(self) -> NDArray[np.int64]:
+        """Fault decided when selected residual ``j`` wins the vote: the most specific fault
+        whose signature has residual ``j`` (fewest other symptoms), −1 if none has it."""
+        sig = self.signature.astype(np.int64)
+        weight = np.where(sig == 1, sig.sum(axis=1, keepdims=True), np.iinfo(np.int64).max)
+        return np.where(sig.any(axis=0), np.argmin(weight, axis=0), -1).astype(np.int64)
 
     def channels(self, data: Any, columns: Sequence[str] | None = None, n_valid: Any = None) -> Arr:
         """All directional residuals, (runs, samples, 2·components)."""
@@ -103,6 +120,7 @@ class Detector:
             "residual_names": list(self.residual_names),
             "window": self.window,
             "burn_in": self.burn_in,
+            "isolation": self.isolation,
         }
         _write_json(path, doc)
 
@@ -130,7 +148,8 @@ class Detector:
             )
         return cls(doc["name"], load_bank(bank_path), tuple(doc["faults"]),
                    tuple(int(i) for i in doc["selected"]), sig, tuple(doc["residual_names"]),
-                   int(doc["window"]), int(doc["burn_in"]))  # fmt: skip
+                   int(doc["window"]), int(doc["burn_in"]),
+                   doc.get("isolation", "signature"))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -193,7 +212,15 @@ def judge(
     alarms = ev.persistent(ev.outside(r, db.lower[sel], db.upper[sel]), persistence)
     alarms[:, : det.burn_in] = False
     d = ev.detect(alarms.any(axis=2), onset, ts)
-    decisions = iso.isolate_signature(symptom_memory(alarms, det.window), det.signature)
+    if det.isolation == "voting":
+        # Excursion beyond the threshold in threshold units, so residuals compare.
+        scale = np.where(
+            np.isfinite(db.upper[sel]) & (db.upper[sel] != 0), np.abs(db.upper[sel]), 1.0
+        )
+        excess = np.maximum(r / scale - 1.0, 0.0)
+        decisions = iso.isolate_voting(excess, det.window, det.voting_map(), alarms=alarms)
+    else:
+        decisions = iso.isolate_signature(symptom_memory(alarms, det.window), det.signature)
     runs, n = decisions.shape
     named = decisions >= 0
     last = np.where(named.any(axis=1), n - 1 - np.argmax(named[:, ::-1], axis=1), -1)
