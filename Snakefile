@@ -13,6 +13,7 @@ include: "workflow/rules/common.smk"
 include: "workflow/rules/datasets.smk"
 include: "workflow/rules/models.smk"
 include: "workflow/rules/design.smk"
+include: "workflow/rules/thresholds.smk"
 
 
 rule all:
@@ -21,3 +22,4 @@ rule all:
         rules.datasets.input,
         rules.models.input,
         rules.design.output,
+        rules.thresholds.output,

@@ -132,6 +132,20 @@ design:
     - {name: thruster, model: pem_thruster_gyro, scheme: full, faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed]}
     - {name: gyro, model: arx_thruster_gyro, scheme: dos, outputs: [gyro.g1, gyro.g2, gyro.g3, gyro.g4, gyro.g5, gyro.g6], faults: [Gyro1Null, Gyro1Drift, Gyro1Const]}
 
+tuning:
+  # Held-out tuning runs: the tune stream from run first_run on (the tune dataset holds the
+  # first ones, which set the bands), every detector fault at every campaign fault time.
+  first_run: 100
+  runs: 10                    # per cell (and fault-free)
+  validation_runs: 10         # second held-out set, stream "tune-validation"
+  false_alarm_target: 0.0
+  persistence: 1              # samples outside the band before an alarm
+  sigma_grid: [1.0, 6.0, 0.1] # start, stop, step
+  th_grid: [0.0, 1.0, 0.05]
+  fixed:                      # further settings the campaign evaluates (the lecture's)
+    thruster: {sigma: [3.0, 2.316], th: [0.1, 0.254]}
+    gyro: {sigma: [3.0, 2.237], th: [0.1, 0.3]}
+
 campaign:
   faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed, Gyro1Null, Gyro1Drift, Gyro1Const]
   fault_times: [100.0, 300.0, 500.0, 750.0]

@@ -3,7 +3,7 @@ description: >
   mexfdi study configuration. Units are in the key names or comments of config/config.yaml.
 type: object
 additionalProperties: false
-required: [seed, ts, n_samples, spacecraft, controller, sensors, uncertainty, failure, faults, scenarios, ident, design, campaign]
+required: [seed, ts, n_samples, spacecraft, controller, sensors, uncertainty, failure, faults, scenarios, ident, design, tuning, campaign]
 definitions:
   vec3:
     type: array
@@ -11,6 +11,11 @@ definitions:
     minItems: 3
     maxItems: 3
   nonneg: {type: number, minimum: 0}
+  grid:
+    type: array
+    items: {type: number, minimum: 0}
+    minItems: 3
+    maxItems: 3
   positive: {type: number, exclusiveMinimum: 0}
   scenario:
     type: object
@@ -220,6 +225,26 @@ properties:
             scheme: {enum: [full, dos, gos]}
             outputs: {type: array, items: {type: string}, minItems: 1}
             faults: {type: array, items: {type: string}, minItems: 1, uniqueItems: true}
+  tuning:
+    type: object
+    additionalProperties: false
+    required: [first_run, runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, fixed]
+    properties:
+      first_run: {type: integer, minimum: 0}
+      runs: {type: integer, minimum: 1}
+      validation_runs: {type: integer, minimum: 1}
+      false_alarm_target: {type: number, minimum: 0, maximum: 1}
+      persistence: {type: integer, minimum: 1}
+      sigma_grid: {$ref: "#/definitions/grid"}
+      th_grid: {$ref: "#/definitions/grid"}
+      fixed:
+        type: object
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          properties:
+            sigma: {type: array, items: {type: number, exclusiveMinimum: 0}}
+            th: {type: array, items: {type: number, minimum: 0}}
   campaign:
     type: object
     additionalProperties: false

@@ -19,3 +19,8 @@ design:
   onset_s: 60.0
   runs: 2
   burn_in_s: 10.0
+tuning:
+  runs: 2
+  validation_runs: 2
+  sigma_grid: [2.0, 4.0, 1.0]
+  th_grid: [0.0, 0.4, 0.2]

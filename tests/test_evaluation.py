@@ -60,14 +60,14 @@ def test_persistence_and_first_alarm() -> None:
 def test_detection_definitions() -> None:
     alarm = np.zeros((4, 20), dtype=bool)
     alarm[0, 12] = True  # detected 2 samples after onset 10
-    alarm[1, 5] = True  # false alarm before onset (and later alarms do not make it a detection)
+    alarm[1, 5] = True  # false alarm before onset, and a detection after it
     alarm[1, 15] = True
     # run 2: missed
     alarm[3, 10] = True  # detected at the onset sample
     d = ev.detect(alarm, onset=10, ts=0.1)
     np.testing.assert_array_equal(d.false_alarm, [False, True, False, False])
-    np.testing.assert_array_equal(d.detected, [True, False, False, True])
-    np.testing.assert_allclose(d.detection_time, [0.2, np.nan, np.nan, 0.0])
+    np.testing.assert_array_equal(d.detected, [True, True, False, True])
+    np.testing.assert_allclose(d.detection_time, [0.2, 0.5, np.nan, 0.0])
     free = ev.detect(alarm, onset=None, ts=0.1)
     np.testing.assert_array_equal(free.false_alarm, [True, True, False, True])
     assert not free.detected.any()

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import itertools
+import json
 import os
 import subprocess
 import sys
@@ -17,6 +19,7 @@ from mexfdi.datasets import simulate_scenario
 from mexfdi.detector import Detector
 from mexfdi.ident import StateSpaceModel
 from mexfdi.ident.study import columns
+from mexfdi.tuning import choose
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.workflow
@@ -41,7 +44,13 @@ def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess[str]:
 def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     work = tmp_path_factory.mktemp("study")
     proc = _snakemake(
-        work, "datasets", "models", "design", "--configfile", str(ROOT / "config" / "test.yaml")
+        work,
+        "datasets",
+        "models",
+        "design",
+        "thresholds",
+        "--configfile",
+        str(ROOT / "config" / "test.yaml"),
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return work
@@ -125,6 +134,33 @@ def test_design_detectors_and_signatures(study: Path) -> None:
         assert det.bank.observers
     text = (res / "isolability.md").read_text()
     assert all(f"`{d['name']}`" in text for d in cfg["design"]["detectors"])
+
+
+def test_thresholds_tuned_on_held_out_runs(study: Path) -> None:
+    cfg = config.load(ROOT / "config" / "config.yaml", ROOT / "config" / "test.yaml")
+    res = study / "results" / "tuning"
+    doc = json.loads((res / "thresholds.json").read_text())
+    for spec in cfg["design"]["detectors"]:
+        entry = doc[spec["name"]]
+        for kind in ("sigma", "th"):
+            with open(res / f"{spec['name']}_{kind}_tradeoff.tsv") as f:
+                rows = [
+                    {k: float(v) for k, v in r.items()} for r in csv.DictReader(f, delimiter="\t")
+                ]
+            tuned = entry["tuned"][kind]
+            assert tuned["parameter"] == choose(rows, cfg["tuning"]["false_alarm_target"])
+            # Bands nest as the parameter grows, so alarms can only disappear: the false-alarm
+            # rate cannot rise and the missed-fault rate cannot fall.
+            fa = [r["false_alarm_rate"] for r in rows]
+            miss = [r["missed_fault_rate"] for r in rows]
+            assert all(a >= b for a, b in itertools.pairwise(fa))
+            assert all(a <= b for a, b in itertools.pairwise(miss))
+            assert set(tuned["validation"]) >= {"false_alarm_rate", "missed_fault_rate"}
+            assert (res / f"{spec['name']}_{kind}.png").stat().st_size > 1000
+        assert entry["tuned"]["th"]["text"].startswith("Maximum threshold is")
+        assert entry["tuned"]["sigma"]["text"].startswith("Standard deviation parameter")
+        fixed = cfg["tuning"]["fixed"][spec["name"]]
+        assert {f"sigma{p:g}" for p in fixed["sigma"]} <= set(entry["settings"])
 
 
 def test_bad_config_stops_the_workflow_and_writes_nothing(tmp_path: Path) -> None:

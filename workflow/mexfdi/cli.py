@@ -169,6 +169,62 @@ def cmd_design(args: argparse.Namespace) -> None:
     _write_text(out / "isolability.md", isolability_md(designs))
 
 
+def cmd_thresholds(args: argparse.Namespace) -> None:
+    """Tune th and σ of every detector on held-out tuning runs; validate on a second set."""
+    from pathlib import Path
+
+    from mexfdi import plots, telemetry
+    from mexfdi.detector import Detector
+    from mexfdi.ident.study import tsv
+    from mexfdi.montecarlo import scenario, simulate_cell
+    from mexfdi.residuals import residuals
+    from mexfdi.tuning import TRADEOFF_COLUMNS, band, grid, tune
+
+    cfg = _config(args)
+    tc = cfg["tuning"]
+    ts = float(cfg["ts"])
+    tune_tel = telemetry.read(args.tune)
+    out = Path(args.out_dir)
+    doc: dict = {}
+    first, n = int(tc["first_run"]), int(tc["runs"])
+
+    def cells(scen, runs, faults):
+        free = [simulate_cell(cfg, scen, None, None, runs)]
+        return free + [simulate_cell(cfg, scen, f, t, runs) for f in faults
+                       for t in cfg["campaign"]["fault_times"]]  # fmt: skip
+
+    for path in args.detectors:
+        det = Detector.load(path)
+        r_ff = residuals(det.bank, tune_tel)[:, det.burn_in :]
+        t0 = time.perf_counter()
+        held = cells(scenario(cfg, "tune"), range(first, first + n), det.faults)
+        check = cells(scenario(cfg, "tune", "tune-validation"), range(int(tc["validation_runs"])),
+                      det.faults)  # fmt: skip
+        entry: dict = {"tuned": {}, "settings": {}}
+        for kind, spec in (("sigma", tc["sigma_grid"]), ("th", tc["th_grid"])):
+            res = tune(det, kind, grid(spec), r_ff, held, check, ts,
+                       float(tc["false_alarm_target"]), int(tc["persistence"]))  # fmt: skip
+            log.info("%s: %s", det.name, res.band.describe())
+            entry["tuned"][kind] = {
+                **res.band.to_dict(),
+                "validation": {k: getattr(res.validation, k)
+                               for k in res.validation.__dataclass_fields__},
+            }  # fmt: skip
+            _write_text(out / f"{det.name}_{kind}_tradeoff.tsv", tsv(res.rows, TRADEOFF_COLUMNS))
+            plots.tradeoff(res.rows, kind, res.parameter,
+                           f"{det.name} detector: {kind} band on held-out tuning runs",
+                           out / f"{det.name}_{kind}.png")  # fmt: skip
+            entry["settings"][f"tuned_{kind}"] = res.band.to_dict()
+        for kind in ("sigma", "th"):
+            for p in tc["fixed"].get(det.name, {}).get(kind, []):
+                entry["settings"][f"{kind}{p:g}"] = band(kind, r_ff, float(p)).to_dict()
+        doc[det.name] = entry
+        log.info("%s tuned in %.1f s", det.name, time.perf_counter() - t0)
+    import json
+
+    _write_text(out / "thresholds.json", json.dumps(doc, indent=1, allow_nan=True) + "\n")
+
+
 def _write_text(path: str, text: str) -> None:
     import os
     import tempfile
@@ -235,6 +291,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--models", nargs="+", required=True, help="selected models (.npz)")
     sp.add_argument("--paper", help="folder of the lecture's tables (optional)")
     sp.add_argument("--out-dir", required=True, help="results/design")
+    sp = add("thresholds", cmd_thresholds, "tune th and σ on held-out tuning runs")
+    sp.add_argument("--tune", required=True, help="fault-free tuning telemetry (the bands)")
+    sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
+    sp.add_argument("--out-dir", required=True, help="results/tuning")
     return p
 
 

@@ -9,8 +9,9 @@ Definitions (used by the tuning and the Monte-Carlo campaign alike)
 - **Alarm**: the first sample at which a residual has been outside its band for
   ``persistence`` consecutive samples (default 1: the first sample outside).
 - **False alarm**: an alarm before the fault onset, or any alarm in a fault-free run.
-- **Detection time**: first alarm at or after the onset minus the onset, s; a run with an
-  alarm before the onset is a false alarm and is not counted as a detection.
+- **Detection time**: first alarm at or after the onset minus the onset, s. A run can have
+  both a false alarm (before the onset) and a detection (after it), as in the lecture's
+  tables, where false-alarm and missed-fault rates are independent figures.
 - **Missed fault**: no alarm from the onset to the end of the run's valid data.
 - **Isolation time**: the time from the onset until the decided fault becomes the true one
   and stays so until the end of the run's valid data (see :mod:`mexfdi.isolation`).
@@ -204,7 +205,7 @@ class Detection:
     ----------
     false_alarm : ndarray of bool, shape (runs,)
     detected : ndarray of bool, shape (runs,)
-        An alarm at or after the onset and none before it.
+        An alarm at or after the onset.
     detection_time : ndarray, shape (runs,)
         s after the onset; NaN where not detected.
     first_alarm : ndarray of int, shape (runs,)
@@ -240,7 +241,7 @@ def detect(alarm: NDArray[np.bool_], onset: int | None, ts: float) -> Detection:
         return Detection(fa, np.zeros(runs, bool), np.full(runs, np.nan), first)
     fa = (first >= 0) & (first < onset)
     after = first_true(alarm, onset)
-    det = ~fa & (after >= 0)
+    det = after >= 0
     dt = np.where(det, (after - onset) * ts, np.nan)
     return Detection(fa, det, dt, first)
 

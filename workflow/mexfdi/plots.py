@@ -72,3 +72,28 @@ def singular_values(
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
     _save(fig, path)
+
+
+def tradeoff(rows: Sequence[Mapping[str, Any]], kind: str, chosen: float, title: str,
+             path: str | os.PathLike[str]) -> None:  # fmt: skip
+    """False-alarm, missed-fault and wrong-isolation rates and detection delay against a
+    threshold parameter, the tuned value marked."""
+    p = np.array([r["parameter"] for r in rows])
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for key, label in (("false_alarm_rate", "false alarm"), ("missed_fault_rate", "missed fault"),
+                       ("wrong_isolation_rate", "wrong isolation")):  # fmt: skip
+        ax.plot(p, [r[key] for r in rows], "-", label=label)
+    ax.set_xlabel("th" if kind == "th" else "σ")
+    ax.set_ylabel("rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.axvline(chosen, color="k", lw=0.8, ls=":", label=f"tuned {chosen:g}")
+    ax2 = ax.twinx()
+    ax2.plot(p, [r["mean_detection_time"] for r in rows], "--", color="tab:purple",
+             label="mean detection time")  # fmt: skip
+    ax2.set_ylabel("mean detection time, s")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="center right")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    _save(fig, path)

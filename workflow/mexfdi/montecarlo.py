@@ -1,0 +1,164 @@
+"""Monte-Carlo cells: simulate a batch of runs of one fault case, generate the residuals,
+judge them under several threshold settings, and return per-run outcomes.
+
+The same engine serves the tuning (on the tuning seeds) and the campaign (on the campaign
+seeds). A cell never keeps whole traces: it returns one row per (run, setting), so memory
+per cell is bounded by one batch of telemetry whatever the number of runs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from mexfdi import evaluation as ev
+from mexfdi.detector import Detector, Outcome, judge
+from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
+
+#: Columns of a per-run outcome row, in order.
+OUTCOME_COLUMNS = (
+    "detector", "setting", "fault_case", "fault_time", "run", "false_alarm", "detected",
+    "detection_time", "decided_fault", "correct_isolation", "isolation_time", "cpu_time_s",
+    "failure_criterion", "failure_time", "max_depointing", "max_rate", "n_valid",
+)  # fmt: skip
+
+
+def scenario(cfg: Mapping[str, Any], name: str, stream: str | None = None) -> Scenario:
+    """Scenario ``name`` of the config, drawing its seeds from ``stream`` (default its name).
+
+    A second held-out set reuses a scenario's settings under another stream key, so its runs
+    share no random number with the first.
+    """
+    s = Scenario.from_config(name, dict(cfg))
+    return replace(s, name=stream) if stream else s
+
+
+@dataclass(frozen=True)
+class Cell:
+    """Simulated runs of one fault case (or fault-free: ``fault is None``)."""
+
+    fault: str | None
+    fault_time: float | None
+    runs: tuple[int, ...]
+    sim: SimulationResult
+
+
+def simulate_cell(
+    cfg: Mapping[str, Any], scen: Scenario, fault: str | None, fault_time: float | None,
+    runs: Sequence[int],
+) -> Cell:  # fmt: skip
+    """Simulate the runs of one cell."""
+    sc = Spacecraft.from_config(dict(cfg))
+    f = Fault(fault, float(fault_time)) if fault is not None else None
+    sim = simulate(sc, scen, int(cfg["seed"]), list(runs), f)
+    return Cell(fault, fault_time, tuple(int(r) for r in runs), sim)
+
+
+def judge_cell(
+    det: Detector, cell: Cell, bands: Mapping[str, ev.Band], ts: float, persistence: int = 1
+) -> tuple[dict[str, Outcome], np.ndarray, float]:
+    """Residuals of a cell judged under every band.
+
+    Returns
+    -------
+    outcomes : dict of setting → Outcome
+    channels : ndarray (runs, samples, 2·components)
+        The directional residuals (for callers that need them, e.g. trade-off curves).
+    cpu_per_run : float
+        Process time of residual generation and judging per run and setting, s.
+    """
+    tel = cell.sim.to_telemetry({})
+    t0 = time.process_time()
+    ch = det.channels(tel)
+    onset = Fault(cell.fault, float(cell.fault_time)).onset_sample(ts) if cell.fault else None
+    truth = det.faults.index(cell.fault) if cell.fault in det.faults else None
+    out = {name: judge(det, ch, b, onset, truth, ts, persistence) for name, b in bands.items()}
+    cpu = (time.process_time() - t0) / (len(cell.runs) * max(1, len(bands)))
+    return out, ch, cpu
+
+
+def outcome_rows(
+    det: Detector, cell: Cell, outcomes: Mapping[str, Outcome], cpu: float
+) -> list[dict[str, Any]]:
+    """One row per (run, setting), columns :data:`OUTCOME_COLUMNS`."""
+    rows = []
+    sim = cell.sim
+    for name, o in outcomes.items():
+        for i, run in enumerate(cell.runs):
+            dec = int(o.decided[i])
+            decided = det.faults[dec] if dec >= 0 else "None"
+            rows.append({
+                "detector": det.name, "setting": name,
+                "fault_case": cell.fault or "None",
+                "fault_time": float("nan") if cell.fault_time is None else float(cell.fault_time),
+                "run": run, "false_alarm": bool(o.false_alarm[i]), "detected": bool(o.detected[i]),
+                "detection_time": float(o.detection_time[i]),
+                "decided_fault": decided,
+                "correct_isolation": bool(o.detected[i]) and decided == cell.fault,
+                "isolation_time": float(o.isolation_time[i]), "cpu_time_s": cpu,
+                "failure_criterion": sim.criterion[i], "failure_time": float(sim.failure_time[i]),
+                "max_depointing": float(sim.max_depointing_deg[i]),
+                "max_rate": float(sim.max_rate_deg_s[i]), "n_valid": int(sim.n_valid[i]),
+            })  # fmt: skip
+    return rows
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Aggregate figures of a set of per-run outcomes (the lecture's columns)."""
+
+    false_alarm_rate: float
+    correct_isolation_rate: float
+    wrong_isolation_rate: float
+    missed_fault_rate: float
+    mean_detection_time: float
+    mean_isolation_time: float
+    fault_alarm_probability: float
+    runs: int
+
+
+def rates(
+    faulty: Sequence[Outcome], free: Sequence[Outcome], truth: Sequence[int | None],
+    *, pre_onset: bool = True,
+) -> Rates:  # fmt: skip
+    """Rates over faulty outcomes (one per cell) and fault-free ones.
+
+    False-alarm rate: share of runs with a false alarm — every fault-free run, and with
+    ``pre_onset`` every faulty run too (an alarm before its onset); without it, the
+    fault-free runs only (the lecture's tables, whose false-alarm rate is one figure per
+    table). Correct/wrong isolation: share
+    of faulty runs whose decided fault is / is not the true one among the detected runs'
+    decisions, over all faulty runs (a missed fault is neither). Missed: no alarm from the
+    onset on.
+    Fault alarm probability = 1 − missed-fault rate. Means over detected (isolated) runs.
+    """
+    det = np.concatenate([o.detected for o in faulty]) if faulty else np.zeros(0, bool)
+    dec_ok = (
+        np.concatenate([(o.decided == t) & o.detected for o, t in zip(faulty, truth, strict=True)])
+        if faulty else np.zeros(0, bool)
+    )  # fmt: skip
+    n = det.size
+    fa_runs = [o.false_alarm for o in free] + ([o.false_alarm for o in faulty] if pre_onset else [])
+    fa = np.concatenate(fa_runs) if fa_runs else np.zeros(0, bool)
+    dt = np.concatenate([o.detection_time for o in faulty]) if faulty else np.zeros(0)
+    it = np.concatenate([o.isolation_time for o in faulty]) if faulty else np.zeros(0)
+
+    def mean(x: np.ndarray) -> float:
+        x = x[np.isfinite(x)]
+        return float(x.mean()) if x.size else float("nan")
+
+    miss = float(1.0 - det.mean()) if n else float("nan")
+    return Rates(
+        false_alarm_rate=float(fa.mean()) if fa.size else float("nan"),
+        correct_isolation_rate=float(dec_ok.mean()) if n else float("nan"),
+        wrong_isolation_rate=float((det & ~dec_ok).mean()) if n else float("nan"),
+        missed_fault_rate=miss,
+        mean_detection_time=mean(dt),
+        mean_isolation_time=mean(it),
+        fault_alarm_probability=1.0 - miss if n else float("nan"),
+        runs=n,
+    )
