@@ -147,3 +147,53 @@ def test_hankel_correlation_property(extra, d, r, seed) -> None:
     j = N - r + 1
     Hk = np.vstack([z[s : s + j].T for s in range(r)])
     np.testing.assert_allclose(hankel_correlation(z, r), Hk @ Hk.T / j, atol=1e-12)
+
+
+@pytest.mark.parametrize(("weighting", "feedthrough"), [("N4SID", False), ("MOESP", True),
+                                                        ("CVA", False)])
+def test_sweep_entries_equal_single_order_models_tightly(noisy_case, weighting,
+                                                         feedthrough) -> None:
+    # The sweep shares one QR of Γ_max for A and the projections across orders; every
+    # entry must still be the single-order model (same basis, so matrices compare
+    # directly), including over-parameterised orders.
+    _, u, y = noisy_case
+    u, y = u[:2500], y[:2500]
+    sw = n4sid_sweep(u, y, 12, block_rows=8, weighting=weighting, feedthrough=feedthrough)
+    for n in (1, 3, 4, 7, 12):
+        single = n4sid(u, y, n, block_rows=8, weighting=weighting, feedthrough=feedthrough)
+        got = sw[n]
+        for name in ("A", "B", "C", "D", "H", "x0"):
+            ref = np.asarray(getattr(single, name))
+            np.testing.assert_allclose(np.asarray(getattr(got, name)), ref,
+                                       atol=1e-9 * max(np.abs(ref).max(), 1.0), err_msg=name)
+        assert got.meta["kalman"] == single.meta["kalman"]
+
+
+def test_initial_state_fit_matches_model_method(noisy_case) -> None:
+    # The sweep fits x0 with a doubling scan instead of the per-sample predictor loop.
+    from mexfdi.ident.subspace import _initial_state_predict
+
+    _, u, y = noisy_case
+    est = n4sid(u[:3000], y[:3000], 6, block_rows=10)
+    T = 300
+    x0 = _initial_state_predict(est.A, est.B, est.C, est.D, est.H, u[:T], y[:T])
+    np.testing.assert_allclose(x0, est.estimate_initial_state(u[:T], y[:T]), rtol=1e-9,
+                               atol=1e-12)
+
+
+def test_row_projection_qr_route_matches_rank_revealing_lstsq() -> None:
+    from mexfdi.ident.subspace import _lstsq_rows, _oblique, _RowBasis
+
+    rng = np.random.default_rng(7)
+    basis = rng.normal(size=(30, 50))
+    target = rng.normal(size=(6, 50))
+    rb = _RowBasis(basis)
+    assert rb.q is not None  # well conditioned: QR route
+    theta = _lstsq_rows(target, basis)
+    np.testing.assert_allclose(rb.coefficients(target), theta, atol=1e-12)
+    np.testing.assert_allclose(rb.project(target), theta @ basis, atol=1e-12)
+    b, c = basis[:10], basis[10:]
+    np.testing.assert_allclose(_oblique(target, b, c), theta[:, 10:] @ c, atol=1e-12)
+    # rank-deficient basis: falls back to the rank-revealing solver
+    deficient = np.vstack([basis[:5], basis[:5] + 1e-13 * basis[5:10]])
+    assert _RowBasis(deficient).q is None

@@ -37,6 +37,20 @@ Design notes
   inflates them. On the DaISy CD-player arm (closed loop) it gave innovation variances
   100 times the real residuals and negative validation VAFs; the orthogonal-projection
   states above do not have that failure.
+* BLAS threads. numpy and scipy each bundle their own OpenBLAS (two thread pools). A
+  multi-threaded call in one library while the other's worker threads still spin (they
+  busy-wait for a while after each threaded call) costs milliseconds on a small machine;
+  alternating numpy products with scipy solves on the same matrices made one N4SID three
+  times slower with default threads than with one. The code below therefore does every
+  operation large enough to be threaded through numpy (``@``, ``numpy.linalg``; triangular
+  systems through ``numpy.linalg.solve``, which does no row exchanges on a triangular
+  matrix); scipy is used only on the tiny or rare paths (condition estimates, the
+  rank-revealing ``gelsy`` fallbacks, ``solve_discrete_are``).
+* Order sweep. Everything order-independent is computed once: the projections, the SVD,
+  one QR of ``Γ_max`` (the QR of the leading ``n`` columns is its leading part, so ``A``
+  of every order costs one ``n × n`` triangular solve) and the index maps of the block
+  Toeplitz matrices. Per order, one QR of the re-computed ``Γ_i(A, C)`` serves both the
+  state sequences and the orthogonal complement for ``B, D``.
 * Working on the correlation squares the data: the singular values of exactly collinear
   directions come out at ~1e-8 relative instead of ~1e-16 (still a clear gap), while
   models of noise-free data are recovered to rounding level (tests).
@@ -139,12 +153,27 @@ def _lstsq_rows(target: NDArray[np.float64], basis: NDArray[np.float64]) -> NDAr
     return _lstsq(basis.T, target.T).T
 
 
+def _solve_triangular(r: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``r⁻¹ b`` for an upper-triangular ``r`` through numpy's BLAS.
+
+    ``numpy.linalg.solve`` factors ``r`` as ``P L U``; on an upper-triangular matrix the
+    partial pivoting exchanges no rows and ``L = I``, ``U = r`` exactly, so this is back
+    substitution (see the module notes on why scipy's ``solve_triangular`` is avoided).
+    """
+    return np.linalg.solve(r, b)
+
+
+def _solve_lower(lo: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``lo⁻¹ b`` for a lower-triangular ``lo`` (forward substitution, index-reversed)."""
+    return _solve_triangular(lo[::-1, ::-1], b[::-1])[::-1]
+
+
 def _lstsq_tall(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
     """Least squares with a tall, normally full-column-rank ``a`` (Γ, states)."""
     q, r = np.linalg.qr(a)
     d = np.abs(np.diag(r))
     if d.size and d.min() > 1e-10 * d.max():
-        return sla.solve_triangular(r, q.T @ b, check_finite=False)
+        return _solve_triangular(r, q.T @ b)
     return _lstsq(a, b)
 
 
@@ -154,15 +183,56 @@ def _lstsq(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64
     return sla.lstsq(a, b, cond=_RCOND, lapack_driver="gelsy", check_finite=False)[0]
 
 
-def _oblique(a: Arr, b: Arr, c: Arr) -> Arr:
+# Reciprocal condition (1-norm estimate) above which the row-space least squares on the
+# factor are done by an unpivoted numpy QR: two decades clear of the gelsy cut-off
+# ``_RCOND``, so that on such a basis gelsy would not truncate either and both solve the
+# same full-rank problem.
+_QR_RCOND = 1e-6
+
+
+class _RowBasis:
+    """Least squares onto the row space of ``basis`` (``k × c``, ``k <= c``).
+
+    A numpy QR of ``basisᵀ`` when it is well conditioned (:data:`_QR_RCOND`), otherwise
+    the rank-revealing :func:`_lstsq` (singular factors of noise-free data).
+    """
+
+    def __init__(self, basis: NDArray[np.float64]) -> None:
+        self.basis = basis
+        self.q: NDArray[np.float64] | None = None
+        k = basis.shape[0]
+        if 0 < k <= basis.shape[1]:
+            q, r = np.linalg.qr(basis.T)
+            d = np.abs(np.diag(r))
+            if d.min() > 0.0:
+                rc = sla.lapack.dtrcon(r, norm="1", uplo="U", diag="N")[0]
+                if rc > _QR_RCOND:
+                    self.q, self.r = q, r
+
+    def coefficients(self, target: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``Θ`` minimising ``‖target - Θ basis‖``."""
+        if self.q is None:
+            return _lstsq_rows(target, self.basis)
+        return _solve_triangular(self.r, self.q.T @ target.T).T
+
+    def project(self, target: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``target Π_basis`` (the fitted rows ``Θ basis``)."""
+        if self.q is None:
+            return _lstsq_rows(target, self.basis) @ self.basis
+        return (target @ self.q) @ self.q.T
+
+
+def _oblique(a: Arr, b: Arr, c: Arr, basis: _RowBasis | None = None) -> Arr:
     """Oblique projection ``a /_b c`` of row spaces, in coefficient form."""
-    theta = _lstsq_rows(a, np.vstack([b, c]))
+    rb = _RowBasis(np.vstack([b, c])) if basis is None else basis
+    theta = rb.coefficients(a)
     return theta[:, b.shape[0] :] @ c
 
 
-def _perp(x: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+def _perp(x: NDArray[np.float64], b: NDArray[np.float64] | _RowBasis) -> NDArray[np.float64]:
     """``x Π_b^⊥``: remove the component of ``x`` in the row space of ``b``."""
-    return x - _lstsq_rows(x, b) @ b
+    rb = b if isinstance(b, _RowBasis) else _RowBasis(b)
+    return x - rb.project(x)
 
 
 def _spectral_radius(M: NDArray[np.float64]) -> float:
@@ -173,13 +243,12 @@ def _dare_doubling(A, C, Q, R, S, *, max_iter: int = 60) -> NDArray[np.float64] 
     """Filter Riccati solution by the structure-preserving doubling algorithm, or None.
 
     Solves ``P = A P Aᵀ + Q - (A P Cᵀ + S)(C P Cᵀ + R)⁻¹(A P Cᵀ + S)ᵀ`` after removing the
-    cross term (``Ā = A - S R⁻¹ C``, ``Q̄ = Q - S R⁻¹ Sᵀ``); quadratic convergence, a
-    handful of n × n solves per iteration (Chu, Fan & Lin, "A structure-preserving
-    doubling algorithm for continuous-time algebraic Riccati equations", LAA 396, 2005,
-    discrete-time form). It is a fast path for the many small equations of an order
-    sweep: the result is accepted only if it is finite, symmetric PSD and satisfies the
-    Riccati equation to ~1e-10 relative; otherwise the caller uses
-    :func:`scipy.linalg.solve_discrete_are`.
+    cross term (``Ā = A - S R⁻¹ C``, ``Q̄ = Q - S R⁻¹ Sᵀ``); quadratic convergence, one
+    n × n LU per iteration (Chu, Fan & Lin, "A structure-preserving doubling algorithm for
+    continuous-time algebraic Riccati equations", LAA 396, 2005, discrete-time form). It
+    is a fast path for the many small equations of an order sweep: the result is accepted
+    only if it is finite, symmetric PSD and satisfies the Riccati equation to ~1e-10
+    relative; otherwise the caller uses :func:`scipy.linalg.solve_discrete_are`.
     """
     n = A.shape[0]
     try:
@@ -191,39 +260,44 @@ def _dare_doubling(A, C, Q, R, S, *, max_iter: int = 60) -> NDArray[np.float64] 
         return None
     eye = np.eye(n)
     with np.errstate(all="ignore"):
-        RiC = sla.cho_solve((Rc, True), C, check_finite=False)
-        RiSt = sla.cho_solve((Rc, True), S.T, check_finite=False)
+        # R⁻¹ [C, Sᵀ] by the two triangular solves of the Cholesky factor.
+        RiCS = _solve_triangular(Rc.T, _solve_lower(Rc, np.hstack([C, S.T])))
+        RiC, RiSt = RiCS[:, :n], RiCS[:, n:]
         Ak = (A - S @ RiC).T  # control-form transition of the dual problem
         Gk = C.T @ RiC
         Hk = Q - S @ RiSt
         Hk = 0.5 * (Hk + Hk.T)
-        if not (np.all(np.isfinite(Ak)) and np.all(np.isfinite(Gk)) and np.all(np.isfinite(Hk))):
+        if not (np.isfinite(Ak).all() and np.isfinite(Gk).all() and np.isfinite(Hk).all()):
             return None
+        AG = np.empty((n, 2 * n))
         for _ in range(max_iter):
             W = eye + Gk @ Hk
+            AG[:, :n] = Ak
+            AG[:, n:] = Gk
             try:
-                WiA = np.linalg.solve(W, Ak)
-                WiG = np.linalg.solve(W, Gk)
+                WiAG = np.linalg.solve(W, AG)  # [W⁻¹A, W⁻¹G] from one factorisation
             except np.linalg.LinAlgError:
                 return None
-            Hn = Hk + Ak.T @ Hk @ WiA
-            Gk = Gk + Ak @ WiG @ Ak.T
+            WiA = WiAG[:, :n]
+            Hn = Hk + (Ak.T @ Hk) @ WiA
+            Gk = Gk + (Ak @ WiAG[:, n:]) @ Ak.T
             Ak = Ak @ WiA
             Hn = 0.5 * (Hn + Hn.T)
-            done = np.max(np.abs(Hn - Hk)) <= 1e-14 * max(np.max(np.abs(Hn)), 1e-300)
+            step = np.abs(Hn - Hk).max()
             Hk = Hn
-            if not np.all(np.isfinite(Hk)):
+            if not np.isfinite(step):
                 return None
-            if done:
+            if step <= 1e-14 * max(np.abs(Hn).max(), 1e-300):
                 break
         else:
             return None
         P = Hk
-        M = A @ P @ C.T + S
+        AP = A @ P
+        M = AP @ C.T + S
         Re = C @ P @ C.T + R
-        res = A @ P @ A.T + Q - M @ np.linalg.solve(Re, M.T) - P
-    scale = max(np.max(np.abs(P)), np.max(np.abs(Q)), 1e-300)
-    if not np.all(np.isfinite(res)) or np.max(np.abs(res)) > 1e-10 * scale:
+        res = AP @ A.T + Q - M @ np.linalg.solve(Re, M.T) - P
+    scale = max(np.abs(P).max(), np.abs(Q).max(), 1e-300)
+    if not np.isfinite(res).all() or np.abs(res).max() > 1e-10 * scale:
         return None
     if np.linalg.eigvalsh(P)[0] < -1e-10 * scale:
         return None
@@ -256,12 +330,19 @@ def kalman_gain(
         ``"zero-gain"`` (``H = 0``, only for a stable ``A``) if even that fails. The result
         always satisfies ``ρ(A - HC) < 1``.
     """
+    H, Re, path, _ = _kalman_gain_joint(A, C, np.block([[Q, S], [S.T, R]]))
+    return H, Re, path
+
+
+def _kalman_gain_joint(
+    A: Arr, C: Arr, joint: Arr
+) -> tuple[Arr, Arr, str, float]:
+    """:func:`kalman_gain` from the joint covariance ``[Q S; Sᵀ R]``; also ``ρ(A - HC)``."""
     n, nl = A.shape[0], C.shape[0]
-    joint = np.block([[Q, S], [S.T, R]])
     joint = 0.5 * (joint + joint.T)
     scale = max(float(np.trace(joint)) / (n + nl), np.finfo(float).tiny)
 
-    def attempt(J: Arr) -> tuple[Arr, Arr]:
+    def attempt(J: Arr) -> tuple[Arr, Arr, float]:
         Qa, Sa, Ra = J[:n, :n], J[:n, n:], J[n:, n:]
         # Near-singular covariances make the balancing step warn; failures are caught
         # below by the finiteness and stability checks, which decide the path.
@@ -269,25 +350,29 @@ def kalman_gain(
         if P is None:
             with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
                 P = sla.solve_discrete_are(A.T, C.T, Qa, Ra, s=Sa)
-        if not np.all(np.isfinite(P)):
+        if not np.isfinite(P).all():
             raise np.linalg.LinAlgError("non-finite Riccati solution")
-        Re = C @ P @ C.T + Ra
-        H = np.linalg.solve(Re.T, (A @ P @ C.T + Sa).T).T
-        if not np.all(np.isfinite(H)) or _spectral_radius(A - H @ C) >= 1.0:
+        PCt = P @ C.T
+        Re = C @ PCt + Ra
+        H = np.linalg.solve(Re.T, (A @ PCt + Sa).T).T
+        if not np.isfinite(H).all():
             raise np.linalg.LinAlgError("predictor not stable")
-        return H, Re
+        rho = _spectral_radius(A - H @ C)
+        if rho >= 1.0:
+            raise np.linalg.LinAlgError("predictor not stable")
+        return H, Re, rho
 
     try:
-        H, Re = attempt(joint)
-        return H, Re, "dare"
+        H, Re, rho = attempt(joint)
+        return H, Re, "dare", rho
     except (np.linalg.LinAlgError, ValueError):
         pass
     w, V = np.linalg.eigh(joint)
     for eps in (1e-10, 1e-6, 1e-3):
         Jr = (V * np.maximum(w, eps * scale)) @ V.T
         try:
-            H, Re = attempt(0.5 * (Jr + Jr.T))
-            return H, Re, "dare-regularised"
+            H, Re, rho = attempt(0.5 * (Jr + Jr.T))
+            return H, Re, "dare-regularised", rho
         except (np.linalg.LinAlgError, ValueError):
             continue
     # Scale-free last resort (exact data have Q, S, R at rounding level): a small process
@@ -295,12 +380,13 @@ def kalman_gain(
     # (A, C); the gain itself is irrelevant for noise-free data.
     J = np.block([[1e-6 * np.eye(n), np.zeros((n, nl))], [np.zeros((nl, n)), np.eye(nl)]])
     try:
-        H, Re = attempt(J)
-        return H, Re * scale, "dare-fallback"
+        H, Re, rho = attempt(J)
+        return H, Re * scale, "dare-fallback", rho
     except (np.linalg.LinAlgError, ValueError):
         pass
-    if _spectral_radius(A) < 1.0:
-        return np.zeros((n, nl)), R, "zero-gain"
+    rho_a = _spectral_radius(A)
+    if rho_a < 1.0:
+        return np.zeros((n, nl)), joint[n:, n:], "zero-gain", rho_a
     raise IdentificationError(
         "order: no stabilising Kalman gain found; (A, C) is not detectable at this order"
     )
@@ -432,24 +518,30 @@ def _sweep_from_factor(F_full: Arr, factor_path: str, d: IoData, i: int,
 
     Up, Uf, Yp, Yf = rows_u(0, i), rows_u(i, 2 * i), rows_y(0, i), rows_y(i, 2 * i)
     Wp = np.vstack([Up, Yp])
-    Oi = _oblique(Yf, Uf, Wp)
     Zi = np.vstack([Uf, Wp])
+    zi_basis = _RowBasis(Zi)  # shared by the oblique and the orthogonal projection
+    Oi = _oblique(Yf, Uf, Wp, zi_basis)
     # Orthogonal projections used for B, D and for the state sequences: unlike the
     # oblique ones they stay bounded when U_f is nearly predictable from W_p (closed loop,
     # coloured or periodic inputs).
-    Zf = _lstsq_rows(Yf, Zi) @ Zi
+    Zf = zi_basis.project(Yf)
     Zi1 = np.vstack([rows_u(i + 1, 2 * i), rows_u(0, i + 1), rows_y(0, i + 1)])
-    Zf1 = _lstsq_rows(rows_y(i + 1, 2 * i), Zi1) @ Zi1
+    Zf1 = _RowBasis(Zi1).project(rows_y(i + 1, 2 * i))
+    # Block Toeplitz index map: block (r, c) holds Markov parameter r - c, or the zero
+    # block (index i) above the diagonal.
+    lag = np.subtract.outer(np.arange(i), np.arange(i))
     proj = _Projections(Zf=Zf, Zf1=Zf1, Uf=Uf, Ufm=rows_u(i + 1, 2 * i),
-                        Uii=rows_u(i, i + 1), Yii=rows_y(i, i + 1), bd=_bd_prepare(Zf, Uf, i))
+                        Uii=rows_u(i, i + 1), Yii=rows_y(i, i + 1), bd=_bd_prepare(Zf, Uf, i),
+                        toeplitz_index=np.where(lag >= 0, lag, i))
 
     W1inv = None
     if w_name == "N4SID":
         M = Oi
     else:
-        M = _perp(Oi, Uf)
+        uf_basis = _RowBasis(Uf)
+        M = _perp(Oi, uf_basis)
         if w_name == "CVA":
-            Yfp = _perp(Yf, Uf)
+            Yfp = _perp(Yf, uf_basis)
             G = Yfp @ Yfp.T
             gw, gV = np.linalg.eigh(0.5 * (G + G.T))
             gw = np.maximum(gw, _RCOND * gw.max())
@@ -458,13 +550,27 @@ def _sweep_from_factor(F_full: Arr, factor_path: str, d: IoData, i: int,
             M = W1 @ M
     U_svd, sv, _ = np.linalg.svd(M, full_matrices=False)
 
+    # Γ of every order is the leading block of Γ_max = W₁⁻¹ U₁ S₁^{1/2}, and the QR of the
+    # leading n columns of Γ_max[:-l] is the leading n × n part of its QR, so one QR gives
+    # the shift-invariance least squares Γ_n[:-l] A = Γ_n[l:] of every order.
+    n_max = max(ords)
+    G_all = U_svd[:, :n_max] * np.sqrt(sv[:n_max])
+    if W1inv is not None:
+        G_all = W1inv @ G_all
+    q_up, r_up = np.linalg.qr(G_all[:-nl])
+    qtg = q_up.T @ G_all[nl:]
+    r_diag = np.abs(np.diag(r_up))
+
     models = []
     for n in ords:
-        G = U_svd[:, :n] * np.sqrt(sv[:n])
-        if W1inv is not None:
-            G = W1inv @ G
+        G = G_all[:, :n]
+        dn = r_diag[:n]
+        if dn.min() > 1e-10 * dn.max():
+            A = _solve_triangular(r_up[:n, :n], qtg[:n, :n])
+        else:
+            A = _lstsq(G[:-nl], G[nl:])
         models.append(
-            _model_from_gamma(G, proj, i, d, n, nl, feedthrough, estimate_x0, bd_name, ts,
+            _model_from_gamma(G, A, proj, i, d, n, nl, feedthrough, estimate_x0, bd_name, ts,
                               meta={"method": "n4sid", "order": n, "block_rows": i,
                                     "weighting": w_name, "factor": factor_path})
         )
@@ -472,12 +578,15 @@ def _sweep_from_factor(F_full: Arr, factor_path: str, d: IoData, i: int,
 
 
 def _observability(A: NDArray[np.float64], C: NDArray[np.float64], k: int) -> NDArray[np.float64]:
-    out = np.empty((k * C.shape[0], A.shape[0]))
-    CA = C.copy()
-    for r in range(k):
-        out[r * C.shape[0] : (r + 1) * C.shape[0]] = CA
-        CA = CA @ A
-    return out
+    """``[C; CA; ...; CA^{k-1}]`` by doubling (``Γ_{2j} = [Γ_j; Γ_j A^j]``)."""
+    rows = k * C.shape[0]
+    out = C
+    Ap = A
+    while out.shape[0] < rows:
+        out = np.vstack([out, out @ Ap])
+        if out.shape[0] < rows:
+            Ap = Ap @ Ap
+    return out[:rows]
 
 
 @dataclass(frozen=True, eq=False)
@@ -492,6 +601,8 @@ class _BdData:
     Yq: NDArray[np.float64]  # (Y_f / [U_f; W_p]) V, shape (l·i, m·i)
     Lu: NDArray[np.float64]  # (m·i, m·i), block row c = L_c
     GL: NDArray[np.float64]  # L_c L_dᵀ, shape (i, i, m, m)
+    YqL: NDArray[np.float64]  # Yq L_uᵀ, shape (l·i, m·i)
+    GLt: NDArray[np.float64]  # GL as (m·m, i·i): [(j, k), (c, d)] = (L_c L_dᵀ)[j, k]
 
 
 def _bd_prepare(Yf_proj: NDArray[np.float64], Uf: NDArray[np.float64], i: int) -> _BdData:
@@ -500,11 +611,14 @@ def _bd_prepare(Yf_proj: NDArray[np.float64], Uf: NDArray[np.float64], i: int) -
     Lu = Rv.T
     Lc = Lu.reshape(i, m, -1)
     GL = np.einsum("cjq,dkq->cdjk", Lc, Lc, optimize=True)
-    return _BdData(Yf_proj @ Qv, Lu, GL)
+    Yq = Yf_proj @ Qv
+    GLt = np.ascontiguousarray(GL.reshape(i * i, m * m).T)
+    return _BdData(Yq, Lu, GL, Yq @ Lu.T, GLt)
 
 
 def _bd_orthogonal_complement(
-    A: Arr, C: Arr, bdd: _BdData, i: int, feedthrough: bool
+    A: Arr, C: Arr, bdd: _BdData, i: int, feedthrough: bool,
+    Gam: Arr | None = None, Nm: Arr | None = None,
 ) -> tuple[Arr, Arr]:
     """``B, D`` from ``Γ_i^⊥ᵀ (Y_f / [U_f; W_p]) = Γ_i^⊥ᵀ 𝒯_i(B, D) U_f`` (PO-MOESP).
 
@@ -515,36 +629,49 @@ def _bd_orthogonal_complement(
     solved by least squares over the data columns (Verhaegen 1994; Verhaegen & Verdult
     2007, sec. 9.6) through its ``(n+l)m``-sized normal equations, assembled from
     Kronecker sums, with a QR-based fallback if they are ill-conditioned.
+
+    ``Gam`` (``Γ_i`` of ``(A, C)``) and ``Nm`` (rows: an orthonormal basis of its left null
+    space) may be passed in; the solution does not depend on which orthonormal basis is
+    used. By default ``Nm`` comes from the SVD of ``Γ_i``.
     """
     n, nl = A.shape[0], C.shape[0]
     m = bdd.GL.shape[2]
-    Gam = _observability(A, C, i)
-    Uo, _, _ = np.linalg.svd(Gam, full_matrices=True)
-    Nm = Uo[:, n:].T  # (r, l·i), r = l·i - n
+    if Gam is None:
+        Gam = _observability(A, C, i)
+    if Nm is None:
+        Uo, _, _ = np.linalg.svd(Gam, full_matrices=True)
+        Nm = Uo[:, n:].T  # (r, l·i), r = l·i - n
     r = Nm.shape[0]
     nx = n + nl if feedthrough else n
-    K = np.zeros((i, r, nx))
-    for c in range(i - 1):
-        K[c, :, :n] = Nm[:, (c + 1) * nl :] @ Gam[: (i - c - 1) * nl]
+    # Kt[ρ, c, :n] = (N_{c+1:} Γ_{i-c-1})[ρ]: windows of the zero-padded Γ^⊥ᵀ times Γ_i.
+    Kt = np.empty((r, i, nx))
+    Npad = np.hstack([Nm, np.zeros((r, i * nl))])
+    win = np.lib.stride_tricks.sliding_window_view(Npad, i * nl, axis=1)[:, nl : (i + 1) * nl : nl]
+    Kt[:, :, :n] = (win.reshape(r * i, i * nl) @ Gam).reshape(r, i, n)
     if feedthrough:
-        K[:, :, n:] = Nm.reshape(r, i, nl).transpose(1, 0, 2)
-    P = Nm @ bdd.Yq  # (r, m·i)
-    PL = (P @ bdd.Lu.T).reshape(r, i, m)
-    rhs = np.einsum("cra,rcj->ja", K, PL, optimize=True).reshape(-1)
-    GK = np.einsum("cra,drb->cdab", K, K, optimize=True)
-    NtN = np.einsum("cdjk,cdab->jakb", bdd.GL, GK, optimize=True).reshape(m * nx, m * nx)
+        Kt[:, :, n:] = Nm.reshape(r, i, nl)
+    Kf = Kt.reshape(r * i, nx)
+    PL = Nm @ bdd.YqL  # (Γ^⊥ᵀ Yq) L_uᵀ, shape (r, m·i) = [ρ, (c, j)]
+    rhs = (PL.reshape(r * i, m).T @ Kf).reshape(-1)  # [(j, a)]
+    Kr = Kt.reshape(r, i * nx)
+    G2 = Kr.T @ Kr  # [(c, a), (d, b)] = (K_cᵀ K_d)[a, b]
+    G4 = G2.reshape(i, nx, i, nx).transpose(0, 2, 1, 3).reshape(i * i, nx * nx)
+    NtN = (bdd.GLt @ G4).reshape(m, m, nx, nx).transpose(0, 2, 1, 3).reshape(m * nx, m * nx)
     x = None
     try:
-        cf = sla.cho_factor(NtN, check_finite=False)
-        dgc = np.abs(np.diag(cf[0]))
+        Lc = np.linalg.cholesky(NtN)
+        dgc = np.abs(np.diag(Lc))
         if dgc.min() > 1e-6 * dgc.max():
-            x = sla.cho_solve(cf, rhs, check_finite=False)
+            # One LU solve of the (checked, well-conditioned) normal equations is cheaper
+            # through numpy than the two triangular solves of the Cholesky factor.
+            x = np.linalg.solve(NtN, rhs)
     except np.linalg.LinAlgError:
         pass
     if x is None:
         Lc = bdd.Lu.reshape(i, m, -1)
+        K = Kt.transpose(1, 0, 2)
         design = np.einsum("cjq,cra->rqja", Lc, K, optimize=True).reshape(-1, m * nx)
-        x = _lstsq(design, P.reshape(-1))
+        x = _lstsq(design, (Nm @ bdd.Yq).reshape(-1))
     X = x.reshape(m, nx).T
     B = X[:n]
     D = X[n:] if feedthrough else np.zeros((nl, m))
@@ -585,59 +712,132 @@ class _Projections:
     Uii: NDArray[np.float64]  # U_{i|i}
     Yii: NDArray[np.float64]  # Y_{i|i}
     bd: _BdData
+    toeplitz_index: NDArray[np.intp]  # (i, i): lag r - c of block (r, c), i above diagonal
 
 
-def _toeplitz(mk: NDArray[np.float64], k: int) -> NDArray[np.float64]:
+def _toeplitz(mk: NDArray[np.float64], k: int,
+              index: NDArray[np.intp] | None = None) -> NDArray[np.float64]:
     """Block lower-triangular Toeplitz matrix of Markov parameters, k × k blocks."""
     nl, m = mk.shape[1], mk.shape[2]
-    T = np.zeros((k * nl, k * m))
-    for r in range(k):
-        for c in range(r + 1):
-            T[r * nl : (r + 1) * nl, c * m : (c + 1) * m] = mk[r - c]
-    return T
+    if index is None:
+        lag = np.subtract.outer(np.arange(k), np.arange(k))
+        index = np.where(lag >= 0, lag, k)
+    padded = np.concatenate([mk[:k], np.zeros((1, nl, m))])
+    return padded[index].transpose(0, 2, 1, 3).reshape(k * nl, k * m)
 
 
-def _model_from_gamma(G: Arr, proj: _Projections, i: int, d: IoData, n: int, nl: int,
+def _fit_states(q: Arr, r: Arr, Gam: Arr, Z: Arr, T: Arr, U: Arr) -> Arr:
+    """``Γ^† (Z - T U)`` given the QR ``Γ = q r`` (``_lstsq_tall`` semantics)."""
+    d = np.abs(np.diag(r))
+    if d.min() > 1e-10 * d.max():
+        qt = q.T
+        return _solve_triangular(r, qt @ Z - (qt @ T) @ U)
+    return _lstsq(Gam, Z - T @ U)
+
+
+def _free_response_powers(C: Arr, F: Arr, T: int) -> tuple[Arr, list[Arr]]:
+    """:func:`mexfdi.ident.model.free_response` (same rows, same cut) and ``F^{2^s}``.
+
+    The response is kept as a 2-D ``(t·l, n)`` array so that each doubling step is one
+    matrix product; the powers ``F, F², F⁴, ...`` are returned for :func:`_state_scan`.
+    """
+    nl = C.shape[0]
+    Obs = C.copy()
+    Fk = F.copy()
+    powers: list[Arr] = []
+    mag0 = np.abs(C).max() if C.size else 0.0
+    with np.errstate(all="ignore"):
+        if not np.isfinite(mag0):
+            Obs = Obs[:0]
+        while 0 < Obs.shape[0] < T * nl:
+            new = Obs @ Fk
+            powers.append(Fk)
+            Fk = Fk @ Fk
+            mag = np.abs(new).reshape(-1, nl * C.shape[1]).max(axis=1)
+            ok = np.isfinite(mag)
+            Obs = np.vstack([Obs, new])
+            if not ok.all():
+                Obs = Obs[: (Obs.shape[0] - new.shape[0]) + int(np.argmin(ok)) * nl]
+                break
+            if mag[-1] < 1e-15 * mag0 and np.all(np.abs(Fk) < 1e-15):
+                break
+    Obs = Obs[: T * nl]
+    if Obs.shape[0] == 0:
+        Obs = C.copy()
+    return Obs, powers
+
+
+def _state_scan(W: Arr, T: int, powers: list[Arr]) -> Arr:
+    """States ``x(0) = 0``, ``x(t+1) = F x(t) + w(t)`` for ``t < T`` by a doubling scan.
+
+    After the pass with ``F^{d}`` (``d = 1, 2, 4, ...``) row ``t`` holds
+    ``Σ_{k < 2d} F^k w(t-1-k)``; ``powers[s] = F^{2^s}`` must cover ``2^s < T``.
+    """
+    n = W.shape[1]
+    X = np.zeros((T, n))
+    X[1:] = W[: T - 1]
+    for s, P in enumerate(powers):
+        d = 1 << s
+        if d >= T:
+            break
+        X[d:] += X[:-d] @ P.T
+    return X
+
+
+def _initial_state_predict(A: Arr, B: Arr, C: Arr, D: Arr, H: Arr, u: Arr, y: Arr) -> Arr:
+    """``StateSpaceModel.estimate_initial_state(u, y, mode="predict")`` without the
+    per-sample loop: the zero-state predictor response by a doubling scan that reuses
+    the powers of ``A - HC`` of the free response."""
+    nl = C.shape[0]
+    F = A - H @ C
+    Phi, powers = _free_response_powers(C, F, u.shape[0])
+    T = Phi.shape[0] // nl
+    W = u[:T] @ (B - H @ D).T + y[:T] @ H.T
+    X = _state_scan(W, T, powers)
+    base = X @ C.T + u[:T] @ D.T
+    x0, *_ = np.linalg.lstsq(Phi, (y[:T] - base).reshape(-1), rcond=None)
+    return x0
+
+
+def _model_from_gamma(G: Arr, A: Arr, proj: _Projections, i: int, d: IoData, n: int, nl: int,
                       feedthrough: bool, estimate_x0: bool, bd: str, ts: float,
                       meta: dict[str, Any]) -> StateSpaceModel:
     C = G[:nl]
-    A = _lstsq_tall(G[:-nl], G[nl:])
+    m = d.n_inputs
+    # State sequences of the robust combined algorithm (VODM 1996, sec. 4.3.3, Fig. 4.8):
+    # X_i = Γ_i^† (Z_i - 𝒯_i U_f), X_{i+1} = Γ_{i-1}^† (Z_{i+1} - 𝒯_{i-1} U_f⁻), with Γ
+    # recomputed from (A, C) so that states, A and C share one basis. Its complete QR
+    # also gives the orthogonal complement Γ^⊥ for B and D.
+    Gam = _observability(A, C, i)
+    q_g, r_g = np.linalg.qr(Gam, mode="complete")
+    r_g = r_g[:n]
     x0 = None
     if bd == "data":
         x0, B, D = _bd_data(A, C, d.u, d.y, feedthrough)
     else:
-        B, D = _bd_orthogonal_complement(A, C, proj.bd, i, feedthrough)
-    # State sequences of the robust combined algorithm (VODM 1996, sec. 4.3.3, Fig. 4.8):
-    # X_i = Γ_i^† (Z_i - 𝒯_i U_f), X_{i+1} = Γ_{i-1}^† (Z_{i+1} - 𝒯_{i-1} U_f⁻), with Γ
-    # recomputed from (A, C) so that states, A and C share one basis.
-    Gam = _observability(A, C, i)
-    mk = np.empty((i, nl, d.n_inputs))
+        dg = np.abs(np.diag(r_g))
+        Nm = q_g[:, n:].T if dg.min() > 1e-8 * dg.max() else None
+        B, D = _bd_orthogonal_complement(A, C, proj.bd, i, feedthrough, Gam, Nm)
+    mk = np.empty((i, nl, m))
     mk[0] = D
-    CA = C.copy()
-    for k in range(1, i):
-        mk[k] = CA @ B
-        CA = CA @ A
-    T = _toeplitz(mk, i)
-    Xi = _lstsq_tall(Gam, proj.Zf - T @ proj.Uf)
-    Xi1 = _lstsq_tall(Gam[:-nl], proj.Zf1 - T[: (i - 1) * nl, : (i - 1) * d.n_inputs] @ proj.Ufm)
-    rw = Xi1 - A @ Xi - B @ proj.Uii
-    rv = proj.Yii - C @ Xi - D @ proj.Uii
-    Q, S, R = rw @ rw.T, rw @ rv.T, rv @ rv.T
-    H, Re, kpath = kalman_gain(A, C, Q, R, S)
+    mk[1:] = (Gam[: (i - 1) * nl] @ B).reshape(i - 1, nl, m)
+    T = _toeplitz(mk, i, proj.toeplitz_index)
+    Xi = _fit_states(q_g[:, :n], r_g, Gam, proj.Zf, T, proj.Uf)
+    q1, r1 = np.linalg.qr(Gam[:-nl])
+    Xi1 = _fit_states(q1, r1, Gam[:-nl], proj.Zf1, T[: (i - 1) * nl, : (i - 1) * m], proj.Ufm)
+    resid = np.vstack([Xi1 - A @ Xi - B @ proj.Uii, proj.Yii - C @ Xi - D @ proj.Uii])
+    H, Re, kpath, rho = _kalman_gain_joint(A, C, resid @ resid.T)  # [Q S; Sᵀ R]
     meta = dict(meta, kalman=kpath, bd=bd, spectral_radius_A=_spectral_radius(A),
-                spectral_radius_predictor=_spectral_radius(A - H @ C),
-                innovation_cov=Re.tolist())
-    model = StateSpaceModel(A, B, C, D, H, np.zeros(n), ts=ts, meta=meta)
+                spectral_radius_predictor=rho, innovation_cov=Re.tolist())
     if not estimate_x0:
-        return model
-    if x0 is None:
+        x0 = np.zeros(n)
+    elif x0 is None:
         # The predictor forgets x0 at the rate ρ(A - HC): fit it on the samples where the
         # initial-state response is still above 1e-8 of its start.
-        rho = meta["spectral_radius_predictor"]
         decay = int(np.ceil(np.log(1e-8) / np.log(rho))) if 0 < rho < 1 else 2000
         T = min(d.n_samples, max(50, 2 * n, min(decay, 200 + 20 * n)))
-        x0 = model.estimate_initial_state(d.u[:T], d.y[:T], mode="predict")
-    return model.replace(x0=x0)
+        x0 = _initial_state_predict(A, B, C, D, H, d.u[:T], d.y[:T])
+    return StateSpaceModel(A, B, C, D, H, x0, ts=ts, meta=meta)
 
 
 def n4sid(
