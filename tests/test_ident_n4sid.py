@@ -197,3 +197,52 @@ def test_row_projection_qr_route_matches_rank_revealing_lstsq() -> None:
     # rank-deficient basis: falls back to the rank-revealing solver
     deficient = np.vstack([basis[:5], basis[:5] + 1e-13 * basis[5:10]])
     assert _RowBasis(deficient).q is None
+
+
+def test_batched_doubling_equals_single_problems_and_scipy() -> None:
+    # The sweep solves the Riccati equations of all orders as zero-padded stacks; each
+    # entry must be the single-problem solution, including failures (None) mixed in.
+    from mexfdi.ident.subspace import _dare_doubling, _dare_doubling_batch
+
+    rng = np.random.default_rng(31)
+    problems = []
+    for n in (1, 2, 3, 5, 6, 9, 12, 13, 17):
+        A = rng.normal(size=(n, n))
+        A *= 0.95 / np.max(np.abs(np.linalg.eigvals(A)))
+        C = rng.normal(size=(2, n))
+        G = rng.normal(size=(n + 2, n + 2))
+        J = G @ G.T
+        problems.append((A, C, J[:n, :n], J[n:, n:], J[:n, n:]))
+    # a singular R: the doubling declines (the caller then uses scipy)
+    A, C, Q, _, S = problems[3]
+    problems.insert(4, (A, C, Q, np.zeros((2, 2)), S))
+    batch = _dare_doubling_batch(problems)
+    for (A, C, Q, R, S), P in zip(problems, batch, strict=True):
+        single = _dare_doubling(A, C, Q, R, S)
+        if single is None:
+            assert P is None
+            continue
+        assert P is not None and P.shape == A.shape
+        np.testing.assert_allclose(P, single, rtol=1e-11, atol=1e-11 * np.abs(single).max())
+        ref = sla.solve_discrete_are(A.T, C.T, Q, R, s=S)
+        np.testing.assert_allclose(P, ref, rtol=1e-8, atol=1e-8 * np.abs(ref).max())
+    assert batch[4] is None
+
+
+def test_initial_state_normal_equations_match_min_norm_lstsq(noisy_case) -> None:
+    # x0 of the predictor by the normal equations (well-conditioned Φ) against the
+    # SVD-based least squares of the explicit free-response matrix.
+    from mexfdi.ident.model import free_response
+    from mexfdi.ident.subspace import _initial_state_predict
+
+    _, u, y = noisy_case
+    sw = n4sid_sweep(u[:3000], y[:3000], 8, block_rows=10)
+    T = 400
+    for est in sw.models:
+        x0 = _initial_state_predict(est.A, est.B, est.C, est.D, est.H, u[:T], y[:T])
+        zero = est.predict(u[:T], y[:T], np.zeros(est.A.shape[0]))
+        F = est.A - est.H @ est.C
+        Phi = free_response(est.C, F, T).reshape(-1, est.A.shape[0])
+        ref, *_ = np.linalg.lstsq(Phi, (y[:T] - zero)[: Phi.shape[0] // est.C.shape[0]]
+                                  .reshape(-1), rcond=None)
+        np.testing.assert_allclose(x0, ref, rtol=1e-9, atol=1e-12 * max(np.abs(ref).max(), 1))

@@ -188,6 +188,9 @@ def _lstsq(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64
 # ``_RCOND``, so that on such a basis gelsy would not truncate either and both solve the
 # same full-rank problem.
 _QR_RCOND = 1e-6
+# Reciprocal condition estimate of the Cholesky factor of ΦᵀΦ (i.e. of Φ) above which the
+# initial state is fitted through the normal equations (:func:`_initial_state_predict`).
+_X0_RCOND = 1e-4
 
 
 class _RowBasis:
@@ -250,52 +253,120 @@ def _dare_doubling(A, C, Q, R, S, *, max_iter: int = 60) -> NDArray[np.float64] 
     only if it is finite, symmetric PSD and satisfies the Riccati equation to ~1e-10
     relative; otherwise the caller uses :func:`scipy.linalg.solve_discrete_are`.
     """
-    n = A.shape[0]
-    try:
-        Rc = np.linalg.cholesky(R)
-    except np.linalg.LinAlgError:
-        return None
-    dR = np.diag(Rc)
-    if dR.min() < 1e-7 * dR.max():
-        return None
-    eye = np.eye(n)
-    with np.errstate(all="ignore"):
-        # R⁻¹ [C, Sᵀ] by the two triangular solves of the Cholesky factor.
-        RiCS = _solve_triangular(Rc.T, _solve_lower(Rc, np.hstack([C, S.T])))
-        RiC, RiSt = RiCS[:, :n], RiCS[:, n:]
-        Ak = (A - S @ RiC).T  # control-form transition of the dual problem
-        Gk = C.T @ RiC
-        Hk = Q - S @ RiSt
-        Hk = 0.5 * (Hk + Hk.T)
-        if not (np.isfinite(Ak).all() and np.isfinite(Gk).all() and np.isfinite(Hk).all()):
-            return None
-        AG = np.empty((n, 2 * n))
-        for _ in range(max_iter):
-            W = eye + Gk @ Hk
-            AG[:, :n] = Ak
-            AG[:, n:] = Gk
-            try:
-                WiAG = np.linalg.solve(W, AG)  # [W⁻¹A, W⁻¹G] from one factorisation
-            except np.linalg.LinAlgError:
-                return None
-            WiA = WiAG[:, :n]
-            Hn = Hk + (Ak.T @ Hk) @ WiA
-            Gk = Gk + (Ak @ WiAG[:, n:]) @ Ak.T
-            Ak = Ak @ WiA
-            Hn = 0.5 * (Hn + Hn.T)
-            step = np.abs(Hn - Hk).max()
-            Hk = Hn
-            if not np.isfinite(step):
-                return None
-            if step <= 1e-14 * max(np.abs(Hn).max(), 1e-300):
-                break
+    return _dare_doubling_batch([(A, C, Q, R, S)], max_iter=max_iter)[0]
+
+
+def _doubling_buckets(sizes: list[int]) -> list[list[int]]:
+    """Group problem indices by state dimension for the zero-padded batched doubling:
+    within a group the largest size is at most ~1.3 times the smallest (padding flops)."""
+    order = sorted(range(len(sizes)), key=lambda k: sizes[k])
+    groups: list[list[int]] = []
+    for k in order:
+        if groups and sizes[k] <= max(sizes[groups[-1][0]] * 1.3, sizes[groups[-1][0]] + 2):
+            groups[-1].append(k)
         else:
-            return None
-        P = Hk
+            groups.append([k])
+    return groups
+
+
+def _dare_doubling_batch(problems: list[tuple[Arr, Arr, Arr, Arr, Arr]], *,
+                         max_iter: int = 60) -> list[Arr | None]:
+    """:func:`_dare_doubling` of many ``(A, C, Q, R, S)`` (same number of outputs).
+
+    Problems of similar state dimension are iterated together as one stack, zero-padded
+    to the largest: the padded transition, ``G`` and ``H`` blocks stay exactly zero and
+    ``W = I + G H`` has an identity block there, so every padded iterate is the unpadded
+    one bordered by zeros (the LU of the block-diagonal ``W`` does not pivot across the
+    blocks). Each problem stops at its own convergence step, with the same tests as the
+    single-problem iteration; its result is verified on the unpadded matrices.
+    """
+    out: list[Arr | None] = [None] * len(problems)
+    prep: dict[int, tuple[Arr, Arr, Arr]] = {}
+    for k, (A, C, Q, R, S) in enumerate(problems):
+        n = A.shape[0]
+        try:
+            Rc = np.linalg.cholesky(R)
+        except np.linalg.LinAlgError:
+            continue
+        dR = np.diag(Rc)
+        if dR.min() < 1e-7 * dR.max():
+            continue
+        with np.errstate(all="ignore"):
+            # R⁻¹ [C, Sᵀ] by the two triangular solves of the Cholesky factor.
+            RiCS = _solve_triangular(Rc.T, _solve_lower(Rc, np.hstack([C, S.T])))
+            RiC, RiSt = RiCS[:, :n], RiCS[:, n:]
+            Ak = (A - S @ RiC).T  # control-form transition of the dual problem
+            Gk = C.T @ RiC
+            Hk = Q - S @ RiSt
+            Hk = 0.5 * (Hk + Hk.T)
+        if np.isfinite(Ak).all() and np.isfinite(Gk).all() and np.isfinite(Hk).all():
+            prep[k] = (Ak, Gk, Hk)
+    sizes = {k: problems[k][0].shape[0] for k in prep}
+    keys = list(prep)
+    for grp in _doubling_buckets([sizes[k] for k in keys]):
+        idx = [keys[g] for g in grp]
+        nb = max(sizes[k] for k in idx)
+        Ak = np.zeros((len(idx), nb, nb))
+        Gk = np.zeros_like(Ak)
+        Hk = np.zeros_like(Ak)
+        for b, k in enumerate(idx):
+            n = sizes[k]
+            Ak[b, :n, :n], Gk[b, :n, :n], Hk[b, :n, :n] = prep[k]
+        conv = np.zeros(len(idx), dtype=bool)
+        act = np.arange(len(idx))
+        eye = np.eye(nb)
+        with np.errstate(all="ignore"):
+            for _ in range(max_iter):
+                a, g, h = Ak[act], Gk[act], Hk[act]
+                W = eye + g @ h
+                try:
+                    # The explicit inverse (LU + triangular inversion) and one product
+                    # are about twice as fast as an LU solve with the 2n right-hand
+                    # sides on these small stacks; W = I + GH has eigenvalues >= 1.
+                    Wi = np.linalg.inv(W)
+                except np.linalg.LinAlgError:
+                    if act.size == 1:
+                        act = act[:0]
+                        break
+                    # A singular W in the stack: iterate those problems one by one.
+                    for b in act:
+                        out[idx[b]] = _dare_doubling_batch([problems[idx[b]]],
+                                                           max_iter=max_iter)[0]
+                    act = act[:0]
+                    break
+                WiA = Wi @ a
+                at = a.transpose(0, 2, 1)
+                Hn = h + (at @ h) @ WiA
+                Gk[act] = g + (a @ (Wi @ g)) @ at
+                Ak[act] = a @ WiA
+                Hn = 0.5 * (Hn + Hn.transpose(0, 2, 1))
+                step = np.abs(Hn - h).max(axis=(1, 2))
+                Hk[act] = Hn
+                tol = 1e-14 * np.maximum(np.abs(Hn).max(axis=(1, 2)), 1e-300)
+                finite = np.isfinite(step)
+                done = finite & (step <= tol)
+                conv[act[done]] = True
+                act = act[finite & ~done]
+                if act.size == 0:
+                    break
+        for b, k in enumerate(idx):
+            if conv[b]:
+                n = sizes[k]
+                out[k] = _dare_verify(problems[k], Hk[b, :n, :n])
+    return out
+
+
+def _dare_verify(problem: tuple[Arr, Arr, Arr, Arr, Arr], P: Arr) -> Arr | None:
+    """``P`` if it is finite, PSD and solves the filter Riccati equation to ~1e-10."""
+    A, C, Q, R, S = problem
+    with np.errstate(all="ignore"):
         AP = A @ P
         M = AP @ C.T + S
         Re = C @ P @ C.T + R
-        res = AP @ A.T + Q - M @ np.linalg.solve(Re, M.T) - P
+        try:
+            res = AP @ A.T + Q - M @ np.linalg.solve(Re, M.T) - P
+        except np.linalg.LinAlgError:
+            return None
     scale = max(np.abs(P).max(), np.abs(Q).max(), 1e-300)
     if not np.isfinite(res).all() or np.abs(res).max() > 1e-10 * scale:
         return None
@@ -334,19 +405,35 @@ def kalman_gain(
     return H, Re, path
 
 
+def _riccati_problem(A: Arr, C: Arr, J: Arr) -> tuple[Arr, Arr, Arr, Arr, Arr]:
+    """``(A, C, Q, R, S)`` of :func:`_dare_doubling` from a joint covariance."""
+    n = A.shape[0]
+    return A, C, J[:n, :n], J[n:, n:], J[:n, n:]
+
+
+_NOT_GIVEN: Any = object()
+
+
 def _kalman_gain_joint(
-    A: Arr, C: Arr, joint: Arr
+    A: Arr, C: Arr, joint: Arr, doubling: Arr | None = _NOT_GIVEN
 ) -> tuple[Arr, Arr, str, float]:
-    """:func:`kalman_gain` from the joint covariance ``[Q S; Sᵀ R]``; also ``ρ(A - HC)``."""
+    """:func:`kalman_gain` from the joint covariance ``[Q S; Sᵀ R]``; also ``ρ(A - HC)``.
+
+    ``doubling``: the result of :func:`_dare_doubling` for the symmetrised ``joint`` if
+    already computed (the sweep solves those of all orders as one batch).
+    """
     n, nl = A.shape[0], C.shape[0]
     joint = 0.5 * (joint + joint.T)
     scale = max(float(np.trace(joint)) / (n + nl), np.finfo(float).tiny)
 
-    def attempt(J: Arr) -> tuple[Arr, Arr, float]:
+    def attempt(J: Arr, first: bool = False) -> tuple[Arr, Arr, float]:
         Qa, Sa, Ra = J[:n, :n], J[:n, n:], J[n:, n:]
         # Near-singular covariances make the balancing step warn; failures are caught
         # below by the finiteness and stability checks, which decide the path.
-        P = _dare_doubling(A, C, Qa, Ra, Sa)
+        if first and doubling is not _NOT_GIVEN:
+            P = doubling
+        else:
+            P = _dare_doubling(A, C, Qa, Ra, Sa)
         if P is None:
             with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
                 P = sla.solve_discrete_are(A.T, C.T, Qa, Ra, s=Sa)
@@ -363,7 +450,7 @@ def _kalman_gain_joint(
         return H, Re, rho
 
     try:
-        H, Re, rho = attempt(joint)
+        H, Re, rho = attempt(joint, first=True)
         return H, Re, "dare", rho
     except (np.linalg.LinAlgError, ValueError):
         pass
@@ -561,7 +648,7 @@ def _sweep_from_factor(F_full: Arr, factor_path: str, d: IoData, i: int,
     qtg = q_up.T @ G_all[nl:]
     r_diag = np.abs(np.diag(r_up))
 
-    models = []
+    fits: list[_OrderFit] = []
     for n in ords:
         G = G_all[:, :n]
         dn = r_diag[:n]
@@ -569,11 +656,16 @@ def _sweep_from_factor(F_full: Arr, factor_path: str, d: IoData, i: int,
             A = _solve_triangular(r_up[:n, :n], qtg[:n, :n])
         else:
             A = _lstsq(G[:-nl], G[nl:])
-        models.append(
-            _model_from_gamma(G, A, proj, i, d, n, nl, feedthrough, estimate_x0, bd_name, ts,
-                              meta={"method": "n4sid", "order": n, "block_rows": i,
-                                    "weighting": w_name, "factor": factor_path})
+        fits.append(
+            _fit_order(G, A, proj, i, d, n, nl, feedthrough, bd_name,
+                       meta={"method": "n4sid", "order": n, "block_rows": i,
+                             "weighting": w_name, "factor": factor_path})
         )
+    # The Riccati equations of all orders are solved together (batched doubling); each
+    # order's gain then follows its own checks and fallbacks.
+    Ps = _dare_doubling_batch([_riccati_problem(f.A, f.C, f.joint) for f in fits])
+    models = [_finish_order(f, P, d, estimate_x0, bd_name, ts)
+              for f, P in zip(fits, Ps, strict=True)]
     return N4sidSweep(ords, tuple(models), sv)
 
 
@@ -795,13 +887,41 @@ def _initial_state_predict(A: Arr, B: Arr, C: Arr, D: Arr, H: Arr, u: Arr, y: Ar
     W = u[:T] @ (B - H @ D).T + y[:T] @ H.T
     X = _state_scan(W, T, powers)
     base = X @ C.T + u[:T] @ D.T
-    x0, *_ = np.linalg.lstsq(Phi, (y[:T] - base).reshape(-1), rcond=None)
+    r = (y[:T] - base).reshape(-1)
+    # Normal equations (one n × n solve instead of an SVD-based least squares of the
+    # (T·l) × n matrix) when Φ is well conditioned: the rounding error of the fitted
+    # response Φ x0 is then ~eps·κ(Φ) < 1e-12 relative and that of x0 ~eps·κ(Φ)²; the
+    # minimum-norm driver handles everything else (it would not truncate above this
+    # conditioning either, so both solve the same problem).
+    G = Phi.T @ Phi
+    try:
+        Lg = np.linalg.cholesky(G)
+        dg = np.diag(Lg)
+        if dg.min() > 1e-4 * dg.max() and sla.lapack.dtrcon(
+                Lg, norm="1", uplo="L", diag="N")[0] > _X0_RCOND:
+            return np.linalg.solve(G, Phi.T @ r)
+    except np.linalg.LinAlgError:
+        pass
+    x0, *_ = np.linalg.lstsq(Phi, r, rcond=None)
     return x0
 
 
-def _model_from_gamma(G: Arr, A: Arr, proj: _Projections, i: int, d: IoData, n: int, nl: int,
-                      feedthrough: bool, estimate_x0: bool, bd: str, ts: float,
-                      meta: dict[str, Any]) -> StateSpaceModel:
+@dataclass(eq=False)
+class _OrderFit:
+    """Per-order quantities up to the state-equation residual covariance."""
+
+    n: int
+    A: Arr
+    B: Arr
+    C: Arr
+    D: Arr
+    joint: Arr  # symmetrised [Q S; Sᵀ R]
+    x0: Arr | None  # from bd="data"
+    meta: dict[str, Any]
+
+
+def _fit_order(G: Arr, A: Arr, proj: _Projections, i: int, d: IoData, n: int, nl: int,
+               feedthrough: bool, bd: str, meta: dict[str, Any]) -> _OrderFit:
     C = G[:nl]
     m = d.n_inputs
     # State sequences of the robust combined algorithm (VODM 1996, sec. 4.3.3, Fig. 4.8):
@@ -826,9 +946,17 @@ def _model_from_gamma(G: Arr, A: Arr, proj: _Projections, i: int, d: IoData, n: 
     q1, r1 = np.linalg.qr(Gam[:-nl])
     Xi1 = _fit_states(q1, r1, Gam[:-nl], proj.Zf1, T[: (i - 1) * nl, : (i - 1) * m], proj.Ufm)
     resid = np.vstack([Xi1 - A @ Xi - B @ proj.Uii, proj.Yii - C @ Xi - D @ proj.Uii])
-    H, Re, kpath, rho = _kalman_gain_joint(A, C, resid @ resid.T)  # [Q S; Sᵀ R]
-    meta = dict(meta, kalman=kpath, bd=bd, spectral_radius_A=_spectral_radius(A),
+    joint = resid @ resid.T  # [Q S; Sᵀ R]
+    return _OrderFit(n, A, B, C, D, 0.5 * (joint + joint.T), x0, meta)
+
+
+def _finish_order(f: _OrderFit, doubling: Arr | None, d: IoData, estimate_x0: bool,
+                  bd: str, ts: float) -> StateSpaceModel:
+    A, B, C, D, n = f.A, f.B, f.C, f.D, f.n
+    H, Re, kpath, rho = _kalman_gain_joint(A, C, f.joint, doubling)
+    meta = dict(f.meta, kalman=kpath, bd=bd, spectral_radius_A=_spectral_radius(A),
                 spectral_radius_predictor=rho, innovation_cov=Re.tolist())
+    x0 = f.x0
     if not estimate_x0:
         x0 = np.zeros(n)
     elif x0 is None:
