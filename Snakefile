@@ -14,6 +14,7 @@ include: "workflow/rules/datasets.smk"
 include: "workflow/rules/models.smk"
 include: "workflow/rules/design.smk"
 include: "workflow/rules/thresholds.smk"
+include: "workflow/rules/campaign.smk"
 
 
 rule all:
@@ -23,3 +24,4 @@ rule all:
         rules.models.input,
         rules.design.output,
         rules.thresholds.output,
+        rules.tables.output,

@@ -150,3 +150,4 @@ campaign:
   faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed, Gyro1Null, Gyro1Drift, Gyro1Const]
   fault_times: [100.0, 300.0, 500.0, 750.0]
   runs: 100
+  shard_size: 50              # runs per Snakemake job

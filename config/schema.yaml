@@ -248,8 +248,9 @@ properties:
   campaign:
     type: object
     additionalProperties: false
-    required: [faults, fault_times, runs]
+    required: [faults, fault_times, runs, shard_size]
     properties:
+      shard_size: {type: integer, minimum: 1}
       faults:
         type: array
         minItems: 1

@@ -9,6 +9,7 @@ campaign:
   faults: [Thruster2Open, Gyro1Null]
   fault_times: [50.0, 100.0]
   runs: 2
+  shard_size: 1
 ident:
   orders: [1, 8]
   pem_orders: [4]

@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from mexfdi import config, telemetry
+from mexfdi import tables as tb
 from mexfdi.datasets import simulate_scenario
 from mexfdi.detector import Detector
 from mexfdi.ident import StateSpaceModel
@@ -43,15 +44,8 @@ def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess[str]:
 @pytest.fixture(scope="module")
 def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     work = tmp_path_factory.mktemp("study")
-    proc = _snakemake(
-        work,
-        "datasets",
-        "models",
-        "design",
-        "thresholds",
-        "--configfile",
-        str(ROOT / "config" / "test.yaml"),
-    )
+    # No target: the default one, which is every stage.
+    proc = _snakemake(work, "--configfile", str(ROOT / "config" / "test.yaml"))
     assert proc.returncode == 0, proc.stderr[-3000:]
     return work
 
@@ -161,6 +155,62 @@ def test_thresholds_tuned_on_held_out_runs(study: Path) -> None:
         assert entry["tuned"]["sigma"]["text"].startswith("Standard deviation parameter")
         fixed = cfg["tuning"]["fixed"][spec["name"]]
         assert {f"sigma{p:g}" for p in fixed["sigma"]} <= set(entry["settings"])
+
+
+def _table(path: Path, drop: tuple[str, ...] = ()) -> list[list[str]]:
+    with open(path) as f:
+        rows = list(csv.reader(f, delimiter="\t"))
+    keep = [i for i, c in enumerate(rows[0]) if c not in drop]
+    return [[r[i] for i in keep] for r in rows]
+
+
+def test_tables_have_the_lectures_ids_columns_and_row_order(study: Path) -> None:
+    cfg = config.load(ROOT / "config" / "config.yaml", ROOT / "config" / "test.yaml")
+    out = study / "results" / "tables"
+    for spec in tb.manifest():
+        lecture = tb.read_tsv(tb.LECTURE_DIR / spec.file)
+        rows = _table(out / f"{spec.id}.tsv")
+        assert rows[0][: len(lecture[0])] == list(lecture[0])
+        faults = next(d["faults"] for d in cfg["design"]["detectors"] if d["name"] == spec.detector)
+        cells = [(f, t) for f in cfg["campaign"]["faults"] if f in faults
+                 for t in cfg["campaign"]["fault_times"]]  # fmt: skip
+        ours = [(r[0], float(r[1])) for r in rows[1:]]
+        assert sorted(ours) == sorted(cells)
+        # Rows the lecture has come first, in the lecture's order.
+        lect = [(r["fault_case"], float(r["fault_time"])) for r in lecture]
+        shared = [c for c in ours if c in lect]
+        assert ours[: len(shared)] == shared == [c for c in lect if c in ours]
+        for ext in ("md", "tex"):
+            assert (out / f"{spec.id}.{ext}").stat().st_size > 0
+        assert "ours / lecture" in (out / f"{spec.id}_vs_lecture.md").read_text()
+        if spec.kind == "monte_carlo":
+            text = (out / f"{spec.id}.md").read_text()
+            assert "The Monte Carlo simulation took:" in text
+            for r in rows[1:]:
+                assert int(r[rows[0].index("monte_carlo_runs")]) == cfg["campaign"]["runs"]
+
+
+def test_tables_reproducible_across_cores_and_shard_sizes(study: Path, tmp_path: Path) -> None:
+    other = tmp_path / "shards.yaml"
+    other.write_text("campaign: {shard_size: 2}\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
+         "-c1", "--configfile", str(ROOT / "config" / "test.yaml"), str(other)],
+        capture_output=True, text=True, env=_env(), timeout=900,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list((tmp_path / "results" / "campaign").glob("*.parquet"))) < len(
+        list((study / "results" / "campaign").glob("*.parquet"))
+    )
+    for spec in tb.manifest():
+        a = study / "results" / "tables" / f"{spec.id}.tsv"
+        b = tmp_path / "results" / "tables" / f"{spec.id}.tsv"
+        if spec.kind == "single_run":
+            assert a.read_bytes() == b.read_bytes()
+        else:
+            # CPU time is a measurement of this machine, not a result: every other column is
+            # identical to the byte.
+            assert _table(a, ("mean_cpu_time_s",)) == _table(b, ("mean_cpu_time_s",))
 
 
 def test_bad_config_stops_the_workflow_and_writes_nothing(tmp_path: Path) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -225,6 +226,79 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     _write_text(out / "thresholds.json", json.dumps(doc, indent=1, allow_nan=True) + "\n")
 
 
+def cmd_campaign_shard(args: argparse.Namespace) -> None:
+    """One Monte-Carlo shard: simulate, generate residuals, judge every setting; Parquet out."""
+    import json
+
+    from mexfdi.campaign import find_shard, run_shard, write_outcomes
+    from mexfdi.detector import Detector
+
+    cfg = _config(args)
+    shard = find_shard(cfg, args.shard)
+    with open(args.thresholds) as f:
+        thresholds = json.load(f)
+    detectors = [Detector.load(p) for p in args.detectors]
+    rows, wall = run_shard(cfg, detectors, thresholds, shard)
+    write_outcomes(args.out, rows, {"shard": shard.id, "case": shard.case, "wall_s": f"{wall:.6f}"})
+    log.info("shard %s: %d runs, %d outcome rows in %.2f s", shard.id, len(shard.runs),
+             len(rows), wall)  # fmt: skip
+
+
+def cmd_tables(args: argparse.Namespace) -> None:
+    """The lecture's tables (TSV, Markdown, LaTeX) and ours beside the lecture's."""
+    from pathlib import Path
+
+    from mexfdi import tables as tb
+    from mexfdi.campaign import read_outcomes
+
+    cfg = _config(args)
+    rows, wall = read_outcomes(args.outcomes)
+    out = Path(args.out_dir)
+    detectors = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
+    times = [float(t) for t in cfg["campaign"]["fault_times"]]
+    specs = tb.manifest()
+    # Our own tuned settings get tables too, shaped like the lecture's Monte-Carlo ones.
+    ours = [tb.TableSpec(f"{d}_tuned_{k}", "monte_carlo", d, k, float("nan"), "", float("nan"))
+            for d in detectors for k in ("sigma", "th")]  # fmt: skip
+    for spec in specs + ours:
+        if spec.detector not in detectors:
+            raise cfgmod.ConfigError(
+                f"config key 'design.detectors': table {spec.id} needs a detector named "
+                f"{spec.detector!r}"
+            )
+        setting = (
+            f"tuned_{spec.evaluation}"
+            if spec.id.endswith(("tuned_sigma", "tuned_th"))
+            else spec.setting
+        )
+        cells = [(f, t) for f in cfg["campaign"]["faults"] if f in detectors[spec.detector]
+                 for t in times]  # fmt: skip
+        if spec.kind == "monte_carlo":
+            body = tb.monte_carlo_rows(rows, spec.detector, setting, cells, spec)
+            cols = (*tb.MC_COLUMNS, *tb.MC_EXTRA)
+            lecture_cols = tb.MC_COLUMNS
+        else:
+            body = tb.single_run_rows(rows, spec.detector, setting, cells, spec)
+            cols = lecture_cols = tb.SINGLE_COLUMNS
+        seconds = wall.get("None", 0.0) + sum(wall.get(f, 0.0) for f, _ in cells)
+        title = f"Table {spec.id}: {spec.detector} faults, {setting}"
+        notes = [tb.wall_time_sentence(seconds) + " (serial sum of this detector's shards; "
+                 "every threshold setting is judged in the same pass)"]  # fmt: skip
+        with open(args.thresholds) as f:
+            import json
+
+            band_text = json.load(f)[spec.detector]["settings"][setting]["text"]
+        notes.append(band_text)
+        if spec.kind == "monte_carlo" and not math.isnan(spec.wall_time_s):
+            notes.append("The lecture's: " + tb.wall_time_sentence(spec.wall_time_s))
+        _write_text(out / f"{spec.id}.tsv", tb.to_tsv(body, cols))
+        _write_text(out / f"{spec.id}.md", tb.to_markdown(body, cols, title, notes))
+        _write_text(out / f"{spec.id}.tex", tb.to_latex(body, lecture_cols, title, spec.id))
+        if spec in specs:
+            _write_text(out / f"{spec.id}_vs_lecture.md",
+                        tb.vs_lecture(body, lecture_cols, spec, title))  # fmt: skip
+
+
 def _write_text(path: str, text: str) -> None:
     import os
     import tempfile
@@ -295,6 +369,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--tune", required=True, help="fault-free tuning telemetry (the bands)")
     sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
     sp.add_argument("--out-dir", required=True, help="results/tuning")
+    sp = add("campaign-shard", cmd_campaign_shard, "one Monte-Carlo shard")
+    sp.add_argument("--shard", required=True, help="shard id, e.g. Thruster2Open_100_0")
+    sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
+    sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
+    sp.add_argument("--out", required=True, help="outcomes Parquet")
+    sp = add("tables", cmd_tables, "the lecture's tables from the campaign outcomes")
+    sp.add_argument("--outcomes", nargs="+", required=True, help="campaign shard Parquet files")
+    sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
+    sp.add_argument("--out-dir", required=True, help="results/tables")
     return p
 
 

@@ -1,6 +1,6 @@
 # Stage 3: residual generators, fault signatures and isolation design.
 DETECTORS = [d["name"] for d in config["design"]["detectors"]]
-PAPER = Path(workflow.basedir).parent / "shared" / "paper"
+PAPER = Path(workflow.basedir) / "workflow" / "lecture"
 
 
 rule design:

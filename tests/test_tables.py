@@ -1,0 +1,87 @@
+"""Campaign metrics on hand-made outcome sets, intervals, table formats and the lecture's
+table ids, columns and row order."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from scipy import stats
+
+from mexfdi import tables as tb
+
+
+def _o(case, t, run, *, fa=False, det=True, ok=True, dt=1.0, it=2.0, cpu=0.5, setting="s"):
+    return {"detector": "thruster", "setting": setting, "fault_case": case, "fault_time": t,
+            "run": run, "false_alarm": fa, "detected": det, "correct_isolation": ok,
+            "detection_time": dt if det else math.nan, "isolation_time": it if ok else math.nan,
+            "cpu_time_s": cpu, "decided_fault": case if ok else "Thruster4Open",
+            "failure_criterion": "None", "max_disturbance_time": 5.0, "max_depointing": 0.1,
+            "max_rate": 0.01, "simulation_time": 99.9}  # fmt: skip
+
+
+SPEC = tb.TableSpec("x", "monte_carlo", "thruster", "sigma", 3.0, "", math.nan)
+
+
+def test_rates_by_hand() -> None:
+    nan = math.nan
+    outcomes = [
+        _o("None", nan, 0, fa=True, det=False, ok=False), _o("None", nan, 1, det=False, ok=False),
+        _o("None", nan, 2, det=False, ok=False), _o("None", nan, 3, det=False, ok=False),
+        _o("Thruster2Open", 100.0, 0, dt=1.0, it=3.0),
+        _o("Thruster2Open", 100.0, 1, dt=3.0, ok=False),  # detected, isolated wrong
+        _o("Thruster2Open", 100.0, 2, det=False, ok=False),  # missed
+        _o("Thruster2Open", 100.0, 3, dt=2.0, it=5.0, fa=True),  # false alarm before onset
+        _o("Thruster2Open", 100.0, 4, setting="other"),  # another setting: ignored
+    ]  # fmt: skip
+    (row,) = tb.monte_carlo_rows(outcomes, "thruster", "s", [("Thruster2Open", 100.0)], SPEC)
+    assert row["false_alarm_rate"] == 0.25  # one fault-free run of four
+    assert row["pre_onset_false_alarm_rate"] == 0.25
+    assert row["correct_isolation_rate"] == 0.5
+    assert row["wrong_isolation_rate"] == 0.25
+    assert row["missed_fault_rate"] == 0.25
+    assert row["fault_alarm_probability"] == 0.75
+    assert row["mean_detection_time"] == pytest.approx(2.0)  # (1 + 3 + 2) / 3
+    assert row["mean_isolation_time"] == pytest.approx(4.0)  # (3 + 5) / 2, correct ones only
+    assert row["monte_carlo_runs"] == 4 and row["fault_free_runs"] == 4
+    assert row["detection_time_p50"] == 2.0
+    assert (row["correct_isolation_rate_lo"], row["correct_isolation_rate_hi"]) == pytest.approx(
+        tb.clopper_pearson(2, 4)
+    )
+
+
+def test_clopper_pearson_against_definition() -> None:
+    lo, hi = tb.clopper_pearson(3, 20)
+    # Exact limits: P(X >= 3 | lo) = 0.025 and P(X <= 3 | hi) = 0.025.
+    assert stats.binom.sf(2, 20, lo) == pytest.approx(0.025, rel=1e-6)
+    assert stats.binom.cdf(3, 20, hi) == pytest.approx(0.025, rel=1e-6)
+    assert tb.clopper_pearson(0, 10)[0] == 0.0 and tb.clopper_pearson(10, 10)[1] == 1.0
+    assert tb.clopper_pearson(0, 10)[1] == pytest.approx(1 - 0.025 ** (1 / 10))
+
+
+def test_single_run_row_uses_the_first_run() -> None:
+    outcomes = [_o("Thruster2Open", 100.0, 1, ok=False), _o("Thruster2Open", 100.0, 0, ok=False)]
+    outcomes[1]["failure_criterion"] = "Attitude"
+    (row,) = tb.single_run_rows(outcomes, "thruster", "s", [("Thruster2Open", 100.0)], SPEC)
+    assert row["failure_criterion"] == "Attitude"
+    assert row["fault_isolation"] == "Not Isolable" and row["not_isolable_from"] == "Thruster4Open"
+    outcomes[1]["failure_criterion"] = "None"
+    (row,) = tb.single_run_rows(outcomes, "thruster", "s", [("Thruster2Open", 100.0)], SPEC)
+    assert row["failure_criterion"] == "NotDetected"  # the lecture's word for no failure
+
+
+def test_wall_time_sentence() -> None:
+    assert tb.wall_time_sentence(7612.02) == (
+        "The Monte Carlo simulation took: 0 day(s), 2 hour(s), 6 minute(s) and 52.02 seconds."
+    )
+
+
+def test_manifest_and_lecture_columns() -> None:
+    specs = tb.manifest()
+    assert [s.id for s in specs] == ["21", "22", "23", "24", "25", "26", "27", "28",
+                                     "21a", "22a", "23a", "24a"]  # fmt: skip
+    for s in specs:
+        header = tb.read_tsv(tb.LECTURE_DIR / s.file)[0].keys()
+        cols = tb.MC_COLUMNS if s.kind == "monte_carlo" else tb.SINGLE_COLUMNS
+        assert tuple(header) == cols
+    assert specs[0].setting == "sigma2.316" and specs[5].setting == "th0.1"

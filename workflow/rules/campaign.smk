@@ -1,0 +1,49 @@
+# Stage 5: the Monte-Carlo campaign in independent shards, and the lecture's tables.
+from mexfdi.campaign import shards as campaign_shards
+
+SHARDS = [s.id for s in campaign_shards(config)]
+TABLE_IDS = [r["table"] for r in __import__("csv").DictReader(
+    open(Path(workflow.basedir) / "workflow" / "lecture" / "manifest.tsv"), delimiter="\t")]
+
+
+rule campaign_shard:
+    input:
+        cfg=RESOLVED,
+        thresholds="results/tuning/thresholds.json",
+        detectors=rules.design.output.detectors,
+        banks=rules.design.output.banks,
+    output:
+        "results/campaign/{shard}.parquet",
+    wildcard_constraints:
+        shard="|".join(SHARDS),
+    log:
+        "results/logs/campaign/{shard}.log",
+    benchmark:
+        "results/benchmarks/campaign/{shard}.tsv"
+    resources:
+        mem_mb=3000,
+        runtime=15,
+    shell:
+        "{MEXFDI} campaign-shard --config {input.cfg} --shard {wildcards.shard}"
+        " --thresholds {input.thresholds} --detectors {input.detectors} --out {output} 2> {log}"
+
+
+rule tables:
+    input:
+        cfg=RESOLVED,
+        thresholds="results/tuning/thresholds.json",
+        outcomes=expand("results/campaign/{shard}.parquet", shard=SHARDS),
+    output:
+        expand("results/tables/{id}.{ext}", id=TABLE_IDS, ext=["tsv", "md", "tex"]),
+        expand("results/tables/{id}_vs_lecture.md", id=TABLE_IDS),
+        expand(
+            "results/tables/{detector}_tuned_{kind}.{ext}",
+            detector=DETECTORS, kind=["sigma", "th"], ext=["tsv", "md", "tex"],
+        ),
+    log:
+        "results/logs/tables.log",
+    benchmark:
+        "results/benchmarks/tables.tsv"
+    shell:
+        "{MEXFDI} tables --config {input.cfg} --outcomes {input.outcomes}"
+        " --thresholds {input.thresholds} --out-dir results/tables 2> {log}"
