@@ -9,12 +9,16 @@ min_version("9.0")
 configfile: str(Path(workflow.basedir) / "config" / "config.yaml")
 
 
+report: "workflow/report/workflow.rst"
+
+
 include: "workflow/rules/common.smk"
 include: "workflow/rules/datasets.smk"
 include: "workflow/rules/models.smk"
 include: "workflow/rules/design.smk"
 include: "workflow/rules/thresholds.smk"
 include: "workflow/rules/campaign.smk"
+include: "workflow/rules/recordings.smk"
 
 
 rule all:
@@ -25,3 +29,4 @@ rule all:
         rules.design.output,
         rules.thresholds.output,
         rules.tables.output,
+        rules.recordings.output,

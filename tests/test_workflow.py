@@ -213,6 +213,26 @@ def test_tables_reproducible_across_cores_and_shard_sizes(study: Path, tmp_path:
             assert _table(a, ("mean_cpu_time_s",)) == _table(b, ("mean_cpu_time_s",))
 
 
+def test_cluster_executor_gives_the_local_tables(study: Path, tmp_path: Path) -> None:
+    # The profile names its submit script relative to the project root, where users run it;
+    # with another working directory the script is given by its full path.
+    profile = ROOT / "workflow" / "profiles" / "local-cluster"
+    cmd = [
+        sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
+        "--profile", str(profile),
+        "--cluster-generic-submit-cmd", f"bash {profile / 'submit.sh'}",
+        "--configfile", str(ROOT / "config" / "test.yaml"),
+    ]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=900, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    submitted = (tmp_path / ".snakemake" / "local-cluster-jobs.log").read_text().splitlines()
+    assert len(submitted) >= len(list((tmp_path / "results" / "campaign").glob("*.parquet")))
+    for spec in tb.manifest():
+        a = study / "results" / "tables" / f"{spec.id}.tsv"
+        b = tmp_path / "results" / "tables" / f"{spec.id}.tsv"
+        assert _table(a, ("mean_cpu_time_s",)) == _table(b, ("mean_cpu_time_s",))
+
+
 def test_bad_config_stops_the_workflow_and_writes_nothing(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"campaign": {"faults": ["Thruster9Stuck"]}}))

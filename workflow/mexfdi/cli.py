@@ -299,6 +299,80 @@ def cmd_tables(args: argparse.Namespace) -> None:
                         tb.vs_lecture(body, lecture_cols, spec, title))  # fmt: skip
 
 
+def cmd_recordings(args: argparse.Namespace) -> None:
+    """Rerun recordings (.rrd) of run 0 of every fault case and a fault-free run, and a PNG of
+    each detector's residuals with their bands."""
+    import json
+    from pathlib import Path
+
+    from mexfdi import plots, telemetry
+    from mexfdi import recording as rec
+    from mexfdi.campaign import settings
+    from mexfdi.detector import Detector, judge
+    from mexfdi.montecarlo import scenario, simulate_cell
+    from mexfdi.spacecraft import Fault, Spacecraft
+
+    cfg = _config(args)
+    ts, run = float(cfg["ts"]), 0
+    times = cfg["campaign"].get("fault_times") or [cfg["design"]["onset_s"]]
+    t_fault = float(times[0])
+    with open(args.thresholds) as f:
+        thresholds = json.load(f)
+    detectors = [Detector.load(p) for p in args.detectors]
+    for det in detectors:
+        if det.name not in thresholds or args.setting not in thresholds[det.name]["settings"]:
+            raise cfgmod.ConfigError(
+                f"{args.thresholds}: no setting {args.setting!r} for detector {det.name!r}"
+            )
+    geometry = rec.Geometry.from_spacecraft(Spacecraft.from_config(cfg))
+    out = Path(args.out_dir)
+    traces: dict[str, dict] = {d.name: {} for d in detectors}
+    for case in ["FaultFree", *cfg["campaign"]["faults"]]:
+        fault = None if case == "FaultFree" else case
+        cell = simulate_cell(cfg, scenario(cfg, "campaign"), fault, t_fault if fault else None,
+                             [run])  # fmt: skip
+        sim, n = cell.sim, int(cell.sim.n_valid[0])
+        tel = sim.to_telemetry({})
+        onset = Fault(fault, t_fault).onset_sample(ts) if fault else None
+        panels, events = [], []
+        if fault:
+            events.append(rec.Event(onset * ts, f"fault onset: {fault}", "WARN"))
+        if sim.criterion[0] != "None":
+            text = f"failure criterion met: {sim.criterion[0]}"
+            events.append(rec.Event(float(sim.failure_time[0]), text, "CRITICAL"))
+        for det in detectors:
+            band = settings(thresholds[det.name])[args.setting]
+            ch = det.channels(tel)
+            truth = det.faults.index(fault) if fault in det.faults else None
+            o = judge(det, ch, band, onset, truth, ts, int(cfg["tuning"]["persistence"]))
+            panel = rec.residual_panel(det.name, ch[0, :n], det.selected, det.residual_names,
+                                       det.bank.component_labels, band.lower, band.upper,
+                                       band.describe())  # fmt: skip
+            panels.append(panel)
+            events += rec.fdi_events(det.name, det.faults, bool(o.false_alarm[0]),
+                                     int(o.first_alarm[0]), float(o.detection_time[0]),
+                                     int(o.decided[0]), float(o.isolation_time[0]),
+                                     onset * ts if fault else None, ts)  # fmt: skip
+            traces[det.name][case] = (sim.time[:n], panel.selected.values, panel.threshold,
+                                      onset * ts if fault else None)  # fmt: skip
+        data = sim.data[0]
+        thruster = data[:n, telemetry.indices("thruster")]
+        recording = rec.Recording(
+            title=f"mexfdi {case} (run {run})", time=sim.time[:n], residuals=tuple(panels),
+            telemetry=rec.telemetry_groups(data, n), q_true=sim.q_true[0, :n],
+            thruster_on=thruster, geometry=geometry, events=tuple(events),
+            properties={"config_hash": cfgmod.config_hash(cfg), "case": case, "run": str(run),
+                        "setting": args.setting},
+        )  # fmt: skip
+        rec.write(out / f"{case}.rrd", recording,
+                  rec.recording_id(cfgmod.config_hash(cfg), case, run))  # fmt: skip
+        log.info("%s: %d samples, %d events → %s", case, n, len(events), out / f"{case}.rrd")
+    for det in detectors:
+        plots.residual_traces(traces[det.name], det.residual_names,
+                              f"{det.name} detector: selected residuals, {args.setting} band",
+                              out / f"{det.name}_residuals.png")  # fmt: skip
+
+
 def _write_text(path: str, text: str) -> None:
     import os
     import tempfile
@@ -378,6 +452,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--outcomes", nargs="+", required=True, help="campaign shard Parquet files")
     sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
     sp.add_argument("--out-dir", required=True, help="results/tables")
+    sp = add("recordings", cmd_recordings, "Rerun recordings of residual traces per fault case")
+    sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
+    sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
+    sp.add_argument("--setting", default="tuned_sigma", help="threshold setting (tuned_sigma)")
+    sp.add_argument("--out-dir", required=True, help="results/rerun")
     return p
 
 

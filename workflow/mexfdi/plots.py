@@ -97,3 +97,37 @@ def tradeoff(rows: Sequence[Mapping[str, Any]], kind: str, chosen: float, title:
     ax.set_title(title)
     ax.grid(alpha=0.3)
     _save(fig, path)
+
+
+def residual_traces(
+    traces: Mapping[str, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                               float | None]],
+    names: Sequence[str],
+    title: str,
+    path: str | os.PathLike[str],
+) -> None:  # fmt: skip
+    """One detector's selected residuals against their thresholds, one panel per fault case.
+
+    ``traces`` maps a case name to ``(time (samples,) s, residuals (samples, s), thresholds
+    (s,), onset s or None)``; ``names`` are the s residual names. Each residual is drawn with
+    its threshold (dashed, same colour); the fault onset is a dotted vertical line.
+    """
+    cases = list(traces)
+    fig, axes = plt.subplots(max(1, len(cases)), 1, figsize=(7.5, 1.9 * max(1, len(cases))),
+                             sharex=True, squeeze=False)  # fmt: skip
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, case in zip(axes[:, 0], cases, strict=False):
+        t, r, th, onset = traces[case]
+        for j, name in enumerate(names):
+            c = colors[j % len(colors)]
+            ax.plot(t, r[:, j], color=c, lw=0.7, label=name)
+            if np.isfinite(th[j]):
+                ax.axhline(th[j], color=c, lw=0.8, ls="--")
+        if onset is not None:
+            ax.axvline(onset, color="k", lw=0.8, ls=":", label="onset")
+        ax.set_ylabel(case, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=6, ncol=min(6, len(names) + 1), loc="upper left")
+    axes[-1, 0].set_xlabel("time, s")
+    axes[0, 0].set_title(title)
+    _save(fig, path)

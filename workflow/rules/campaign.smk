@@ -34,8 +34,19 @@ rule tables:
         thresholds="results/tuning/thresholds.json",
         outcomes=expand("results/campaign/{shard}.parquet", shard=SHARDS),
     output:
-        expand("results/tables/{id}.{ext}", id=TABLE_IDS, ext=["tsv", "md", "tex"]),
-        expand("results/tables/{id}_vs_lecture.md", id=TABLE_IDS),
+        report(
+            expand("results/tables/{id}.tsv", id=TABLE_IDS),
+            caption="../report/tables.rst",
+            category="Tables",
+            subcategory="Lecture tables",
+        ),
+        expand("results/tables/{id}.{ext}", id=TABLE_IDS, ext=["md", "tex"]),
+        report(
+            expand("results/tables/{id}_vs_lecture.md", id=TABLE_IDS),
+            caption="../report/tables.rst",
+            category="Tables",
+            subcategory="vs lecture",
+        ),
         expand(
             "results/tables/{detector}_tuned_{kind}.{ext}",
             detector=DETECTORS, kind=["sigma", "th"], ext=["tsv", "md", "tex"],
@@ -44,6 +55,9 @@ rule tables:
         "results/logs/tables.log",
     benchmark:
         "results/benchmarks/tables.tsv"
+    resources:
+        mem_mb=2000,
+        runtime=10,
     shell:
         "{MEXFDI} tables --config {input.cfg} --outcomes {input.outcomes}"
         " --thresholds {input.thresholds} --out-dir results/tables 2> {log}"

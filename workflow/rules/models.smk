@@ -9,8 +9,18 @@ rule model_sweep:
         valid="results/data/valid.parquet",
     output:
         sweep="results/ident/sweep/{model}.tsv",
-        vaf_plot="results/ident/{model}_vaf.png",
-        sv_plot="results/ident/{model}_sv.png",
+        vaf_plot=report(
+            "results/ident/{model}_vaf.png",
+            caption="../report/vaf.rst",
+            category="Identification",
+            subcategory="VAF against order",
+        ),
+        sv_plot=report(
+            "results/ident/{model}_sv.png",
+            caption="../report/singular_values.rst",
+            category="Identification",
+            subcategory="Singular values",
+        ),
         model="results/models/{model}.npz",
     wildcard_constraints:
         model="|".join(MODELS),
@@ -33,7 +43,12 @@ rule vaf_table:
         expand("results/ident/sweep/{model}.tsv", model=MODELS),
     output:
         order_sweep="results/ident/order_sweep.tsv",
-        vaf_table="results/ident/vaf_table.tsv",
+        vaf_table=report(
+            "results/ident/vaf_table.tsv",
+            caption="../report/tables.rst",
+            category="Tables",
+            subcategory="VAF table",
+        ),
     log:
         "results/logs/models/vaf_table.log",
     benchmark:

@@ -12,7 +12,11 @@ rule thresholds:
         tradeoffs=expand(
             "results/tuning/{detector}_{kind}_tradeoff.tsv", detector=DETECTORS, kind=["sigma", "th"]
         ),
-        plots=expand("results/tuning/{detector}_{kind}.png", detector=DETECTORS, kind=["sigma", "th"]),
+        plots=report(
+            expand("results/tuning/{detector}_{kind}.png", detector=DETECTORS, kind=["sigma", "th"]),
+            caption="../report/tradeoff.rst",
+            category="Tuning",
+        ),
     log:
         "results/logs/thresholds.log",
     benchmark:

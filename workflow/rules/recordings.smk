@@ -1,0 +1,28 @@
+# Stage 6: Rerun recordings of run 0 of every fault case (and a fault-free run), with the
+# residuals against their tuned σ band, and a PNG of each detector's residual traces.
+RECORDING_CASES = ["FaultFree", *config["campaign"]["faults"]]
+
+
+rule recordings:
+    input:
+        cfg=RESOLVED,
+        thresholds=rules.thresholds.output.thresholds,
+        detectors=rules.design.output.detectors,
+        banks=rules.design.output.banks,
+    output:
+        rrd=expand("results/rerun/{case}.rrd", case=RECORDING_CASES),
+        plots=report(
+            expand("results/rerun/{detector}_residuals.png", detector=DETECTORS),
+            caption="../report/residuals.rst",
+            category="Residual traces",
+        ),
+    log:
+        "results/logs/recordings.log",
+    benchmark:
+        "results/benchmarks/recordings.tsv"
+    resources:
+        mem_mb=3000,
+        runtime=15,
+    shell:
+        "{MEXFDI} recordings --config {input.cfg} --thresholds {input.thresholds}"
+        " --detectors {input.detectors} --out-dir results/rerun 2> {log}"
