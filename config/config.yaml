@@ -142,6 +142,8 @@ tuning:
   persistence: 1              # samples outside the band before an alarm
   sigma_grid: [1.0, 6.0, 0.1] # start, stop, step
   th_grid: [0.0, 1.0, 0.05]
+  cusum: {arl_samples: 100000, k: 0.5}   # two-sided CUSUM per component, h from the ARL
+  adaptive: {th: 0.1, window_s: 10.0}    # band widening with input activity
   fixed:                      # further settings the campaign evaluates (the lecture's)
     thruster: {sigma: [3.0, 2.316], th: [0.1, 0.254]}
     gyro: {sigma: [3.0, 2.237], th: [0.1, 0.3]}

@@ -228,7 +228,7 @@ properties:
   tuning:
     type: object
     additionalProperties: false
-    required: [first_run, runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, fixed]
+    required: [first_run, runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, adaptive, fixed]
     properties:
       first_run: {type: integer, minimum: 0}
       runs: {type: integer, minimum: 1}
@@ -237,6 +237,20 @@ properties:
       persistence: {type: integer, minimum: 1}
       sigma_grid: {$ref: "#/definitions/grid"}
       th_grid: {$ref: "#/definitions/grid"}
+      cusum:
+        type: object
+        additionalProperties: false
+        required: [arl_samples, k]
+        properties:
+          arl_samples: {type: number, exclusiveMinimum: 2}
+          k: {$ref: "#/definitions/positive"}
+      adaptive:
+        type: object
+        additionalProperties: false
+        required: [th, window_s]
+        properties:
+          th: {$ref: "#/definitions/nonneg"}
+          window_s: {$ref: "#/definitions/positive"}
       fixed:
         type: object
         additionalProperties:

@@ -92,3 +92,24 @@ def test_bad_detector_file(tmp_path) -> None:
     p.write_text("not json")
     with pytest.raises(DetectorError, match="cannot read"):
         Detector.load(p)
+
+
+def test_cusum_and_adaptive_evaluators_give_directional_alarms() -> None:
+    from mexfdi.detector import channel_alarms
+
+    rng = np.random.default_rng(1)
+    r = rng.standard_normal((2, 300, 2))
+    r[0, 150:, 0] += 3.0  # an upward shift on component 0 of run 0
+    cus = ev.Cusum.fit(rng.standard_normal((1, 5000, 2)), arl=1e4)
+    a = channel_alarms(cus, directional(r))
+    np.testing.assert_array_equal(a, ev.cusum_alarms((r - cus.mean) / cus.std, cus.h, cus.k,
+                                                     directional=True))  # fmt: skip
+    assert a[0, 150:, 0].any() and not a[0, 150:, 2].any()  # up, not down
+    act = np.zeros((2, 300))
+    act[1] = 1.0
+    ad = ev.AdaptiveBand(np.zeros(2), np.array([1.0, 1.0]), np.array([2.0, 2.0]), 0.0, 1)
+    x = np.full((2, 300, 2), 2.0)  # outside c = 1 where inactive, inside c + α = 3 where active
+    al = channel_alarms(ad, directional(x), act)
+    assert al[0, :, :2].all() and not al[1].any() and not al[0, :, 2:].any()
+    with pytest.raises(DetectorError, match="activity"):
+        channel_alarms(ad, directional(x))

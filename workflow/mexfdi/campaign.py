@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 
 from mexfdi import evaluation as ev
 from mexfdi import telemetry
-from mexfdi.detector import Detector
+from mexfdi.detector import Detector, Setting
 from mexfdi.montecarlo import OUTCOME_COLUMNS, judge_cell, outcome_rows, scenario, simulate_cell
 
 FAULT_FREE = "None"
@@ -65,17 +65,20 @@ def find_shard(cfg: Mapping[str, Any], shard_id: str) -> Shard:
     raise ValueError(f"shard {shard_id!r} is not part of the configured campaign")
 
 
-def settings(entry: Mapping[str, Any]) -> dict[str, ev.Band]:
-    """The threshold settings of one detector from ``thresholds.json``."""
-    return {
-        name: ev.Band(
-            np.asarray(s["lower"], float),
-            np.asarray(s["upper"], float),
-            s["kind"],
-            float(s["parameter"]),
-        )
-        for name, s in entry["settings"].items()
-    }
+def settings(entry: Mapping[str, Any]) -> dict[str, Setting]:
+    """The evaluators of one detector from ``thresholds.json``: bands, CUSUM, adaptive."""
+    out: dict[str, Setting] = {}
+    for name, s in entry["settings"].items():
+        arr = {k: np.asarray(v, float) for k, v in s.items() if isinstance(v, list)}
+        if s["kind"] == "cusum":
+            out[name] = ev.Cusum(arr["mean"], arr["std"], float(s["h"]), float(s["k"]),
+                                 float(s["arl"]))  # fmt: skip
+        elif s["kind"] == "adaptive":
+            out[name] = ev.AdaptiveBand(arr["centre"], arr["c"], arr["alpha"], float(s["th"]),
+                                        int(s["window"]))  # fmt: skip
+        else:
+            out[name] = ev.Band(arr["lower"], arr["upper"], s["kind"], float(s["parameter"]))
+    return out
 
 
 def run_shard(

@@ -176,6 +176,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
 
     from mexfdi import plots, telemetry
     from mexfdi.detector import Detector
+    from mexfdi.evaluation import Cusum, fit_adaptive
     from mexfdi.ident.study import tsv
     from mexfdi.montecarlo import scenario, simulate_cell
     from mexfdi.residuals import residuals
@@ -219,6 +220,17 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
         for kind in ("sigma", "th"):
             for p in tc["fixed"].get(det.name, {}).get(kind, []):
                 entry["settings"][f"{kind}{p:g}"] = band(kind, r_ff, float(p)).to_dict()
+        cus = Cusum.fit(r_ff, float(tc["cusum"]["arl_samples"]), float(tc["cusum"]["k"]))
+        entry["settings"]["cusum"] = {"kind": "cusum", "mean": cus.mean.tolist(),
+                                      "std": cus.std.tolist(), "h": cus.h, "k": cus.k,
+                                      "arl": cus.arl, "text": cus.describe()}  # fmt: skip
+        window = round(float(tc["adaptive"]["window_s"]) / ts)
+        act = det.activity(tune_tel, window)[:, det.burn_in :]
+        ad = fit_adaptive(r_ff, act, float(tc["adaptive"]["th"]), window)
+        entry["settings"]["adaptive"] = {"kind": "adaptive", "centre": ad.centre.tolist(),
+                                         "c": ad.c.tolist(), "alpha": ad.alpha.tolist(),
+                                         "th": ad.th, "window": ad.window,
+                                         "text": ad.describe()}  # fmt: skip
         doc[det.name] = entry
         log.info("%s tuned in %.1f s", det.name, time.perf_counter() - t0)
     import json
@@ -258,19 +270,16 @@ def cmd_tables(args: argparse.Namespace) -> None:
     times = [float(t) for t in cfg["campaign"]["fault_times"]]
     specs = tb.manifest()
     # Our own tuned settings get tables too, shaped like the lecture's Monte-Carlo ones.
-    ours = [tb.TableSpec(f"{d}_tuned_{k}", "monte_carlo", d, k, float("nan"), "", float("nan"))
-            for d in detectors for k in ("sigma", "th")]  # fmt: skip
+    extra = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "adaptive": "adaptive"}
+    ours = [tb.TableSpec(f"{d}_{name}", "monte_carlo", d, kind, float("nan"), "", float("nan"))
+            for d in detectors for name, kind in extra.items()]  # fmt: skip
     for spec in specs + ours:
         if spec.detector not in detectors:
             raise cfgmod.ConfigError(
                 f"config key 'design.detectors': table {spec.id} needs a detector named "
                 f"{spec.detector!r}"
             )
-        setting = (
-            f"tuned_{spec.evaluation}"
-            if spec.id.endswith(("tuned_sigma", "tuned_th"))
-            else spec.setting
-        )
+        setting = spec.id.split("_", 1)[1] if spec in ours else spec.setting
         cells = [(f, t) for f in cfg["campaign"]["faults"] if f in detectors[spec.detector]
                  for t in times]  # fmt: skip
         if spec.kind == "monte_carlo":

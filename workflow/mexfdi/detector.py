@@ -108,6 +108,17 @@ class Detector:
         """All directional residuals, (runs, samples, 2·components)."""
         return directional(residuals(self.bank, data, columns, n_valid))
 
+    def activity(self, data: Any, window: int) -> Arr:
+        """Input activity of the bank's inputs over ``window`` samples, (runs, samples).
+
+        ``data`` is a :class:`mexfdi.telemetry.Telemetry`; see
+        :func:`mexfdi.evaluation.activity`.
+        """
+        from mexfdi import telemetry
+
+        cols = [telemetry.index(c) for c in self.bank.observers[0].inputs]
+        return ev.activity(data.data[..., cols], window)
+
     def save(self, path: str | os.PathLike[str], bank_path: str) -> None:
         """Write the detector description as JSON (the bank is its own ``.npz``)."""
         doc = {
@@ -175,14 +186,45 @@ def symptom_memory(alarms: NDArray[np.bool_], window: int) -> NDArray[np.bool_]:
     return (c - prev) > 0
 
 
+Setting = ev.Band | ev.Cusum | ev.AdaptiveBand
+
+
+def channel_alarms(
+    setting: Setting, channels: Arr, activity: Arr | None = None
+) -> NDArray[np.bool_]:
+    """Alarms of every directional residual under one evaluator.
+
+    Parameters
+    ----------
+    setting : Band, Cusum or AdaptiveBand
+        A fixed band on the components (made one-sided per direction), a two-sided CUSUM per
+        component (its two sides are the two directions), or an activity-adaptive band.
+    channels : ndarray, shape (runs, samples, 2k)
+        Directional residuals ``[r, −r]``.
+    activity : ndarray, shape (runs, samples), optional
+        Input activity, needed by the adaptive band.
+    """
+    k = channels.shape[-1] // 2
+    if isinstance(setting, ev.Band):
+        db = directional_band(setting)
+        return ev.outside(channels, db.lower, db.upper)
+    if isinstance(setting, ev.Cusum):
+        return setting.alarms(channels[..., :k])
+    if activity is None:
+        raise DetectorError("adaptive band: the input activity is needed")
+    lo, hi = setting.bounds(activity)
+    return ev.outside(channels, -np.inf, np.concatenate((hi, -lo), axis=-1))
+
+
 def judge(
     det: Detector,
     channels: Arr,
-    band: ev.Band,
+    band: Setting,
     onset: int | None,
     truth: int | None,
     ts: float,
     persistence: int = 1,
+    activity: Arr | None = None,
 ) -> Outcome:
     """Alarms, detection and isolation for one fault case.
 
@@ -191,9 +233,9 @@ def judge(
     det : Detector
     channels : ndarray, shape (runs, samples, 2·components)
         From :meth:`Detector.channels`.
-    band : Band
-        Two-sided band on the bank's residual components (``th`` or ``σ`` band, or a custom
-        one); made directional here and restricted to the selected residuals.
+    band : Band, Cusum or AdaptiveBand
+        The evaluator (see :func:`channel_alarms`); its alarms are restricted to the selected
+        directional residuals.
     onset : int or None
         Onset sample; None for fault-free runs.
     truth : int or None
@@ -201,23 +243,27 @@ def judge(
     ts : float
     persistence : int
         Consecutive samples outside before an alarm.
+    activity : ndarray, shape (runs, samples), optional
+        Input activity, for an adaptive band.
 
     Returns
     -------
     Outcome
     """
-    db = directional_band(band)
     sel = list(det.selected)
     r = channels[..., sel]
-    alarms = ev.persistent(ev.outside(r, db.lower[sel], db.upper[sel]), persistence)
+    alarms = ev.persistent(channel_alarms(band, channels, activity)[..., sel], persistence)
     alarms[:, : det.burn_in] = False
     d = ev.detect(alarms.any(axis=2), onset, ts)
     if det.isolation == "voting":
-        # Excursion beyond the threshold in threshold units, so residuals compare.
-        scale = np.where(
-            np.isfinite(db.upper[sel]) & (db.upper[sel] != 0), np.abs(db.upper[sel]), 1.0
-        )
-        excess = np.maximum(r / scale - 1.0, 0.0)
+        # Excursion beyond the threshold in threshold units, so residuals compare; other
+        # evaluators vote on the residual itself where it alarms.
+        if isinstance(band, ev.Band):
+            up = directional_band(band).upper[sel]
+            scale = np.where(np.isfinite(up) & (up != 0), np.abs(up), 1.0)
+            excess = np.maximum(r / scale - 1.0, 0.0)
+        else:
+            excess = np.where(alarms, np.abs(r), 0.0)
         decisions = iso.isolate_voting(excess, det.window, det.voting_map(), alarms=alarms)
     else:
         decisions = iso.isolate_signature(symptom_memory(alarms, det.window), det.signature)

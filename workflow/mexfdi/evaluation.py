@@ -272,11 +272,15 @@ def cusum_threshold(arl: float, k: float = 0.5) -> float:
     return float(optimize.brentq(lambda h: siegmund_arl(h, k) - 2.0 * arl, 0.0, 200.0))
 
 
-def cusum_alarms(z: ArrayLike, h: float, k: float = 0.5) -> NDArray[np.bool_]:
+def cusum_alarms(
+    z: ArrayLike, h: float, k: float = 0.5, *, directional: bool = False
+) -> NDArray[np.bool_]:
     """Two-sided CUSUM on standardised residuals, reset after each alarm.
 
     ``g⁺_t = max(0, g⁺_{t−1} + z_t − k)``, ``g⁻_t = max(0, g⁻_{t−1} − z_t − k)``; alarm where
-    either exceeds ``h``, after which both restart from 0.
+    either exceeds ``h``, after which both restart from 0. With ``directional`` the two sides
+    are returned separately, ``[g⁺ alarms, g⁻ alarms]`` along the last axis (the order of
+    :func:`mexfdi.detector.directional`).
 
     Parameters
     ----------
@@ -287,21 +291,61 @@ def cusum_alarms(z: ArrayLike, h: float, k: float = 0.5) -> NDArray[np.bool_]:
 
     Returns
     -------
-    ndarray of bool, shape (runs, samples, k)
+    ndarray of bool, shape (runs, samples, k), or (runs, samples, 2k) if ``directional``
     """
     z = np.asarray(z, dtype=np.float64)
-    out = np.zeros(z.shape, dtype=bool)
+    plus = np.zeros(z.shape, dtype=bool)
+    minus = np.zeros(z.shape, dtype=bool)
     gp = np.zeros(z.shape[::2])
     gm = np.zeros(z.shape[::2])
     for t in range(z.shape[1]):
         zt = np.nan_to_num(z[:, t], nan=0.0)
         gp = np.maximum(0.0, gp + zt - k)
         gm = np.maximum(0.0, gm - zt - k)
-        a = (gp > h) | (gm > h)
-        out[:, t] = a
-        gp = np.where(a, 0.0, gp)
-        gm = np.where(a, 0.0, gm)
-    return out
+        ap, am = gp > h, gm > h
+        plus[:, t], minus[:, t] = ap, am
+        reset = ap | am
+        gp = np.where(reset, 0.0, gp)
+        gm = np.where(reset, 0.0, gm)
+    if directional:
+        return np.concatenate((plus, minus), axis=-1)
+    return plus | minus
+
+
+@dataclass(frozen=True)
+class Cusum:
+    """A two-sided CUSUM per residual component on ``z = (r − mean)/std``.
+
+    Attributes
+    ----------
+    mean, std : ndarray, shape (k,)
+        Of the fault-free tuning residuals.
+    h, k : float
+        Threshold and drift (σ units); ``h`` from the target ARL by :func:`cusum_threshold`.
+    arl : float
+        Target in-control average run length, samples (for white residuals).
+    """
+
+    mean: Arr
+    std: Arr
+    h: float
+    k: float
+    arl: float
+
+    @classmethod
+    def fit(cls, r_h: ArrayLike, arl: float, k: float = 0.5) -> Cusum:
+        flat = _flat(r_h)
+        return cls(flat.mean(axis=0), flat.std(axis=0, ddof=1), cusum_threshold(arl, k), k, arl)
+
+    def alarms(self, r: Arr) -> NDArray[np.bool_]:
+        """Directional alarms ``[up, down]`` for components ``r`` (runs, samples, k)."""
+        return cusum_alarms((r - self.mean) / self.std, self.h, self.k, directional=True)
+
+    def describe(self) -> str:
+        return (
+            f"CUSUM: drift k = {self.k:g} σ, threshold h = {self.h:.3f} σ "
+            f"(ARL₀ {self.arl:g} samples)."
+        )
 
 
 # -- χ² test -----------------------------------------------------------------------------------
@@ -377,6 +421,10 @@ class AdaptiveBand:
         """Lower and upper bounds, shape (runs, samples, k), for activity ``a`` (runs, samples)."""
         half = (self.c + self.alpha * a[..., None]) * (1.0 + self.th)
         return self.centre - half, self.centre + half
+
+    def describe(self) -> str:
+        return (f"Adaptive band: centre ± (c + α·a(t))·(1 + {self.th:g}), a(t) the input activity "
+                f"over {self.window} samples.")  # fmt: skip
 
 
 def fit_adaptive(r_h: ArrayLike, a: ArrayLike, th: float, window: int) -> AdaptiveBand:

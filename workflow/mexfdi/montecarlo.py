@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from mexfdi import evaluation as ev
-from mexfdi.detector import Detector, Outcome, judge
+from mexfdi.detector import Detector, Outcome, Setting, judge
 from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
 
 #: Columns of a per-run outcome row, in order.
@@ -59,7 +59,7 @@ def simulate_cell(
 
 
 def judge_cell(
-    det: Detector, cell: Cell, bands: Mapping[str, ev.Band], ts: float, persistence: int = 1
+    det: Detector, cell: Cell, bands: Mapping[str, Setting], ts: float, persistence: int = 1
 ) -> tuple[dict[str, Outcome], np.ndarray, float]:
     """Residuals of a cell judged under every band.
 
@@ -76,7 +76,13 @@ def judge_cell(
     ch = det.channels(tel)
     onset = Fault(cell.fault, float(cell.fault_time)).onset_sample(ts) if cell.fault else None
     truth = det.faults.index(cell.fault) if cell.fault in det.faults else None
-    out = {name: judge(det, ch, b, onset, truth, ts, persistence) for name, b in bands.items()}
+    windows = {b.window for b in bands.values() if isinstance(b, ev.AdaptiveBand)}
+    act = {w: det.activity(tel, w) for w in windows}
+    out = {
+        name: judge(det, ch, b, onset, truth, ts, persistence,
+                    act.get(b.window) if isinstance(b, ev.AdaptiveBand) else None)
+        for name, b in bands.items()
+    }  # fmt: skip
     cpu = (time.process_time() - t0) / (len(cell.runs) * max(1, len(bands)))
     return out, ch, cpu
 

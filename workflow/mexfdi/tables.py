@@ -129,6 +129,8 @@ def monte_carlo_rows(
     for case, t in _row_order(spec, cells):
         runs = [o for o in mine if o["fault_case"] == case and o["fault_time"] == t]
         n = len(runs)
+        if n == 0:
+            raise ValueError(f"table {spec.id}: no outcome of {case} at {t:g} s for {setting}")
         det = [o for o in runs if o["detected"]]
         ok = [o for o in runs if o["correct_isolation"]]
         k_ok, k_det = len(ok), len(det)

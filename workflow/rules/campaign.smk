@@ -48,8 +48,10 @@ rule tables:
             subcategory="vs lecture",
         ),
         expand(
-            "results/tables/{detector}_tuned_{kind}.{ext}",
-            detector=DETECTORS, kind=["sigma", "th"], ext=["tsv", "md", "tex"],
+            "results/tables/{detector}_{setting}.{ext}",
+            detector=DETECTORS,
+            setting=["tuned_sigma", "tuned_th", "cusum", "adaptive"],
+            ext=["tsv", "md", "tex"],
         ),
     log:
         "results/logs/tables.log",
