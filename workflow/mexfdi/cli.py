@@ -191,9 +191,14 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     first, n = int(tc["first_run"]), int(tc["runs"])
 
     def cells(scen, runs, faults):
-        free = [simulate_cell(cfg, scen, None, None, runs)]
-        return free + [simulate_cell(cfg, scen, f, t, runs) for f in faults
-                       for t in cfg["campaign"]["fault_times"]]  # fmt: skip
+        plan = [(None, None)] + [(f, t) for f in faults for t in cfg["campaign"]["fault_times"]]
+        out = []
+        for i, (f, t) in enumerate(plan, 1):
+            out.append(simulate_cell(cfg, scen, f, t, runs))
+            # A periodic line: the tuning simulates many cells before it can report.
+            log.info("%s: simulated cell %d/%d (%s at %s s, %d runs)", scen.name, i, len(plan),
+                     f or "fault-free", t, len(runs))  # fmt: skip
+        return out
 
     for path in args.detectors:
         det = Detector.load(path)
@@ -258,13 +263,17 @@ def cmd_campaign_shard(args: argparse.Namespace) -> None:
 
 def cmd_tables(args: argparse.Namespace) -> None:
     """The lecture's tables (TSV, Markdown, LaTeX) and ours beside the lecture's."""
+    import json
     from pathlib import Path
 
+    from mexfdi import plots
     from mexfdi import tables as tb
     from mexfdi.campaign import read_outcomes
 
     cfg = _config(args)
     rows, wall = read_outcomes(args.outcomes)
+    with open(args.thresholds) as f:
+        thresholds = json.load(f)
     out = Path(args.out_dir)
     detectors = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
     times = [float(t) for t in cfg["campaign"]["fault_times"]]
@@ -293,11 +302,7 @@ def cmd_tables(args: argparse.Namespace) -> None:
         title = f"Table {spec.id}: {spec.detector} faults, {setting}"
         notes = [tb.wall_time_sentence(seconds) + " (serial sum of this detector's shards; "
                  "every threshold setting is judged in the same pass)"]  # fmt: skip
-        with open(args.thresholds) as f:
-            import json
-
-            band_text = json.load(f)[spec.detector]["settings"][setting]["text"]
-        notes.append(band_text)
+        notes.append(thresholds[spec.detector]["settings"][setting]["text"])
         if spec.kind == "monte_carlo" and not math.isnan(spec.wall_time_s):
             notes.append("The lecture's: " + tb.wall_time_sentence(spec.wall_time_s))
         _write_text(out / f"{spec.id}.tsv", tb.to_tsv(body, cols))
@@ -306,6 +311,8 @@ def cmd_tables(args: argparse.Namespace) -> None:
         if spec in specs:
             _write_text(out / f"{spec.id}_vs_lecture.md",
                         tb.vs_lecture(body, lecture_cols, spec, title))  # fmt: skip
+    for d in detectors:
+        plots.detection_times(rows, d, "tuned_sigma", out / f"{d}_detection_times.png")
 
 
 def cmd_recordings(args: argparse.Namespace) -> None:

@@ -131,3 +131,24 @@ def residual_traces(
     axes[-1, 0].set_xlabel("time, s")
     axes[0, 0].set_title(title)
     _save(fig, path)
+
+
+def detection_times(
+    outcomes: Sequence[Mapping[str, Any]], detector: str, setting: str,
+    path: str | os.PathLike[str],
+) -> None:  # fmt: skip
+    """Distribution of the detection times per fault case (box plot, log scale) of one
+    detector and threshold setting, over every fault time and Monte-Carlo run."""
+    rows = [o for o in outcomes if o["detector"] == detector and o["setting"] == setting
+            and o["fault_case"] != "None" and o["detected"]]  # fmt: skip
+    cases = sorted({o["fault_case"] for o in rows})
+    data = [[max(o["detection_time"], 0.05) for o in rows if o["fault_case"] == c] for c in cases]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    if data:
+        ax.boxplot(data, tick_labels=cases, showfliers=True)
+        ax.set_yscale("log")
+        ax.tick_params(axis="x", labelrotation=20)
+    ax.set_ylabel("detection time, s (0 shown at 0.05)")
+    ax.set_title(f"{detector} detector, {setting}: detection time over all runs")
+    ax.grid(alpha=0.3, which="both")
+    _save(fig, path)

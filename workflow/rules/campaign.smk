@@ -53,6 +53,11 @@ rule tables:
             setting=["tuned_sigma", "tuned_th", "cusum", "adaptive"],
             ext=["tsv", "md", "tex"],
         ),
+        report(
+            expand("results/tables/{detector}_detection_times.png", detector=DETECTORS),
+            caption="../report/detection_times.rst",
+            category="Monte-Carlo campaign",
+        ),
     log:
         "results/logs/tables.log",
     benchmark:

@@ -19,6 +19,7 @@ identified and are dropped; the kept columns are stored in ``meta["inputs"]``.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +35,8 @@ from mexfdi.ident.metrics import aic, fpe, ppcre, select_order, vaf
 from mexfdi.ident.model import StateSpaceModel
 from mexfdi.ident.prediction_error import pem
 from mexfdi.ident.subspace import n4sid_sweep
+
+log = logging.getLogger(__name__)
 
 #: The lecture's names of the signal groups (``vaf_order_selection.tsv``).
 LECTURE_LABELS = {
@@ -227,9 +230,12 @@ def sweep(
         sw = n4sid_sweep(rid.u, rid.y, orders, block_rows=block_rows, ts=ts)
         sv = sw.singular_values
         for n in orders:
-            models[n] = (
-                pem(rid.u, rid.y, sw[n], max_iter=pem_iterations) if spec.method == "pem" else sw[n]
-            )
+            if spec.method == "pem":
+                models[n] = pem(rid.u, rid.y, sw[n], max_iter=pem_iterations)
+                # PEM dominates the stage: one line per order shows it progressing.
+                log.info("%s: PEM order %d refined", spec.name, n)
+            else:
+                models[n] = sw[n]
     elif spec.method == "arx":
         asw = arx_sweep(rid.u, rid.y, orders, ts=ts)
         models = {n: asw[n] for n in orders}
