@@ -143,6 +143,7 @@ tuning:
   sigma_grid: [1.0, 6.0, 0.1] # start, stop, step
   th_grid: [0.0, 1.0, 0.05]
   cusum: {arl_samples: 100000, k: 0.5}   # two-sided CUSUM per component, h from the ARL
+  chi2: {arl_samples: 100000, symptom_sigma: 1.0}  # χ² of the whitened residual vector
   adaptive: {th: 0.1, window_s: 10.0}    # band widening with input activity
   fixed:                      # further settings the campaign evaluates (the lecture's)
     thruster: {sigma: [3.0, 2.316], th: [0.1, 0.254]}

@@ -228,7 +228,7 @@ properties:
   tuning:
     type: object
     additionalProperties: false
-    required: [first_run, runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, adaptive, fixed]
+    required: [first_run, runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, chi2, adaptive, fixed]
     properties:
       first_run: {type: integer, minimum: 0}
       runs: {type: integer, minimum: 1}
@@ -244,6 +244,13 @@ properties:
         properties:
           arl_samples: {type: number, exclusiveMinimum: 2}
           k: {$ref: "#/definitions/positive"}
+      chi2:
+        type: object
+        additionalProperties: false
+        required: [arl_samples, symptom_sigma]
+        properties:
+          arl_samples: {type: number, exclusiveMinimum: 1}
+          symptom_sigma: {$ref: "#/definitions/nonneg"}
       adaptive:
         type: object
         additionalProperties: false

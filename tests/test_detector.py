@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from mexfdi import evaluation as ev
 from mexfdi.detector import (
@@ -113,3 +114,18 @@ def test_cusum_and_adaptive_evaluators_give_directional_alarms() -> None:
     assert al[0, :, :2].all() and not al[1].any() and not al[0, :, 2:].any()
     with pytest.raises(DetectorError, match="activity"):
         channel_alarms(ad, directional(x))
+
+
+def test_chi2_evaluator_detects_with_the_test_and_isolates_by_direction() -> None:
+    from mexfdi.detector import channel_alarms
+
+    rng = np.random.default_rng(2)
+    chi = ev.Chi2.fit(rng.standard_normal((1, 20000, 3)), arl=1e4)
+    assert chi.threshold == pytest.approx(stats.chi2.isf(1e-4, 3))
+    r = rng.standard_normal((1, 400, 3))
+    r[0, 200:, 1] -= 6.0  # component 1 pushed down
+    a = channel_alarms(chi, directional(r))
+    test = ev.chi2_statistic(r, chi.mean, chi.W)[..., 0] > chi.threshold
+    # Symptoms only where the χ² test alarms, and the pushed component shows downwards.
+    assert not a[~test].any()
+    assert a[0, 200:, 3 + 1].mean() > 0.9 and a[0, 200:, 1].mean() < 0.05

@@ -66,13 +66,16 @@ def find_shard(cfg: Mapping[str, Any], shard_id: str) -> Shard:
 
 
 def settings(entry: Mapping[str, Any]) -> dict[str, Setting]:
-    """The evaluators of one detector from ``thresholds.json``: bands, CUSUM, adaptive."""
+    """The evaluators of one detector from ``thresholds.json``: bands, CUSUM, χ², adaptive."""
     out: dict[str, Setting] = {}
     for name, s in entry["settings"].items():
         arr = {k: np.asarray(v, float) for k, v in s.items() if isinstance(v, list)}
         if s["kind"] == "cusum":
             out[name] = ev.Cusum(arr["mean"], arr["std"], float(s["h"]), float(s["k"]),
                                  float(s["arl"]))  # fmt: skip
+        elif s["kind"] == "chi2":
+            out[name] = ev.Chi2(arr["mean"], arr["std"], arr["W"], float(s["threshold"]),
+                                float(s["arl"]), float(s["symptom_sigma"]))  # fmt: skip
         elif s["kind"] == "adaptive":
             out[name] = ev.AdaptiveBand(arr["centre"], arr["c"], arr["alpha"], float(s["th"]),
                                         int(s["window"]))  # fmt: skip

@@ -176,7 +176,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
 
     from mexfdi import plots, telemetry
     from mexfdi.detector import Detector
-    from mexfdi.evaluation import Cusum, fit_adaptive
+    from mexfdi.evaluation import Chi2, Cusum, fit_adaptive
     from mexfdi.ident.study import tsv
     from mexfdi.montecarlo import scenario, simulate_cell
     from mexfdi.residuals import residuals
@@ -229,6 +229,12 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
         entry["settings"]["cusum"] = {"kind": "cusum", "mean": cus.mean.tolist(),
                                       "std": cus.std.tolist(), "h": cus.h, "k": cus.k,
                                       "arl": cus.arl, "text": cus.describe()}  # fmt: skip
+        chi = Chi2.fit(r_ff, float(tc["chi2"]["arl_samples"]), float(tc["chi2"]["symptom_sigma"]))
+        entry["settings"]["chi2"] = {"kind": "chi2", "mean": chi.mean.tolist(),
+                                     "std": chi.std.tolist(), "W": chi.W.tolist(),
+                                     "threshold": chi.threshold, "arl": chi.arl,
+                                     "symptom_sigma": chi.symptom_sigma,
+                                     "text": chi.describe()}  # fmt: skip
         window = round(float(tc["adaptive"]["window_s"]) / ts)
         act = det.activity(tune_tel, window)[:, det.burn_in :]
         ad = fit_adaptive(r_ff, act, float(tc["adaptive"]["th"]), window)
@@ -279,7 +285,8 @@ def cmd_tables(args: argparse.Namespace) -> None:
     times = [float(t) for t in cfg["campaign"]["fault_times"]]
     specs = tb.manifest()
     # Our own tuned settings get tables too, shaped like the lecture's Monte-Carlo ones.
-    extra = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "adaptive": "adaptive"}
+    extra = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "chi2": "chi2",
+             "adaptive": "adaptive"}  # fmt: skip
     ours = [tb.TableSpec(f"{d}_{name}", "monte_carlo", d, kind, float("nan"), "", float("nan"))
             for d in detectors for name, kind in extra.items()]  # fmt: skip
     for spec in specs + ours:

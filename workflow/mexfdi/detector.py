@@ -186,7 +186,7 @@ def symptom_memory(alarms: NDArray[np.bool_], window: int) -> NDArray[np.bool_]:
     return (c - prev) > 0
 
 
-Setting = ev.Band | ev.Cusum | ev.AdaptiveBand
+Setting = ev.Band | ev.Cusum | ev.Chi2 | ev.AdaptiveBand
 
 
 def channel_alarms(
@@ -196,9 +196,11 @@ def channel_alarms(
 
     Parameters
     ----------
-    setting : Band, Cusum or AdaptiveBand
+    setting : Band, Cusum, Chi2 or AdaptiveBand
         A fixed band on the components (made one-sided per direction), a two-sided CUSUM per
-        component (its two sides are the two directions), or an activity-adaptive band.
+        component (its two sides are the two directions), the χ² test of the whitened
+        residual vector (symptoms: the components beyond 1σ in their direction while it
+        alarms), or an activity-adaptive band.
     channels : ndarray, shape (runs, samples, 2k)
         Directional residuals ``[r, −r]``.
     activity : ndarray, shape (runs, samples), optional
@@ -208,7 +210,7 @@ def channel_alarms(
     if isinstance(setting, ev.Band):
         db = directional_band(setting)
         return ev.outside(channels, db.lower, db.upper)
-    if isinstance(setting, ev.Cusum):
+    if isinstance(setting, ev.Cusum | ev.Chi2):
         return setting.alarms(channels[..., :k])
     if activity is None:
         raise DetectorError("adaptive band: the input activity is needed")

@@ -376,6 +376,56 @@ def chi2_statistic(r: ArrayLike, mean: ArrayLike, W: ArrayLike) -> Arr:
     return np.sum(e * e, axis=2, keepdims=True)
 
 
+@dataclass(frozen=True)
+class Chi2:
+    """χ² test of the whitened residual vector, ``s_t = ‖W(r_t − mean)‖² > threshold``.
+
+    Detection is the χ² test; for isolation the symptom of a directional residual is its
+    standardised component beyond ``symptom_sigma`` in its direction while the test alarms
+    (which components drive the statistic, and which way).
+
+    Attributes
+    ----------
+    mean, std : ndarray, shape (k,)
+    W : ndarray, shape (k, k)
+        Whitening of the fault-free covariance (``L⁻¹`` of its Cholesky factor).
+    threshold : float
+        From the target ARL, :func:`chi2_threshold` with ``k`` degrees of freedom.
+    arl : float
+    symptom_sigma : float
+    """
+
+    mean: Arr
+    std: Arr
+    W: Arr
+    threshold: float
+    arl: float
+    symptom_sigma: float = 1.0
+
+    @classmethod
+    def fit(cls, r_h: ArrayLike, arl: float, symptom_sigma: float = 1.0) -> Chi2:
+        flat = _flat(r_h)
+        cov = np.atleast_2d(np.cov(flat, rowvar=False))
+        W = np.linalg.inv(np.linalg.cholesky(cov))
+        thr = chi2_threshold(flat.shape[1], arl)
+        return cls(flat.mean(axis=0), flat.std(axis=0, ddof=1), W, thr, float(arl), symptom_sigma)
+
+    def alarms(self, r: Arr) -> NDArray[np.bool_]:
+        """Directional alarms ``[up, down]`` for components ``r`` (runs, samples, k)."""
+        test = chi2_statistic(np.nan_to_num(r), self.mean, self.W) > self.threshold
+        test &= ~np.isnan(r).any(axis=2, keepdims=True)
+        z = (r - self.mean) / self.std
+        with np.errstate(invalid="ignore"):
+            sym = np.concatenate((z > self.symptom_sigma, z < -self.symptom_sigma), axis=-1)
+        return sym & test
+
+    def describe(self) -> str:
+        return (
+            f"χ² test: ‖W(r − mean)‖² > {self.threshold:.3f} ({self.W.shape[0]} degrees of "
+            f"freedom, ARL₀ {self.arl:g} samples)."
+        )
+
+
 # -- adaptive threshold ---------------------------------------------------------------------
 
 

@@ -50,7 +50,7 @@ rule tables:
         expand(
             "results/tables/{detector}_{setting}.{ext}",
             detector=DETECTORS,
-            setting=["tuned_sigma", "tuned_th", "cusum", "adaptive"],
+            setting=["tuned_sigma", "tuned_th", "cusum", "chi2", "adaptive"],
             ext=["tsv", "md", "tex"],
         ),
         report(
