@@ -73,6 +73,8 @@ import scipy.linalg
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi.ident.model import Dimensions
+
 __all__ = [
     "FILE_FORMAT",
     "WEIGHTINGS",
@@ -134,7 +136,7 @@ def _frozen(value: ArrayLike, name: str, ndim: int) -> Arr:
 
 
 @dataclass(frozen=True, eq=False)
-class Observer:
+class Observer(Dimensions):
     """Innovation-form residual generator driven by named telemetry columns.
 
     Parameters
@@ -262,17 +264,6 @@ class Observer:
         kw.update(changes)
         return Observer(**kw)
 
-    @property
-    def n_states(self) -> int:
-        return int(self.A.shape[0])
-
-    @property
-    def n_inputs(self) -> int:
-        return int(self.B.shape[1])
-
-    @property
-    def n_outputs(self) -> int:
-        return int(self.C.shape[0])
 
     @property
     def F(self) -> Arr:

@@ -121,8 +121,29 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"meta value of type {type(obj).__name__} is not JSON serialisable")
 
 
+class Dimensions:
+    """``n_states``, ``n_inputs``, ``n_outputs`` of anything with ``A`` (n, n), ``B`` (n, m)
+    and ``C`` (l, n): models and the observers built from them."""
+
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+
+    @property
+    def n_states(self) -> int:
+        return int(self.A.shape[0])
+
+    @property
+    def n_inputs(self) -> int:
+        return int(self.B.shape[1])
+
+    @property
+    def n_outputs(self) -> int:
+        return int(self.C.shape[0])
+
+
 @dataclass(frozen=True, eq=False)
-class StateSpaceModel:
+class StateSpaceModel(Dimensions):
     """Discrete-time innovation-form model ``(A, B, C, D, H, x0)``.
 
     Parameters
@@ -171,18 +192,6 @@ class StateSpaceModel:
         object.__setattr__(self, "ts", ts)
         object.__setattr__(self, "meta", MappingProxyType(dict(self.meta)))
 
-    # ----------------------------------------------------------------- dimensions
-    @property
-    def n_states(self) -> int:
-        return int(self.A.shape[0])
-
-    @property
-    def n_inputs(self) -> int:
-        return int(self.B.shape[1])
-
-    @property
-    def n_outputs(self) -> int:
-        return int(self.C.shape[0])
 
     @property
     def n_params(self) -> int:
