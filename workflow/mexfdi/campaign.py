@@ -11,11 +11,9 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,6 +23,7 @@ import pyarrow.parquet as pq
 from mexfdi import evaluation as ev
 from mexfdi import telemetry
 from mexfdi.detector import Detector, Setting
+from mexfdi.fileio import atomic_path
 from mexfdi.montecarlo import OUTCOME_COLUMNS, judge_cell, outcome_rows, scenario, simulate_cell
 
 FAULT_FREE = "None"
@@ -138,16 +137,8 @@ def write_outcomes(
     """Per-run outcomes as Parquet (atomic)."""
     schema = _schema().with_metadata({k: str(v) for k, v in meta.items()})
     table = pa.Table.from_pylist(list(rows), schema=schema)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _order(r: Mapping[str, Any]) -> tuple[Any, ...]:

@@ -17,6 +17,7 @@ from mexfdi import __version__
 from mexfdi import config as cfgmod
 from mexfdi.detector import DetectorError
 from mexfdi.evaluation import EvaluationError
+from mexfdi.fileio import write_text
 from mexfdi.ident.errors import IdentificationError, ModelFileError
 from mexfdi.isolation import IsolationError
 from mexfdi.residuals import ResidualError
@@ -114,7 +115,7 @@ def cmd_models(args: argparse.Namespace) -> None:
     title = f"{spec.method.upper()} {spec.label_inputs} → {spec.label_outputs}"
     plots.vaf_vs_order(res.rows, title, args.vaf_plot)
     plots.singular_values(res.singular_values, res.selected, title, args.sv_plot)
-    _write_text(args.sweep, tsv(res.rows, SWEEP_COLUMNS))
+    write_text(args.sweep, tsv(res.rows, SWEEP_COLUMNS))
     res.model.save(args.out)
 
 
@@ -128,8 +129,8 @@ def cmd_vaf_table(args: argparse.Namespace) -> None:
     for p in args.sweeps:
         with open(p, newline="") as f:
             rows.extend(csv.DictReader(f, delimiter="\t"))
-    _write_text(args.order_sweep, tsv(rows, SWEEP_COLUMNS))
-    _write_text(args.vaf_table, tsv(vaf_table(rows), VAF_COLUMNS))
+    write_text(args.order_sweep, tsv(rows, SWEEP_COLUMNS))
+    write_text(args.vaf_table, tsv(vaf_table(rows), VAF_COLUMNS))
 
 
 def cmd_design(args: argparse.Namespace) -> None:
@@ -166,8 +167,8 @@ def cmd_design(args: argparse.Namespace) -> None:
         "thruster": str(paper / "signature_thruster_3res.tsv")
         if paper and (paper / "signature_thruster_3res.tsv").exists() else None,
     }  # fmt: skip
-    _write_text(out / "signatures.tsv", signatures_tsv(designs, lecture))
-    _write_text(out / "isolability.md", isolability_md(designs))
+    write_text(out / "signatures.tsv", signatures_tsv(designs, lecture))
+    write_text(out / "isolability.md", isolability_md(designs))
 
 
 def cmd_thresholds(args: argparse.Namespace) -> None:
@@ -217,7 +218,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
                 "validation": {k: getattr(res.validation, k)
                                for k in res.validation.__dataclass_fields__},
             }  # fmt: skip
-            _write_text(out / f"{det.name}_{kind}_tradeoff.tsv", tsv(res.rows, TRADEOFF_COLUMNS))
+            write_text(out / f"{det.name}_{kind}_tradeoff.tsv", tsv(res.rows, TRADEOFF_COLUMNS))
             plots.tradeoff(res.rows, kind, res.parameter,
                            f"{det.name} detector: {kind} band on held-out tuning runs",
                            out / f"{det.name}_{kind}.png")  # fmt: skip
@@ -246,7 +247,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
         log.info("%s tuned in %.1f s", det.name, time.perf_counter() - t0)
     import json
 
-    _write_text(out / "thresholds.json", json.dumps(doc, indent=1, allow_nan=True) + "\n")
+    write_text(out / "thresholds.json", json.dumps(doc, indent=1, allow_nan=True) + "\n")
 
 
 def cmd_campaign_shard(args: argparse.Namespace) -> None:
@@ -312,11 +313,11 @@ def cmd_tables(args: argparse.Namespace) -> None:
         notes.append(thresholds[spec.detector]["settings"][setting]["text"])
         if spec.kind == "monte_carlo" and not math.isnan(spec.wall_time_s):
             notes.append("The lecture's: " + tb.wall_time_sentence(spec.wall_time_s))
-        _write_text(out / f"{spec.id}.tsv", tb.to_tsv(body, cols))
-        _write_text(out / f"{spec.id}.md", tb.to_markdown(body, cols, title, notes))
-        _write_text(out / f"{spec.id}.tex", tb.to_latex(body, lecture_cols, title, spec.id))
+        write_text(out / f"{spec.id}.tsv", tb.to_tsv(body, cols))
+        write_text(out / f"{spec.id}.md", tb.to_markdown(body, cols, title, notes))
+        write_text(out / f"{spec.id}.tex", tb.to_latex(body, lecture_cols, title, spec.id))
         if spec in specs:
-            _write_text(out / f"{spec.id}_vs_lecture.md",
+            write_text(out / f"{spec.id}_vs_lecture.md",
                         tb.vs_lecture(body, lecture_cols, spec, title))  # fmt: skip
     for d in detectors:
         plots.detection_times(rows, d, "tuned_sigma", out / f"{d}_detection_times.png")
@@ -394,23 +395,6 @@ def cmd_recordings(args: argparse.Namespace) -> None:
         plots.residual_traces(traces[det.name], det.residual_names,
                               f"{det.name} detector: selected residuals, {args.setting} band",
                               out / f"{det.name}_residuals.png")  # fmt: skip
-
-
-def _write_text(path: str, text: str) -> None:
-    import os
-    import tempfile
-    from pathlib import Path
-
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import jsonschema
 import numpy as np
 import yaml
 
+from mexfdi.fileio import write_text
 from mexfdi.spacecraft.faults import Fault, FaultError
 from mexfdi.spacecraft.thrusters import allocation_table, torque_per_newton
 
@@ -231,13 +231,4 @@ def canonical(cfg: Mapping[str, Any]) -> str:
 def write_resolved(cfg: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
     """Validate and write the merged config as JSON, atomically."""
     validate(cfg)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(cfg, f, indent=1, sort_keys=True)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text(path, json.dumps(cfg, indent=1, sort_keys=True))

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from mexfdi import evaluation as ev
 from mexfdi import isolation as iso
+from mexfdi.fileio import write_text
 from mexfdi.residuals import ResidualBank, load_bank, residuals
 
 Arr = NDArray[np.float64]
@@ -133,7 +134,7 @@ class Detector:
             "burn_in": self.burn_in,
             "isolation": self.isolation,
         }
-        _write_json(path, doc)
+        write_text(path, json.dumps(doc, indent=1))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Detector:
@@ -285,18 +286,3 @@ def judge(
         ok = (decided == truth) & d.detected
         iso_t = np.where(ok, (last_wrong + 1 - onset) * ts, np.nan)
     return Outcome(d.false_alarm, d.detected, d.detection_time, decided, iso_t, d.first_alarm)
-
-
-def _write_json(path: str | os.PathLike[str], doc: Any) -> None:
-    import tempfile
-
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(doc, f, indent=1)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

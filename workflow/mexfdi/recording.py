@@ -25,17 +25,16 @@ Bands are constant over a run, so each band series has two rows: the first and t
 from __future__ import annotations
 
 import os
-import tempfile
 import uuid
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mexfdi import telemetry
+from mexfdi.fileio import atomic_path
 
 Arr = NDArray[np.float64]
 
@@ -463,11 +462,7 @@ def write(path: str | os.PathLike[str], rec: Recording, rec_id: str,
     blueprint as the default. No viewer is started."""
     import rerun as rr
 
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         stream = rr.RecordingStream(application_id, recording_id=rec_id)
         stream.save(tmp, default_blueprint=blueprint(rec))
         stream.send_recording_name(rec.title)
@@ -478,10 +473,3 @@ def write(path: str | os.PathLike[str], rec: Recording, rec_id: str,
         stream.flush()
         stream.disconnect()
         del stream
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 → what a plain open() would give
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -60,7 +60,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -73,6 +72,7 @@ import scipy.linalg
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi.fileio import atomic_open
 from mexfdi.ident.model import Dimensions
 
 __all__ = [
@@ -959,18 +959,9 @@ def save_bank(bank: ResidualBank, path: str | os.PathLike[str]) -> Path:
     }
     arrays = {f"obs{i}.{f}": np.asarray(getattr(o, f))
               for i, o in enumerate(bank.observers) for f in (*_MATRICES, *_VECTORS)}
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, format=np.str_(FILE_FORMAT), header=np.str_(json.dumps(header)),
-                     **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(target) as fh:
+        np.savez(fh, format=np.str_(FILE_FORMAT), header=np.str_(json.dumps(header)),
+                 **arrays)
     return target
 
 

@@ -28,17 +28,18 @@ import dataclasses
 import difflib
 import json
 import os
-import uuid
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from types import MappingProxyType
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from mcap.reader import make_reader
 from mcap.writer import Writer
+
+from mexfdi.fileio import atomic_open
 
 __all__ = [
     "COLUMNS",
@@ -469,25 +470,6 @@ def _check_metadata(metadata: Any) -> dict[str, str]:
 # --------------------------------------------------------------------------------------------
 
 
-@contextlib.contextmanager
-def _atomic(path: str | os.PathLike[str]) -> Iterator[IO[bytes]]:
-    """Open a temporary file next to ``path``; move it over ``path`` only on success."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # Same directory so os.replace is an atomic rename; open(..., "xb") (not mkstemp) so the
-    # final file gets the usual umask permissions instead of 0600.
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        with open(tmp, "xb") as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _long(t: Telemetry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Valid samples in run-major order: run (N,), time (N,), values (N, signals)."""
     valid = np.arange(t.samples)[None, :] < t.n_valid[:, None]
@@ -627,7 +609,7 @@ def write_parquet(path: str | os.PathLike[str], telemetry: Telemetry) -> None:
         pa.array(values[:, j]) for j in range(values.shape[1])
     ]
     table = pa.Table.from_arrays(arrays, schema=schema)
-    with _atomic(path) as f:
+    with atomic_open(path) as f:
         pq.write_table(table, f, compression="zstd")
 
 
@@ -745,7 +727,7 @@ def write_mcap(path: str | os.PathLike[str], telemetry: Telemetry, block: int = 
     if telemetry.time[0] < 0:
         raise TelemetryError(f"time[0] = {telemetry.time[0]}: MCAP log times must be >= 0")
     names = {g: [_SIGNAL_BY_COLUMN[c].name for c in cols] for g, cols in GROUPS.items()}
-    with _atomic(path) as f:
+    with atomic_open(path) as f:
         writer = Writer(f)
         writer.start(profile="", library="mexfdi.telemetry")
         channels = {}

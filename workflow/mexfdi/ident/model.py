@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -33,6 +32,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from mexfdi.fileio import atomic_open
 
 from .errors import IdentificationError, ModelFileError
 
@@ -379,23 +380,14 @@ class StateSpaceModel(Dimensions):
         except TypeError as exc:
             raise ModelFileError(f"meta: cannot be stored as JSON ({exc})") from exc
         arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAY_FIELDS}
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(
-                    fh,
-                    **arrays,
-                    ts=np.float64(self.ts),
-                    format=np.str_(FILE_FORMAT),
-                    meta=np.str_(meta_json),
-                )
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_open(target) as fh:
+            np.savez(
+                fh,
+                **arrays,
+                ts=np.float64(self.ts),
+                format=np.str_(FILE_FORMAT),
+                meta=np.str_(meta_json),
+            )
         return target
 
     @classmethod
