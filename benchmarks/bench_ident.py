@@ -43,7 +43,17 @@ import numpy as np  # noqa: E402
 import mexfdi.ident as mi  # noqa: E402
 from mexfdi.ident.errors import as_io_data  # noqa: E402
 from mexfdi.ident.model import run_state_recursion  # noqa: E402
-from mexfdi.ident.subspace import N4sidSweep, _sweep_from_factor  # noqa: E402
+from mexfdi.ident.subspace import (  # noqa: E402
+    N4sidSweep,
+    _dare_doubling_batch,
+    _factor,
+    _finish_order,
+    _fit_order,
+    _riccati_problem,
+    _subspace,
+    _sweep_from_factor,
+    hankel_correlation,
+)
 
 
 def random_model(n: int, m: int, nl: int, rng: np.random.Generator) -> mi.StateSpaceModel:
@@ -74,6 +84,39 @@ def plain_lq_n4sid(u: np.ndarray, y: np.ndarray, orders, i: int) -> N4sidSweep:
 
 def best(fn, repeat: int) -> float:
     return min(timeit.repeat(fn, number=1, repeat=repeat))
+
+
+def sweep_parts(u: np.ndarray, y: np.ndarray, ords: tuple[int, ...], i: int,
+                repeat: int) -> dict[str, float]:
+    """Best-of times (s) of the stages of ``n4sid_sweep``, called in the library's order:
+    the order-independent part (correlation, factor, projections, SVD), the per-order
+    fits (A, C, B and the state-residual covariance), the batched Riccati equations, the
+    gains and stability checks, and the initial states."""
+    d = as_io_data(u, y)
+
+    def shared():
+        F, _ = _factor(hankel_correlation(np.hstack([d.u, d.y]), 2 * i))
+        return _subspace(F, d, i, max(ords), "N4SID")
+
+    sub = shared()
+
+    def fit():
+        return [_fit_order(sub, n, d, i, False, "moesp", {}) for n in ords]
+
+    fits = fit()
+
+    def riccati():
+        return _dare_doubling_batch([_riccati_problem(f.A, f.C, f.joint) for f in fits])
+
+    Ps = riccati()
+
+    def finish(x0: bool):
+        return [_finish_order(f, P, d, x0, "moesp", 1.0) for f, P in zip(fits, Ps, strict=True)]
+
+    gains = best(lambda: finish(False), repeat)
+    return {"shared": best(shared, repeat), "fits": best(fit, repeat),
+            "riccati": best(riccati, repeat), "gains": gains,
+            "x0": best(lambda: finish(True), repeat) - gains}
 
 
 def main() -> None:
@@ -125,6 +168,11 @@ def main() -> None:
     print()
     print(f"sweep / one order = {t_sweep / t_one:.2f} (target <= 3); plain LQ route: "
           f"{t_ref_sweep / t_ref:.2f}")
+    print("time by stage, ms (shared = correlation, factor, projections, SVD; fits = A, C, "
+          "B and the state covariance):")
+    for label, ords in (("order 8", (n,)), ("orders 1..30", tuple(range(1, 31)))):
+        parts = sweep_parts(u, y, ords, i, REPEAT)
+        print(f"  {label:13s} " + "  ".join(f"{k} {v * 1e3:5.1f}" for k, v in parts.items()))
     print(f"pem order 20: {pm.meta['iterations']} iterations, stop={pm.meta['stop']}, "
           f"cost {pm.meta['initial_cost']:.4e} -> {pm.meta['cost']:.4e} "
           f"(true model {mi.pem_cost(true, u, y):.4e}), {pm.meta['n_params']} free parameters")

@@ -51,6 +51,16 @@ Design notes
   of every order costs one ``n × n`` triangular solve) and the index maps of the block
   Toeplitz matrices. Per order, one QR of the re-computed ``Γ_i(A, C)`` serves both the
   state sequences and the orthogonal complement for ``B, D``.
+* Why ``Γ`` is recomputed per order although that work cannot be shared. Keeping the SVD
+  basis instead (classic PO-MOESP) makes the bases nested in the order, so the ``B, D``
+  normal equations of all orders become suffix sums and the state fits need no QR; but
+  the states then miss the shift relation with ``A`` by the shift-invariance misfit,
+  which enters ``Q`` and so the Kalman gain. ``benchmarks/ablation_n4sid_gamma.py``
+  measures both: on white-noise open-loop data they agree to 0.1 VAF point; on the
+  closed-loop DaISy CD-player arm the one-step validation VAF of order 4 falls from 94.5
+  to 54.9 %. The nested variant would also only bring the sweep from about 4.7 to 3.6
+  times one order: the Riccati equations, the stability checks and ``x0`` are
+  per-order work as well (``benchmarks/bench_ident.py`` prints the time by stage).
 * Working on the correlation squares the data: the singular values of exactly collinear
   directions come out at ~1e-8 relative instead of ~1e-16 (still a clear gap), while
   models of noise-free data are recovered to rounding level (tests).
@@ -590,6 +600,37 @@ def _sweep_from_factor(F_full: Arr, factor_path: str, d: IoData, i: int,
     (block row, channel); any square factor of the correlation works, including the
     ``L`` of an explicit LQ factorisation (the benchmark's reference uses this).
     """
+    sub = _subspace(F_full, d, i, max(ords), w_name)
+    fits = [_fit_order(sub, n, d, i, feedthrough, bd_name,
+                       meta={"method": "n4sid", "order": n, "block_rows": i,
+                             "weighting": w_name, "factor": factor_path})
+            for n in ords]
+    # The Riccati equations of all orders are solved together (batched doubling); each
+    # order's gain then follows its own checks and fallbacks.
+    Ps = _dare_doubling_batch([_riccati_problem(f.A, f.C, f.joint) for f in fits])
+    models = [_finish_order(f, P, d, estimate_x0, bd_name, ts)
+              for f, P in zip(fits, Ps, strict=True)]
+    return N4sidSweep(ords, tuple(models), sub.singular_values)
+
+
+@dataclass(frozen=True, eq=False)
+class _Subspace:
+    """Order-independent part of a sweep: projections, the SVD and ``Γ_max``.
+
+    ``Γ`` of order ``n`` is ``gamma[:, :n]``; ``gamma[:-l] = q_up r_up`` (reduced QR),
+    whose leading ``n × n`` part is the QR of ``Γ_n[:-l]``, and ``qtg = q_upᵀ gamma[l:]``,
+    so the shift invariance of every order is one triangular solve.
+    """
+
+    gamma: Arr  # Γ_max = W₁⁻¹ U₁ S₁^{1/2}, shape (l·i, n_max)
+    singular_values: Arr
+    proj: _Projections
+    q_up: Arr
+    r_up: Arr
+    qtg: Arr
+
+
+def _subspace(F_full: Arr, d: IoData, i: int, n_max: int, w_name: str) -> _Subspace:
     m, nl = d.n_inputs, d.n_outputs
     dim = 2 * i * (m + nl)
     # Row indices of U_0..U_{2i-1} and Y_0..Y_{2i-1} in the (block row, channel) order.
@@ -640,33 +681,20 @@ def _sweep_from_factor(F_full: Arr, factor_path: str, d: IoData, i: int,
     # Γ of every order is the leading block of Γ_max = W₁⁻¹ U₁ S₁^{1/2}, and the QR of the
     # leading n columns of Γ_max[:-l] is the leading n × n part of its QR, so one QR gives
     # the shift-invariance least squares Γ_n[:-l] A = Γ_n[l:] of every order.
-    n_max = max(ords)
     G_all = U_svd[:, :n_max] * np.sqrt(sv[:n_max])
     if W1inv is not None:
         G_all = W1inv @ G_all
     q_up, r_up = np.linalg.qr(G_all[:-nl])
-    qtg = q_up.T @ G_all[nl:]
-    r_diag = np.abs(np.diag(r_up))
+    return _Subspace(G_all, sv, proj, q_up, r_up, q_up.T @ G_all[nl:])
 
-    fits: list[_OrderFit] = []
-    for n in ords:
-        G = G_all[:, :n]
-        dn = r_diag[:n]
-        if dn.min() > 1e-10 * dn.max():
-            A = _solve_triangular(r_up[:n, :n], qtg[:n, :n])
-        else:
-            A = _lstsq(G[:-nl], G[nl:])
-        fits.append(
-            _fit_order(G, A, proj, i, d, n, nl, feedthrough, bd_name,
-                       meta={"method": "n4sid", "order": n, "block_rows": i,
-                             "weighting": w_name, "factor": factor_path})
-        )
-    # The Riccati equations of all orders are solved together (batched doubling); each
-    # order's gain then follows its own checks and fallbacks.
-    Ps = _dare_doubling_batch([_riccati_problem(f.A, f.C, f.joint) for f in fits])
-    models = [_finish_order(f, P, d, estimate_x0, bd_name, ts)
-              for f, P in zip(fits, Ps, strict=True)]
-    return N4sidSweep(ords, tuple(models), sv)
+
+def _shift_invariance(sub: _Subspace, n: int, nl: int) -> Arr:
+    """``A`` of order ``n`` from ``Γ_n[:-l] A = Γ_n[l:]`` (least squares)."""
+    dn = np.abs(np.diag(sub.r_up[:n, :n]))
+    if dn.min() > 1e-10 * dn.max():
+        return _solve_triangular(sub.r_up[:n, :n], sub.qtg[:n, :n])
+    G = sub.gamma[:, :n]
+    return _lstsq(G[:-nl], G[nl:])
 
 
 def _observability(A: NDArray[np.float64], C: NDArray[np.float64], k: int) -> NDArray[np.float64]:
@@ -920,10 +948,13 @@ class _OrderFit:
     meta: dict[str, Any]
 
 
-def _fit_order(G: Arr, A: Arr, proj: _Projections, i: int, d: IoData, n: int, nl: int,
-               feedthrough: bool, bd: str, meta: dict[str, Any]) -> _OrderFit:
-    C = G[:nl]
-    m = d.n_inputs
+def _fit_order(sub: _Subspace, n: int, d: IoData, i: int, feedthrough: bool, bd: str,
+               meta: dict[str, Any]) -> _OrderFit:
+    """``A, C`` by shift invariance, then ``B, D`` and the state-residual covariance."""
+    nl, m = d.n_outputs, d.n_inputs
+    proj = sub.proj
+    A = _shift_invariance(sub, n, nl)
+    C = sub.gamma[:nl, :n]
     # State sequences of the robust combined algorithm (VODM 1996, sec. 4.3.3, Fig. 4.8):
     # X_i = Γ_i^† (Z_i - 𝒯_i U_f), X_{i+1} = Γ_{i-1}^† (Z_{i+1} - 𝒯_{i-1} U_f⁻), with Γ
     # recomputed from (A, C) so that states, A and C share one basis. Its complete QR
