@@ -85,3 +85,20 @@ def test_manifest_and_lecture_columns() -> None:
         cols = tb.MC_COLUMNS if s.kind == "monte_carlo" else tb.SINGLE_COLUMNS
         assert tuple(header) == cols
     assert specs[0].setting == "sigma2.316" and specs[5].setting == "th0.1"
+
+
+def test_our_tables_read_their_setting_whatever_the_detector_name() -> None:
+    # Detector names may contain "_" (config pattern ^[A-Za-z0-9_-]+$). The setting of our
+    # tables used to be parsed back out of the table id "{detector}_{setting}", which for
+    # a detector "gyro_1" gave the setting "1_tuned_sigma" and a KeyError in the tables stage.
+    specs = tb.manifest()
+    jobs = tb.table_jobs(specs, ["gyro_1", "thruster"])
+    lecture = [j for j in jobs if j.lecture]
+    assert [j.spec for j in lecture] == specs
+    assert all(j.setting == j.spec.setting for j in lecture)
+    ours = {j.spec.id: j for j in jobs if not j.lecture}
+    assert len(ours) == 2 * len(tb.OUR_SETTINGS)
+    for setting, kind in tb.OUR_SETTINGS.items():
+        job = ours[f"gyro_1_{setting}"]
+        assert (job.setting, job.spec.detector, job.spec.evaluation) == (setting, "gyro_1", kind)
+        assert job.spec.kind == "monte_carlo"

@@ -284,19 +284,13 @@ def cmd_tables(args: argparse.Namespace) -> None:
     out = Path(args.out_dir)
     detectors = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
     times = [float(t) for t in cfg["campaign"]["fault_times"]]
-    specs = tb.manifest()
-    # Our own tuned settings get tables too, shaped like the lecture's Monte-Carlo ones.
-    extra = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "chi2": "chi2",
-             "adaptive": "adaptive"}  # fmt: skip
-    ours = [tb.TableSpec(f"{d}_{name}", "monte_carlo", d, kind, float("nan"), "", float("nan"))
-            for d in detectors for name, kind in extra.items()]  # fmt: skip
-    for spec in specs + ours:
+    for job in tb.table_jobs(tb.manifest(), detectors):
+        spec, setting = job.spec, job.setting
         if spec.detector not in detectors:
             raise cfgmod.ConfigError(
                 f"config key 'design.detectors': table {spec.id} needs a detector named "
                 f"{spec.detector!r}"
             )
-        setting = spec.id.split("_", 1)[1] if spec in ours else spec.setting
         cells = [(f, t) for f in cfg["campaign"]["faults"] if f in detectors[spec.detector]
                  for t in times]  # fmt: skip
         if spec.kind == "monte_carlo":
@@ -316,7 +310,7 @@ def cmd_tables(args: argparse.Namespace) -> None:
         write_text(out / f"{spec.id}.tsv", tb.to_tsv(body, cols))
         write_text(out / f"{spec.id}.md", tb.to_markdown(body, cols, title, notes))
         write_text(out / f"{spec.id}.tex", tb.to_latex(body, lecture_cols, title, spec.id))
-        if spec in specs:
+        if job.lecture:
             write_text(out / f"{spec.id}_vs_lecture.md",
                         tb.vs_lecture(body, lecture_cols, spec, title))  # fmt: skip
     for d in detectors:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -83,6 +83,33 @@ def manifest(path: str | os.PathLike[str] = LECTURE_DIR / "manifest.tsv") -> lis
             )
             for r in csv.DictReader(f, delimiter="\t")
         ]
+
+
+#: Our own settings (keys of ``thresholds.json``) that get tables shaped like the lecture's
+#: Monte-Carlo ones, with the evaluation each one uses.
+OUR_SETTINGS = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "chi2": "chi2",
+                "adaptive": "adaptive"}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class TableJob:
+    """One table to write: its spec, the setting it reads, and whether the lecture has it."""
+
+    spec: TableSpec
+    setting: str
+    lecture: bool
+
+
+def table_jobs(specs: Sequence[TableSpec], detectors: Iterable[str]) -> list[TableJob]:
+    """The lecture's tables, then one Monte-Carlo table ``{detector}_{setting}`` for every
+    detector and setting of :data:`OUR_SETTINGS`."""
+    jobs = [TableJob(s, s.setting, True) for s in specs]
+    for d in detectors:
+        for setting, kind in OUR_SETTINGS.items():
+            spec = TableSpec(f"{d}_{setting}", "monte_carlo", d, kind, float("nan"), "",
+                             float("nan"))
+            jobs.append(TableJob(spec, setting, False))
+    return jobs
 
 
 def read_tsv(path: str | os.PathLike[str]) -> list[dict[str, str]]:
