@@ -23,17 +23,16 @@ both on the bench case (open loop, white inputs) and on DaISy records (protocol 
 from __future__ import annotations
 
 import os
-import sys
 import timeit
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
+from ident_case import bench_case
 
 import mexfdi.ident as mi
 from mexfdi.ident.errors import IoData, as_io_data
-from mexfdi.ident.model import run_state_recursion
 from mexfdi.ident.subspace import (
     _dare_doubling_batch,
     _factor,
@@ -126,15 +125,9 @@ def _split(u: np.ndarray, y: np.ndarray):
 
 
 def main() -> None:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_ident import random_model
-
-    rng = np.random.default_rng(2024)
     n, m, nl, N, i = 8, 4, 3, 10000, 20
-    true = random_model(n, m, nl, rng)
-    u = rng.normal(size=(N, m))
-    e = 0.3 * rng.normal(size=(N, nl))
-    y = run_state_recursion(true.A, u @ true.B.T + e @ true.H.T, np.zeros(n)) @ true.C.T + e
+    case = bench_case(n, m, nl, N)
+    u, y = case.u, case.y
 
     def best(fn) -> float:
         return min(timeit.repeat(fn, number=1, repeat=5))

@@ -39,10 +39,10 @@ def _setup_threads() -> tuple[str, int]:
 THREADS, REPEAT = _setup_threads()
 
 import numpy as np  # noqa: E402
+from ident_case import bench_case  # noqa: E402
 
 import mexfdi.ident as mi  # noqa: E402
 from mexfdi.ident.errors import as_io_data  # noqa: E402
-from mexfdi.ident.model import run_state_recursion  # noqa: E402
 from mexfdi.ident.subspace import (  # noqa: E402
     N4sidSweep,
     _dare_doubling_batch,
@@ -54,17 +54,6 @@ from mexfdi.ident.subspace import (  # noqa: E402
     _sweep_from_factor,
     hankel_correlation,
 )
-
-
-def random_model(n: int, m: int, nl: int, rng: np.random.Generator) -> mi.StateSpaceModel:
-    while True:
-        A = rng.normal(size=(n, n))
-        A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))
-        B = rng.normal(size=(n, m))
-        C = rng.normal(size=(nl, n))
-        H = 0.3 * rng.normal(size=(n, nl))
-        if np.max(np.abs(np.linalg.eigvals(A - H @ C))) < 0.95:
-            return mi.StateSpaceModel(A, B, C, np.zeros((nl, m)), H, np.zeros(n))
 
 
 def plain_lq_n4sid(u: np.ndarray, y: np.ndarray, orders, i: int) -> N4sidSweep:
@@ -120,13 +109,9 @@ def sweep_parts(u: np.ndarray, y: np.ndarray, ords: tuple[int, ...], i: int,
 
 
 def main() -> None:
-    rng = np.random.default_rng(2024)
     n, m, nl, N, i = 8, 4, 3, 10000, 20
-    true = random_model(n, m, nl, rng)
-    u = rng.normal(size=(N, m))
-    e = 0.3 * rng.normal(size=(N, nl))
-    X = run_state_recursion(true.A, u @ true.B.T + e @ true.H.T, np.zeros(n))
-    y = X @ true.C.T + e
+    case = bench_case(n, m, nl, N)
+    true, u, y = case.true, case.u, case.y
 
     # Sanity: both implementations find the same system.
     ours = mi.n4sid(u, y, n, block_rows=i)
