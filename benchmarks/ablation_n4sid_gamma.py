@@ -8,7 +8,7 @@ Usage (from the project root)::
 ``mexfdi.ident.n4sid_sweep`` follows the robust combined algorithm (Van Overschee & De Moor
 1996, Fig. 4.8): per order it rebuilds ``Γ_i`` from the estimated ``(A, C)`` and takes the
 state sequences, the left null space for ``B, D`` and the residual covariance from it. That
-work is order-specific, and it is what keeps the sweep above 3× one order.
+work is order-specific: nothing of it can be shared along the sweep.
 
 The alternative timed here keeps the SVD basis ``Γ_max = U₁ S₁^{1/2}`` for everything
 (classic PO-MOESP): its QR is nested in the order, so the ``B, D`` normal equations of all
@@ -23,13 +23,12 @@ both on the bench case (open loop, white inputs) and on DaISy records (protocol 
 from __future__ import annotations
 
 import os
-import timeit
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
-from ident_case import bench_case
+from ident_case import bench_case, paired
 
 import mexfdi.ident as mi
 from mexfdi.ident.errors import IoData, as_io_data
@@ -129,18 +128,15 @@ def main() -> None:
     case = bench_case(n, m, nl, N)
     u, y = case.u, case.y
 
-    def best(fn) -> float:
-        return min(timeit.repeat(fn, number=1, repeat=5))
-
     sweep = tuple(range(1, 31))
-    lib = (best(lambda: mi.n4sid_sweep(u, y, (n,), block_rows=i)),
-           best(lambda: mi.n4sid_sweep(u, y, sweep, block_rows=i)))
-    nst = (best(lambda: nested_sweep(u, y, (n,), i)), best(lambda: nested_sweep(u, y, sweep, i)))
+    lib = paired(lambda: mi.n4sid_sweep(u, y, (n,), block_rows=i),
+                 lambda: mi.n4sid_sweep(u, y, sweep, block_rows=i), 7)
+    nst = paired(lambda: nested_sweep(u, y, (n,), i), lambda: nested_sweep(u, y, sweep, i), 7)
     print(f"bench case n={n}, m={m}, l={nl}, N={N}, i={i}, OPENBLAS_NUM_THREADS="
           f"{os.environ['OPENBLAS_NUM_THREADS']}")
-    print(f"{'Γ basis':22s} {'order 8':>9s} {'1..30':>9s} {'ratio':>7s}")
-    for name, (one, all_) in (("from (A, C) [library]", lib), ("nested SVD", nst)):
-        print(f"{name:22s} {one * 1e3:7.1f}ms {all_ * 1e3:7.1f}ms {all_ / one:7.2f}")
+    print(f"{'Γ basis':22s} {'order 8':>9s} {'1..30':>9s} {'ratio':>7s}  (median of 7 pairs)")
+    for name, (one, all_, ratio) in (("from (A, C) [library]", lib), ("nested SVD", nst)):
+        print(f"{name:22s} {one * 1e3:7.1f}ms {all_ * 1e3:7.1f}ms {ratio:7.2f}")
 
     cases = {"bench": (u[:5000], y[:5000], u[5000:], y[5000:])}
     for name, cols in (("dryer", ([0], [1])), ("robot_arm", ([0], [1])),

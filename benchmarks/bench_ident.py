@@ -39,7 +39,7 @@ def _setup_threads() -> tuple[str, int]:
 THREADS, REPEAT = _setup_threads()
 
 import numpy as np  # noqa: E402
-from ident_case import bench_case  # noqa: E402
+from ident_case import bench_case, paired  # noqa: E402
 
 import mexfdi.ident as mi  # noqa: E402
 from mexfdi.ident.errors import as_io_data  # noqa: E402
@@ -121,8 +121,8 @@ def main() -> None:
 
     t_ref = best(lambda: plain_lq_n4sid(u, y, [n], i), REPEAT)
     t_ref_sweep = best(lambda: plain_lq_n4sid(u, y, 30, i), REPEAT)
-    t_one = best(lambda: mi.n4sid(u, y, n, block_rows=i), REPEAT)
-    t_sweep = best(lambda: mi.n4sid_sweep(u, y, 30, block_rows=i), REPEAT)
+    t_one, t_sweep, ratio = paired(lambda: mi.n4sid(u, y, n, block_rows=i),
+                                   lambda: mi.n4sid_sweep(u, y, 30, block_rows=i), REPEAT)
     t_arx = best(lambda: mi.arx_sweep(u, y, 30), REPEAT)
     init20 = mi.n4sid(u, y, 20, block_rows=i)
     res = {}
@@ -151,7 +151,8 @@ def main() -> None:
         tgt = f"<= {target:g} s" if target else ""
         print(f"{name:42s} {t * 1e3:8.1f}ms {tgt:>10s} {t / t_ref:14.2f}")
     print()
-    print(f"sweep / one order = {t_sweep / t_one:.2f} (target <= 3); plain LQ route: "
+    print(f"sweep / one order = {ratio:.2f} (median of {REPEAT} back-to-back pairs; "
+          f"target <= 3); plain LQ route: "
           f"{t_ref_sweep / t_ref:.2f}")
     print("time by stage, ms (shared = correlation, factor, projections, SVD; fits = A, C, "
           "B and the state covariance):")

@@ -58,7 +58,7 @@ Design notes
   which enters ``Q`` and so the Kalman gain. ``benchmarks/ablation_n4sid_gamma.py``
   measures both: on white-noise open-loop data they agree to 0.1 VAF point; on the
   closed-loop DaISy CD-player arm the one-step validation VAF of order 4 falls from 94.5
-  to 54.9 %. The nested variant would also only bring the sweep from about 4.7 to 3.6
+  to 54.9 %. The nested variant would also only bring the sweep from about 5.4 to 4.0
   times one order: the Riccati equations, the stability checks and ``x0`` are
   per-order work as well (``benchmarks/bench_ident.py`` prints the time by stage).
 * Working on the correlation squares the data: the singular values of exactly collinear
