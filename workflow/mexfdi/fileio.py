@@ -1,7 +1,10 @@
-"""Atomic file writes: every artefact of the pipeline is either complete or absent.
+"""File helpers: atomic writes, and the checked opening of the project's ``.npz`` files.
 
-A stage that fails part-way must leave nothing half-written in ``results/`` (the design
-rule of the project); all writers go through these three helpers.
+Every artefact of the pipeline is either complete or absent: a stage that fails part-way
+must leave nothing half-written in ``results/`` (the design rule of the project), so all
+writers go through :func:`atomic_path`, :func:`atomic_open` and :func:`write_text`. The
+readers of the project's own ``.npz`` formats (model files, residual banks) open them with
+:func:`read_npz`, so a missing, corrupt or foreign file fails the same way everywhere.
 """
 
 from __future__ import annotations
@@ -9,9 +12,12 @@ from __future__ import annotations
 import contextlib
 import os
 import uuid
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
+
+import numpy as np
 
 
 @contextlib.contextmanager
@@ -47,3 +53,32 @@ def write_text(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_open(path, "w") as f:
         f.write(text)
+
+
+def read_npz(path: str | os.PathLike[str], file_format: str, error: type[Exception],
+             kind: str) -> dict[str, np.ndarray]:
+    """Every array of a project ``.npz`` file, loaded without pickle, format tag checked.
+
+    Parameters
+    ----------
+    path : path-like
+    file_format : str
+        Expected value of the file's ``format`` field.
+    error : exception type
+        Raised (with a message naming the file and, for a wrong tag, the field) when the
+        file is missing, unreadable or of another format.
+    kind : str
+        What the file is, for the messages (``"model"``, ``"bank"``).
+    """
+    p = Path(path)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError as exc:
+        raise error(f"{p}: no such {kind} file") from exc
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise error(f"{p}: not a readable .npz {kind} file ({exc})") from exc
+    fmt = data.get("format")
+    if fmt is None or str(fmt) != file_format:
+        raise error(f"{p}: field 'format' is {fmt!r}, expected {file_format!r}")
+    return data

@@ -60,7 +60,6 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -72,7 +71,7 @@ import scipy.linalg
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from mexfdi.fileio import atomic_open
+from mexfdi.fileio import atomic_open, read_npz
 from mexfdi.ident.model import Dimensions
 
 __all__ = [
@@ -975,16 +974,7 @@ def load_bank(path: str | os.PathLike[str]) -> ResidualBank:
         ``obs<i>.<field>`` array; the message names the file and the field.
     """
     p = Path(path)
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except FileNotFoundError as exc:
-        raise ResidualFileError(f"{p}: no such bank file") from exc
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise ResidualFileError(f"{p}: not a readable .npz bank file ({exc})") from exc
-    fmt = data.get("format")
-    if fmt is None or str(fmt) != FILE_FORMAT:
-        raise ResidualFileError(f"{p}: field 'format' is {fmt!r}, expected {FILE_FORMAT!r}")
+    data = read_npz(p, FILE_FORMAT, ResidualFileError, "bank")
     if "header" not in data:
         raise ResidualFileError(f"{p}: missing field 'header'")
     try:

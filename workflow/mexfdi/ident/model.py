@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mexfdi.fileio import atomic_open
+from mexfdi.fileio import atomic_open, read_npz
 
 from .errors import IdentificationError, ModelFileError
 
@@ -401,17 +400,7 @@ class StateSpaceModel(Dimensions):
             invalid ``ts`` or metadata that is not a JSON object.
         """
         p = Path(path)
-        try:
-            with np.load(p, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except FileNotFoundError as exc:
-            raise ModelFileError(f"{p}: no such model file") from exc
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise ModelFileError(f"{p}: not a readable .npz model file ({exc})") from exc
-
-        fmt = data.get("format")
-        if fmt is None or str(fmt) != FILE_FORMAT:
-            raise ModelFileError(f"{p}: field 'format' is {fmt!r}, expected {FILE_FORMAT!r}")
+        data = read_npz(p, FILE_FORMAT, ModelFileError, "model")
         for name in (*_ARRAY_FIELDS, "ts", "meta"):
             if name not in data:
                 raise ModelFileError(f"{p}: missing field {name!r}")
