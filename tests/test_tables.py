@@ -92,13 +92,11 @@ def test_our_tables_read_their_setting_whatever_the_detector_name() -> None:
     # tables used to be parsed back out of the table id "{detector}_{setting}", which for
     # a detector "gyro_1" gave the setting "1_tuned_sigma" and a KeyError in the tables stage.
     specs = tb.manifest()
-    jobs = tb.table_jobs(specs, ["gyro_1", "thruster"])
-    lecture = [j for j in jobs if j.lecture]
-    assert [j.spec for j in lecture] == specs
-    assert all(j.setting == j.spec.setting for j in lecture)
-    ours = {j.spec.id: j for j in jobs if not j.lecture}
+    assert all(s.lecture for s in specs)
+    assert specs[0].setting == "sigma2.316"
+    ours = {s.id: s for s in tb.our_table_specs(["gyro_1", "thruster"])}
     assert len(ours) == 2 * len(tb.OUR_SETTINGS)
     for setting, kind in tb.OUR_SETTINGS.items():
-        job = ours[f"gyro_1_{setting}"]
-        assert (job.setting, job.spec.detector, job.spec.evaluation) == (setting, "gyro_1", kind)
-        assert job.spec.kind == "monte_carlo"
+        spec = ours[f"gyro_1_{setting}"]
+        assert (spec.setting, spec.detector, spec.evaluation) == (setting, "gyro_1", kind)
+        assert spec.kind == "monte_carlo" and not spec.lecture

@@ -284,8 +284,8 @@ def cmd_tables(args: argparse.Namespace) -> None:
     out = Path(args.out_dir)
     detectors = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
     times = [float(t) for t in cfg["campaign"]["fault_times"]]
-    for job in tb.table_jobs(tb.manifest(), detectors):
-        spec, setting = job.spec, job.setting
+    for spec in tb.manifest() + tb.our_table_specs(detectors):
+        setting = spec.setting
         if spec.detector not in detectors:
             raise cfgmod.ConfigError(
                 f"config key 'design.detectors': table {spec.id} needs a detector named "
@@ -310,7 +310,7 @@ def cmd_tables(args: argparse.Namespace) -> None:
         write_text(out / f"{spec.id}.tsv", tb.to_tsv(body, cols))
         write_text(out / f"{spec.id}.md", tb.to_markdown(body, cols, title, notes))
         write_text(out / f"{spec.id}.tex", tb.to_latex(body, lecture_cols, title, spec.id))
-        if job.lecture:
+        if spec.lecture:
             write_text(out / f"{spec.id}_vs_lecture.md",
                         tb.vs_lecture(body, lecture_cols, spec, title))  # fmt: skip
     for d in detectors:

@@ -53,19 +53,29 @@ SINGLE_COLUMNS = (
 
 @dataclass(frozen=True)
 class TableSpec:
-    """One lecture table: id, kind (``monte_carlo`` | ``single_run``), detector, setting."""
+    """One table: id, kind (``monte_carlo`` | ``single_run``), detector, setting.
+
+    ``setting`` is the key of the threshold setting in ``thresholds.json``:
+    ``{evaluation}{parameter:g}`` for the lecture's tables, ``setting_key`` for ours.
+    """
 
     id: str
     kind: str
     detector: str
     evaluation: str
     parameter: float
-    file: str
+    file: str  # the lecture's TSV ("" for our own tables)
     wall_time_s: float
+    setting_key: str = ""
 
     @property
     def setting(self) -> str:
-        return f"{self.evaluation}{self.parameter:g}"
+        return self.setting_key or f"{self.evaluation}{self.parameter:g}"
+
+    @property
+    def lecture(self) -> bool:
+        """The lecture has this table (so it gets a comparison)."""
+        return bool(self.file)
 
 
 def manifest(path: str | os.PathLike[str] = LECTURE_DIR / "manifest.tsv") -> list[TableSpec]:
@@ -91,25 +101,12 @@ OUR_SETTINGS = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "chi
                 "adaptive": "adaptive"}  # fmt: skip
 
 
-@dataclass(frozen=True)
-class TableJob:
-    """One table to write: its spec, the setting it reads, and whether the lecture has it."""
-
-    spec: TableSpec
-    setting: str
-    lecture: bool
-
-
-def table_jobs(specs: Sequence[TableSpec], detectors: Iterable[str]) -> list[TableJob]:
-    """The lecture's tables, then one Monte-Carlo table ``{detector}_{setting}`` for every
-    detector and setting of :data:`OUR_SETTINGS`."""
-    jobs = [TableJob(s, s.setting, True) for s in specs]
-    for d in detectors:
-        for setting, kind in OUR_SETTINGS.items():
-            spec = TableSpec(f"{d}_{setting}", "monte_carlo", d, kind, float("nan"), "",
-                             float("nan"))
-            jobs.append(TableJob(spec, setting, False))
-    return jobs
+def our_table_specs(detectors: Iterable[str]) -> list[TableSpec]:
+    """One Monte-Carlo table ``{detector}_{setting}`` for every detector and setting of
+    :data:`OUR_SETTINGS`."""
+    return [TableSpec(f"{d}_{setting}", "monte_carlo", d, kind, float("nan"), "",
+                      float("nan"), setting_key=setting)
+            for d in detectors for setting, kind in OUR_SETTINGS.items()]  # fmt: skip
 
 
 def read_tsv(path: str | os.PathLike[str]) -> list[dict[str, str]]:
