@@ -39,6 +39,7 @@ from mexfdi.ident.subspace import (
     _OrderFit,
     _riccati_problem,
     _shift_invariance,
+    _shifted_products,
     _solve_triangular,
     _Subspace,
     _subspace,
@@ -48,23 +49,13 @@ from mexfdi.ident.subspace import (
 DAISY = Path(__file__).resolve().parents[2] / "shared" / "data" / "daisy"
 
 
-def _shifted(q: np.ndarray, G: np.ndarray, blocks: int, nl: int) -> np.ndarray:
-    """``[ρ, c, a] = q[(c+1)l:, ρ]ᵀ G[:(blocks-c-1)l, a]``: column block c of ``qᵀ𝒯`` per B."""
-    qt = q.T
-    size = blocks * nl
-    pad = np.hstack([qt, np.zeros((qt.shape[0], size))])
-    win = np.lib.stride_tricks.sliding_window_view(pad, size, axis=1)
-    win = win[:, nl : (blocks + 1) * nl : nl]
-    return (win.reshape(-1, size) @ G[:size]).reshape(qt.shape[0], blocks, G.shape[1])
-
-
 def _nested_fits(sub: _Subspace, d: IoData, i: int, ords: tuple[int, ...]) -> list[_OrderFit]:
     """A, C, B (D = 0) and the state-residual covariance of every order, SVD basis."""
     m, nl = d.n_inputs, d.n_outputs
     G, p = sub.gamma, sub.proj
     q, r = np.linalg.qr(G, mode="complete")
-    K = _shifted(q, G, i, nl)  # Γ_i basis
-    K1 = _shifted(sub.q_up, G[:-nl], i - 1, nl)  # Γ_{i-1} basis
+    K = _shifted_products(q.T, G, nl)  # Γ_i basis
+    K1 = _shifted_products(sub.q_up.T, G[:-nl], nl)  # Γ_{i-1} basis
     # B of every order: rows ρ >= n of qᵀ are the left null space of Γ_n = G[:, :n].
     Qv, Rv = np.linalg.qr(p.Uf.T)
     L = Rv.T.reshape(i, m, m * i)

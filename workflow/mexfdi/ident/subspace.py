@@ -736,6 +736,21 @@ def _bd_prepare(Yf_proj: NDArray[np.float64], Uf: NDArray[np.float64], i: int) -
     return _BdData(Yq, Lu, GL, Yq @ Lu.T, GLt)
 
 
+def _shifted_products(N: Arr, G: Arr, nl: int) -> Arr:
+    """``K[ρ, c] = N[ρ, (c+1)l:] G[:(k-c-1)l]`` for ``c < k`` (``G`` with ``k`` row blocks of
+    ``l``), shape (rows of N, k, columns of G).
+
+    Row ``ρ`` of ``N`` times column block ``c`` of the block Toeplitz matrix whose blocks
+    below the diagonal are the row blocks of ``G`` (``C A^{r-c-1}`` for ``G = Γ``): a window
+    of the zero-padded row times ``G``, all windows in one product.
+    """
+    size = G.shape[0]
+    k = size // nl
+    pad = np.hstack([N, np.zeros((N.shape[0], size))])
+    win = np.lib.stride_tricks.sliding_window_view(pad, size, axis=1)[:, nl : (k + 1) * nl : nl]
+    return (win.reshape(-1, size) @ G).reshape(N.shape[0], k, G.shape[1])
+
+
 def _bd_orthogonal_complement(
     A: Arr, C: Arr, bdd: _BdData, i: int, feedthrough: bool,
     Gam: Arr | None = None, Nm: Arr | None = None,
@@ -763,11 +778,8 @@ def _bd_orthogonal_complement(
         Nm = Uo[:, n:].T  # (r, l·i), r = l·i - n
     r = Nm.shape[0]
     nx = n + nl if feedthrough else n
-    # Kt[ρ, c, :n] = (N_{c+1:} Γ_{i-c-1})[ρ]: windows of the zero-padded Γ^⊥ᵀ times Γ_i.
     Kt = np.empty((r, i, nx))
-    Npad = np.hstack([Nm, np.zeros((r, i * nl))])
-    win = np.lib.stride_tricks.sliding_window_view(Npad, i * nl, axis=1)[:, nl : (i + 1) * nl : nl]
-    Kt[:, :, :n] = (win.reshape(r * i, i * nl) @ Gam).reshape(r, i, n)
+    Kt[:, :, :n] = _shifted_products(Nm, Gam, nl)
     if feedthrough:
         Kt[:, :, n:] = Nm.reshape(r, i, nl)
     Kf = Kt.reshape(r * i, nx)
