@@ -45,17 +45,23 @@ spacecraft:
     thrust_n: 414.0             # MEX main engine (JPL MOI page)
     position: [0.0, 0.0, -0.80] # nozzle throat, m; assumed
     direction: [0.0, 0.0, 1.0]  # force on the spacecraft
-    tilt_3sigma_deg: 0.4        # assumed (0.25–0.5° usual)
-    offset_3sigma_m: 0.004      # assumed (2–5 mm usual)
+    tilt_3sigma_deg: 0.2        # assumed (0.25–0.5° usual; calibrated, docs/spacecraft.md)
+    offset_3sigma_m: 0.002      # assumed (2–5 mm usual; calibrated)
+    # Centre-of-mass migration over the burn (m): the oxidiser tank drains faster than the
+    # fuel tank (mixture ratio 1.65), 14 mm in the tanks' plane (facts: 5–15 mm); calibrated.
+    com_drift_m: [0.0138, 0.0024, 0.0]
   integrator:
     substeps: 4                 # RK4 steps per control cycle: resolves the 2.5 Hz torsion mode
 
 controller:
-  bandwidth_rad_s: 0.4          # PD natural frequency per axis
+  bandwidth_rad_s: [0.8, 2.0, 1.25]  # PD natural frequency per body axis x, y, z (calibrated)
   damping: 0.8
-  integral_time_s: 40.0         # PID integral action against the burn torque
+  integral_time_s: 150.0        # PID integral action (the feed-forward takes the burn torque)
   disturbance_feedforward: true # subtract the on-board disturbance estimate
   star_tracker_gain: 0.3        # attitude-estimate correction at each star-tracker update
+  rate_gyros: A                 # rate-damping loop reads triad A, B or their mean (A | B | mean)
+  estimator_gyros: B            # attitude estimator's propagation (A | B | mean)
+  saturation: clip              # a demand over the cycle clips each thruster (clip | scale)
 
 sensors:
   gyro:
@@ -80,12 +86,15 @@ uncertainty:                    # per-run scatter of the campaign plants (identi
   products_nm2: 5.0             # 1σ on each product of inertia, kg·m²
   thrust_pct: 3.0               # 1σ steady-state thrust scatter
   thruster_misalignment_deg: 0.5  # 1σ pointing error of each thruster
-  center_of_mass_m: 0.005       # 1σ per axis
+  center_of_mass_m: 0.002       # 1σ per axis (calibrated)
 
-failure:                        # safe-mode triggers (lecture's criteria)
-  attitude_deg: 2.0
-  rate_deg_s: 0.5
-  torque_saturation_s: 5.0
+failure:                        # safe-mode triggers (lecture's criteria; docs/spacecraft.md)
+  attitude_deg: 2.0             # depointing
+  rate_deg_s: 0.04              # body rate in inertial hold (no burn, no commanded slew)
+  burn_rate_deg_s: 1.0          # body rate during the burn and commanded slews
+  rate_persistence_s: 3.0       # rate above its limit for longer than this
+  torque_duty: 0.8              # busiest thruster's demanded on-time fraction …
+  torque_saturation_s: 30.0     # … above the duty limit for longer than this
 
 faults:
   gyro_drift_deg_s_per_s: 0.001 # ramp rate of the Gyro1Drift bias

@@ -87,13 +87,14 @@ properties:
       engine:
         type: object
         additionalProperties: false
-        required: [thrust_n, position, direction, tilt_3sigma_deg, offset_3sigma_m]
+        required: [thrust_n, position, direction, tilt_3sigma_deg, offset_3sigma_m, com_drift_m]
         properties:
           thrust_n: {$ref: "#/definitions/nonneg"}
           position: {$ref: "#/definitions/vec3"}
           direction: {$ref: "#/definitions/vec3"}
           tilt_3sigma_deg: {$ref: "#/definitions/nonneg"}
           offset_3sigma_m: {$ref: "#/definitions/nonneg"}
+          com_drift_m: {$ref: "#/definitions/vec3"}
       integrator:
         type: object
         additionalProperties: false
@@ -103,13 +104,20 @@ properties:
   controller:
     type: object
     additionalProperties: false
-    required: [bandwidth_rad_s, damping, integral_time_s, disturbance_feedforward, star_tracker_gain]
+    required: [bandwidth_rad_s, damping, integral_time_s, disturbance_feedforward, star_tracker_gain, rate_gyros, estimator_gyros, saturation]
     properties:
-      bandwidth_rad_s: {$ref: "#/definitions/positive"}
+      bandwidth_rad_s:
+        type: array
+        items: {$ref: "#/definitions/positive"}
+        minItems: 3
+        maxItems: 3
       damping: {$ref: "#/definitions/positive"}
       integral_time_s: {$ref: "#/definitions/positive"}
       disturbance_feedforward: {type: boolean}
       star_tracker_gain: {type: number, minimum: 0, maximum: 1}
+      rate_gyros: {enum: [A, mean, B]}
+      estimator_gyros: {enum: [A, mean, B]}
+      saturation: {enum: [scale, clip]}
   sensors:
     type: object
     additionalProperties: false
@@ -155,10 +163,13 @@ properties:
   failure:
     type: object
     additionalProperties: false
-    required: [attitude_deg, rate_deg_s, torque_saturation_s]
+    required: [attitude_deg, rate_deg_s, burn_rate_deg_s, rate_persistence_s, torque_duty, torque_saturation_s]
     properties:
       attitude_deg: {$ref: "#/definitions/positive"}
       rate_deg_s: {$ref: "#/definitions/positive"}
+      burn_rate_deg_s: {$ref: "#/definitions/positive"}
+      rate_persistence_s: {$ref: "#/definitions/nonneg"}
+      torque_duty: {type: number, exclusiveMinimum: 0, maximum: 1}
       torque_saturation_s: {$ref: "#/definitions/positive"}
   faults:
     type: object

@@ -583,7 +583,7 @@ def test_kernel_modulation_matches_thrusters_module() -> None:
     tau_nom = thr.torque_per_newton(sc.thrusters.positions, sc.thrusters.directions,
                                     sc.center_of_mass) * sc.thrusters.force_n
     table = thr.allocation_table(tau_nom / sc.thrusters.force_n, sc.thrusters.force_n)
-    f, _ = thr.allocate(table, group(data, "torque")[:, :3])
+    f, _ = thr.allocate(table, group(data, "torque")[:, :3], clip=sc.controller.clip)
     cmd = np.stack([col(data, f"cpse.duration{k}") for k in range(1, 9)], 1)
     flags = np.stack([col(data, f"cpse.flag{k}") for k in range(1, 9)], 1)
     valves = group(data, "thruster")
@@ -754,21 +754,23 @@ def test_fault_free_closed_loop_full_burn() -> None:
     assert np.all(group(res.data, "failure") == 0.0)
     dep = np.degrees(quat.angle_between(d.setpoint, res.q_true))
     assert dep.max() < limit and res.max_depointing_deg.max() < limit
-    assert res.max_rate_deg_s.max() < cfg["failure"]["rate_deg_s"]
+    assert res.max_rate_deg_s.max() < cfg["failure"]["rate_deg_s"]  # the hold-mode limit
     b1 = round(scen.burn[1] / sc.ts)
     last = slice(b1 - 2000, b1)  # the last 200 s of the burn
     mean_dep = dep[:, last].mean(axis=1)
-    # Measured 0.010–0.023° (runs 0–2): the integral removes the residual of the feed-forward
+    # Measured 0.004–0.007° (runs 0–2): the integral removes the residual of the feed-forward
     # (engine torque estimate error, a 0.002 N·m/√s random walk). Floor 0.05° = 2.5 % of the
-    # 2° limit, a factor 2 over the worst measured run.
+    # 2° limit, a factor 7 over the worst measured run.
     assert mean_dep.max() < 0.05
-    # Negative control: without integral action the same runs hold a standing error
-    # (measured 0.08–0.5°): the check above does see the integrator.
+    # Negative control: without integral action the same runs hold the standing error
+    # τ_err/kp of the feed-forward residual: measured 1.4–2.5 × the above per run, 1.8 × on
+    # average (kp = J ωn², the integral time 150 s is slow against the 200 s window, so the
+    # integrator removes about half of it): the check above does see the integrator.
     no_i = make_config(lambda c: c["controller"].update(integral_time_s=1e9))
     res_p = simulate(Spacecraft.from_config(no_i), scen, cfg["seed"], runs, draws=d)
     dep_p = np.degrees(quat.angle_between(d.setpoint, res_p.q_true))[:, last]
-    assert dep_p.mean(axis=1).max() > 0.05
-    assert dep_p.mean() > 3 * mean_dep.mean()
+    assert np.all(dep_p.mean(axis=1) > mean_dep)
+    assert dep_p.mean() > 1.5 * mean_dep.mean()
 
 
 # --------------------------------------------------------------------------------------------
@@ -837,18 +839,95 @@ def test_stuck_open_thruster_stops_run(campaign_short: dict[str, Any]) -> None:
         # acos near 1: ~1e-8 rad of round-off at worst.
         assert res.max_depointing_deg[r] == pytest.approx(dep.max(), abs=1e-6)
         assert res.max_rate_deg_s[r] == pytest.approx(rate.max(), rel=1e-12)
+        burning = col(res.data[r, : k_f + 1], "cpse.mode") == 1.0
         att_met = dep > fa["attitude_deg"]
-        rate_met = rate > fa["rate_deg_s"]
+        # Mode-dependent rate limit, met when exceeded for longer than the persistence.
+        over = rate > np.where(burning, fa["burn_rate_deg_s"], fa["rate_deg_s"])
+        rate_met = _held(over) * sc.ts > fa["rate_persistence_s"] + 1e-9
+        # The busiest thruster's on-time is at least its demanded fraction of the cycle (the
+        # accumulator only adds), so a Torque stop needs the whole window at or above the
+        # duty limit in telemetry; the demand itself is not telemetered, so the converse
+        # (no Torque before the stop) is not checkable here.
         cmd = np.stack([col(res.data[r, : k_f + 1], f"cpse.duration{k}") for k in range(1, 9)])
-        saturated = cmd.max(axis=0) == sc.ts  # scaled into the cycle: busiest pulse = Ts
-        run = np.zeros(k_f + 1)
-        for k in range(k_f + 1):
-            run[k] = (run[k - 1] + 1 if k else 1) if saturated[k] else 0
-        torque_met = run * sc.ts > fa["torque_saturation_s"] + 1e-9
-        met = np.stack((att_met, torque_met, rate_met))  # CRITERIA order
+        busy = cmd.max(axis=0) >= fa["torque_duty"] * sc.ts * (1 - 1e-12)
+        window = round(fa["torque_saturation_s"] / sc.ts) + 1
+        met = np.stack((att_met, rate_met))
         assert not met[:, :k_f].any()  # nothing met before the stop
-        assert CRITERIA[int(np.flatnonzero(met[:, k_f])[0])] == crit
+        if crit == "Torque":
+            assert busy[k_f + 1 - window :].all() and not met[:, k_f].any()
+        else:
+            assert ("Attitude", "Rate")[int(np.flatnonzero(met[:, k_f])[0])] == crit
     assert stopped >= 2  # the open thruster during the burn is a failure case
+
+
+def _held(flag: np.ndarray) -> np.ndarray:
+    """Consecutive samples a flag has been set, per sample (0 where it is clear)."""
+    run = np.zeros(flag.size)
+    for k in range(flag.size):
+        run[k] = (run[k - 1] + 1 if k else 1) if flag[k] else 0
+    return run
+
+
+def test_engine_torque_grows_with_the_centre_of_mass_migration() -> None:
+    """τ_e = (p − c(t)) × F with c moving linearly over the burn: a hand calculation."""
+
+    def quiet(c: dict[str, Any]) -> None:
+        short(c)
+        en = c["spacecraft"]["engine"]
+        en.update(tilt_3sigma_deg=0.0, offset_3sigma_m=0.0, position=[0.0, 0.0, -0.8],
+                  direction=[0.0, 0.0, 1.0], com_drift_m=[0.012, 0.006, 0.0])  # fmt: skip
+        c["spacecraft"]["center_of_mass"] = [0.0, 0.0, -0.1]
+        c["sensors"]["disturbance_estimate"].update(noise_nm=0.0, bias_walk_nm_per_sqrt_s=0.0)
+
+    cfg = make_config(quiet)
+    sc = Spacecraft.from_config(cfg)
+    scen = dataclasses.replace(Scenario.from_config("ident", cfg), burn=(20.0, 120.0))
+    res = simulate(sc, scen, cfg["seed"], [0])
+    est = group(res.data[0], "disturbance")  # noise-free: the true engine torque
+    # Nozzle on the thrust axis through the centre of mass: no torque at the start; then
+    # F × Δc·(t − t0)/(t1 − t0) with F = 414 N ẑ, Δc = (12, 6, 0) mm: (−2.484, 4.968, 0) N·m.
+    k = np.arange(sc.n_samples)
+    frac = np.where((k >= 200) & (k < 1200), (k - 200) / 1000.0, np.nan)
+    expected = frac[:, None] * np.array([-414.0 * 0.006, 414.0 * 0.012, 0.0])
+    burn = np.isfinite(frac)
+    np.testing.assert_allclose(est[burn], expected[burn], atol=1e-12)
+    assert res.criterion == ("None",)
+    np.testing.assert_array_equal(est[~burn], 0.0)
+
+
+@pytest.mark.parametrize(("duty", "fails"), [(0.8, True), (0.97, False)])
+def test_stuck_open_thruster_torque_monitor_against_allocation(duty: float, fails: bool) -> None:
+    """A stuck-open thruster must be countered by the others: the allocation table gives the
+    busiest thruster's steady duty, which decides the Torque monitor.
+
+    Nominal plant, no burn, rate monitor out of the way: thruster 4 stuck open needs
+    −τ₄ from the nominal allocation, whose busiest thruster runs at 0.92 of the cycle (hand
+    computed below from the table). Above the 0.8 duty limit the run stops by Torque once the
+    window has elapsed after the transient; with a 0.97 limit it is held for good.
+    """
+
+    def hold(c: dict[str, Any]) -> None:
+        short(c)
+        c["failure"].update(torque_duty=duty, torque_saturation_s=30.0, rate_deg_s=10.0,
+                            burn_rate_deg_s=10.0)  # fmt: skip
+
+    cfg = make_config(hold)
+    sc = Spacecraft.from_config(cfg)
+    tau = thr.torque_per_newton(sc.thrusters.positions, sc.thrusters.directions,
+                                sc.center_of_mass) * sc.thrusters.force_n  # fmt: skip
+    table = thr.allocation_table(tau / sc.thrusters.force_n, sc.thrusters.force_n)
+    need = -tau[3]
+    peak = (np.maximum(need, 0.0) @ table.positive + np.maximum(-need, 0.0) @ table.negative).max()
+    assert 0.8 < peak < 0.97  # the layout's authority over a stuck thruster 4
+    scen = dataclasses.replace(Scenario.from_config("ident", cfg), burn=(0.0, 0.0),
+                               prbs_torque_nm=0.0, setpoint_deg=0.0)  # fmt: skip
+    res = simulate(sc, scen, cfg["seed"], [0], Fault("Thruster4Open", ONSET_S))
+    if fails:
+        assert res.criterion == ("Torque",)
+        # 30 s window after the integrator has settled onto −τ₄ (a few 1/ωn = 0.7 s).
+        assert 30.0 < res.failure_time[0] - ONSET_S < 35.0
+    else:
+        assert res.criterion == ("None",)
 
 
 # --------------------------------------------------------------------------------------------

@@ -315,6 +315,45 @@ def cmd_tables(args: argparse.Namespace) -> None:
                         tb.vs_lecture(body, lecture_cols, spec, title))  # fmt: skip
     for d in detectors:
         plots.detection_times(rows, d, "tuned_sigma", out / f"{d}_detection_times.png")
+    _write_failures(rows, cfg, out)
+
+
+def _write_failures(rows: Sequence[dict], cfg: dict, out) -> None:
+    """``failures.{tsv,md}``: time to failure per fault case and time, beside the lecture's."""
+    from mexfdi import failures as fl
+    from mexfdi import tables as tb
+
+    cells = {(c.fault_case, c.fault_time): c for c in fl.cells_from_outcomes(rows)}
+    order = [cells[(f, float(t))] for f in cfg["campaign"]["faults"]
+             for t in cfg["campaign"]["fault_times"] if (f, float(t)) in cells]  # fmt: skip
+    body = fl.failure_rows(order, fl.lecture_failures())
+    free = fl.fault_free_failures(rows)
+    notes = [
+        f"{fl.score(body)}.",
+        f"Fault-free campaign runs: {free.runs}, of which failed: {free.failed}.",
+        "A cell fails when most of its runs fail; criterion: the most frequent one (None when "
+        "most runs survive); times to failure over the runs that failed, s from the onset. "
+        "Lecture: its single-run tables 21a/22a (thrusters) and 23a/24a (gyro), both values "
+        "where they differ.",
+    ]
+    write_text(out / "failures.tsv", tb.to_tsv(body, fl.FAILURE_COLUMNS))
+    write_text(out / "failures.md", tb.to_markdown(body, fl.FAILURE_COLUMNS,
+                                                   "Time to failure after the fault", notes))
+
+
+def cmd_calibration(args: argparse.Namespace) -> None:
+    """Time to failure per fault case and time on held-out plants, and how many of the
+    lecture's cells the plant reproduces (re-measure it whenever the plant changes)."""
+    from mexfdi import failures as fl
+    from mexfdi import tables as tb
+
+    cfg = _config(args)
+    c = cfg["campaign"]
+    cells = fl.simulate_cells(cfg, c["faults"], c["fault_times"], range(args.runs), args.stream)
+    body = fl.failure_rows(cells, fl.lecture_failures())
+    free = fl.simulate_fault_free(cfg, range(args.runs), args.stream)
+    sys.stdout.write(tb.to_tsv(body, fl.FAILURE_COLUMNS))
+    print(f"{fl.score(body)}; fault-free runs failed: {free.failed} of {free.runs}")
 
 
 def cmd_recordings(args: argparse.Namespace) -> None:
@@ -453,6 +492,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--outcomes", nargs="+", required=True, help="campaign shard Parquet files")
     sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
     sp.add_argument("--out-dir", required=True, help="results/tables")
+    sp = add("calibration", cmd_calibration, "failure pattern of the plant against the lecture")
+    sp.add_argument("--runs", type=int, default=20, help="runs per cell (20)")
+    sp.add_argument("--stream", default="calibration",
+                    help="seed stream of the plants (calibration; not the campaign's)")
     sp = add("recordings", cmd_recordings, "Rerun recordings of residual traces per fault case")
     sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
     sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")

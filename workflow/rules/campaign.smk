@@ -54,6 +54,12 @@ rule tables:
             ext=["tsv", "md", "tex"],
         ),
         report(
+            "results/tables/failures.md",
+            caption="../report/failures.rst",
+            category="Monte-Carlo campaign",
+        ),
+        "results/tables/failures.tsv",
+        report(
             expand("results/tables/{detector}_detection_times.png", detector=DETECTORS),
             caption="../report/detection_times.rst",
             category="Monte-Carlo campaign",

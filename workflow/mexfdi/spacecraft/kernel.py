@@ -61,6 +61,16 @@ def _qerr(qr, q, out):
 
 
 @njit(cache=True)
+def _triad(rates, i, src):
+    # Body axis i from the six channels: triad A (src 0), the mean of A and B (1), B (2).
+    if src == 0:
+        return rates[i]
+    if src == 1:
+        return 0.5 * (rates[i] + rates[3 + i])
+    return rates[3 + i]
+
+
+@njit(cache=True)
 def _derivative(s, T, J, Jinv, delta, c1, c0, out):
     m = c1.size
     w0, w1, w2 = s[4], s[5], s[6]
@@ -160,6 +170,9 @@ def run_batch(
     ki,
     feedforward,
     st_gain,
+    rate_src,
+    est_src,
+    clip,
     arw,
     bias_step,
     quantum,
@@ -172,6 +185,7 @@ def run_batch(
     dist_noise,
     dist_walk,
     engine_torque,
+    engine_growth,
     burn0,
     burn1,
     noise,
@@ -179,6 +193,9 @@ def run_batch(
     setpoint,
     fail_att,
     fail_rate,
+    fail_rate_burn,
+    fail_rate_persist,
+    fail_duty,
     fail_sat,
     f_comp,
     f_idx,
@@ -199,7 +216,8 @@ def run_batch(
 
     Shapes: ``J``, ``Jinv`` (R, 3, 3); ``delta`` (3, m); ``alloc_pos``/``alloc_neg`` (3, 8);
     ``tau_nom`` (8, 3) nominal and ``tau_on`` (R, 8, 3) true thruster torques (N·m);
-    ``gyro_bias0``/``gyro_scale`` (R, 6); ``star_bias``/``engine_torque`` (R, 3);
+    ``gyro_bias0``/``gyro_scale`` (R, 6); ``star_bias`` (R, 3); ``engine_torque`` (R, 3) at
+    the burn start and ``engine_growth`` (R, 3) its change over the burn (linear in time);
     ``noise`` (R, N, 21); ``prbs`` (R, N, 3); ``setpoint`` (R, N, 4); ``off`` (8,) group
     offsets in the telemetry row. Outputs: ``data`` (R, N, 51), ``q_hist`` (R, N, 4),
     ``w_hist`` (R, N, 3), and per run ``n_valid``, ``crit``, ``fail_t``, ``max_dep``,
@@ -233,6 +251,7 @@ def run_batch(
         dq = np.zeros(4)
         qtmp = np.zeros(4)
         err = np.zeros(3)
+        w_ctrl = np.zeros(3)
         vec = np.zeros(3)
         integ = np.zeros(3)
         demand = np.zeros(3)
@@ -246,6 +265,8 @@ def run_batch(
         Tsub = np.zeros((substeps, 3))
         frozen = 0.0
         sat_count = 0
+        rate_count = 0
+        T_eng = np.zeros(3)
         crit[r] = -1
         n_valid[r] = N
         max_dep[r] = 0.0
@@ -253,6 +274,11 @@ def run_batch(
         for k in range(N):
             nz = noise[r, k]
             burning = burn0 <= k < burn1
+            # The centre of mass migrates as propellant drains: the engine torque changes
+            # linearly over the burn, τ_e(t) = τ_e0 + (t − t0)/(t1 − t0) Δτ_e.
+            grow = (k - burn0) / max(1, burn1 - burn0)
+            for c in range(3):
+                T_eng[c] = engine_torque[r, c] + grow * engine_growth[r, c] if burning else 0.0
             # -- sensors: gyro ω_c = (1+s)ω + b + (ARW/√Ts)n, integrating quantiser ----------
             for j in range(6):
                 wc = (
@@ -291,7 +317,7 @@ def run_batch(
                 dist_err[i] += dist_walk * math.sqrt(ts) * nz[18 + i]
                 d_est[i] = dist_noise * nz[15 + i]
                 if burning:
-                    d_est[i] += engine_torque[r, i] + dist_err[i]
+                    d_est[i] += T_eng[i] + dist_err[i]
             # -- on-board estimate: q̂ ← q̂ ⊗ exp(½ ω_{k−1} Ts), star correction ------------
             if k > 0:
                 for i in range(3):
@@ -306,14 +332,17 @@ def run_batch(
                 _qexp(vec, dq)
                 _qmul(q_est, dq, qtmp)
                 q_est[:] = qtmp
+            # Rates of the damping loop and of the estimator's propagation, each from its own
+            # source (triad A, triad B or their mean).
             for i in range(3):
-                prev[i] = rates[i]
+                w_ctrl[i] = _triad(rates, i, rate_src)
+                prev[i] = _triad(rates, i, est_src)
             qr = setpoint[r, k]
             _qerr(qr, q_est, err)
             # -- PID: τ = −Kp θe − Kd ω − Ki ∫θe + dither − d̂ ---------------------------------
             for i in range(3):
                 integ[i] += err[i] * ts
-                demand[i] = -kp[i] * err[i] - kd[i] * rates[i] - ki[i] * integ[i] + prbs[r, k, i]
+                demand[i] = -kp[i] * err[i] - kd[i] * w_ctrl[i] - ki[i] * integ[i] + prbs[r, k, i]
                 if feedforward:
                     demand[i] -= d_est[i]
             # -- allocation f = τ⁺ P + τ⁻ N, scaled into the cycle --------------------------
@@ -330,7 +359,14 @@ def run_batch(
             saturated = peak > 1.0
             longest = 0.0
             for j in range(8):
-                want = ts * (frac[j] / peak if saturated else frac[j])
+                # Saturation: scale every fraction (keeps the torque direction) or clip each
+                # thruster at the whole cycle (keeps the others' share: more torque, skewed).
+                if not saturated:
+                    want = ts * frac[j]
+                elif clip:
+                    want = ts * min(frac[j], 1.0)
+                else:
+                    want = ts * frac[j] / peak
                 # Impulse accumulation: an on-time too short for the minimum impulse bit is
                 # carried to the next cycle instead of lost, so the average impulse follows the
                 # demand without a dead band; a thruster the demand no longer uses drops it.
@@ -354,17 +390,23 @@ def run_batch(
                         sub[j, i] = 1.0 if f_mode == OPEN else 0.0
             for i in range(substeps):
                 for c in range(3):
-                    acc = engine_torque[r, c] if burning else 0.0
+                    acc = T_eng[c]
                     for j in range(8):
                         acc += sub[j, i] * tau_on[r, j, c]
                     Tsub[i, c] = acc
             # -- failure criteria on the true state at t_k ----------------------------------
             dep = _qerr(qr, s[0:4], vec)
             rate = math.sqrt(s[4] ** 2 + s[5] ** 2 + s[6] ** 2)
-            sat_count = sat_count + 1 if saturated else 0
+            # Torque monitor: the busiest thruster demanded above the duty limit (≥ 1: the
+            # demand no longer fits in the cycle), continuously.
+            sat_count = sat_count + 1 if peak > fail_duty else 0
+            # Mode-dependent rate monitor: the burn tolerates the rates of fighting the engine
+            # torque, the hold after it does not; both with a persistence count.
+            over = rate > (fail_rate_burn if burning else fail_rate)
+            rate_count = rate_count + 1 if over else 0
             fa = dep > fail_att
             ft = sat_count > fail_sat
-            fr = rate > fail_rate
+            fr = rate_count > fail_rate_persist
             max_dep[r] = max(max_dep[r], dep)
             max_rate[r] = max(max_rate[r], rate)
             # -- telemetry row k --------------------------------------------------------------

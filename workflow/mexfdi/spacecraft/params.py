@@ -16,6 +16,9 @@ Array = NDArray[np.float64]
 
 ARCSEC = np.pi / (180.0 * 3600.0)  # rad per arcsecond
 DEG = np.pi / 180.0
+#: Where a control function reads the body rates: triad A, the mean of the two co-aligned
+#: triads, or triad B (codes of the compiled kernel).
+GYRO_SOURCES = {"A": 0, "mean": 1, "B": 2}
 
 
 @dataclass(frozen=True)
@@ -42,13 +45,15 @@ class Thrusters:
 @dataclass(frozen=True)
 class Engine:
     """Main engine: thrust (N), nozzle position (3,) m, nominal force direction (3,),
-    misalignment 3σ (tilt in rad, lateral offset in m)."""
+    misalignment 3σ (tilt in rad, lateral offset in m), and the migration of the centre of
+    mass over the burn as propellant drains (3,) m."""
 
     thrust_n: float
     position: Array
     direction: Array
     tilt_3sigma_rad: float
     offset_3sigma_m: float
+    com_drift_m: Array
 
 
 @dataclass(frozen=True)
@@ -83,13 +88,21 @@ class DisturbanceEstimate:
 
 @dataclass(frozen=True)
 class Controller:
-    """PID on the quaternion error with rate feedback; gains per axis from the nominal inertia."""
+    """PID on the quaternion error with rate feedback; gains per axis from the nominal inertia.
+
+    ``rate_source`` / ``estimator_source``: the gyro rates of the rate-damping loop / of the
+    attitude estimator's propagation, a code of :data:`GYRO_SOURCES`.
+    ``clip``: a demand that does not fit in the cycle clips each thruster at the whole cycle
+    (else all fractions are scaled down together)."""
 
     kp: Array
     kd: Array
     ki: Array
     feedforward: bool
     star_tracker_gain: float
+    rate_source: int
+    estimator_source: int
+    clip: bool
 
 
 @dataclass(frozen=True)
@@ -106,10 +119,17 @@ class Uncertainty:
 
 @dataclass(frozen=True)
 class Failure:
-    """Safe-mode triggers: depointing (rad), rate (rad/s), continuous torque saturation (s)."""
+    """Safe-mode triggers: depointing (rad); body rate (rad/s) in inertial hold (``rate``) and
+    during the burn or commanded manoeuvres (``burn_rate``), held for longer than
+    ``rate_persistence_s``; the busiest thruster's demanded on-time fraction above
+    ``torque_duty`` (1: the demand does not fit in the cycle) for longer than
+    ``torque_saturation_s``."""
 
     attitude: float
     rate: float
+    burn_rate: float
+    rate_persistence_s: float
+    torque_duty: float
     torque_saturation_s: float
 
 
@@ -162,6 +182,7 @@ class Spacecraft:
             direction=e_dir / np.linalg.norm(e_dir),
             tilt_3sigma_rad=float(en["tilt_3sigma_deg"]) * DEG,
             offset_3sigma_m=float(en["offset_3sigma_m"]),
+            com_drift_m=np.asarray(en["com_drift_m"], dtype=float),
         )
         se = cfg["sensors"]
         g = se["gyro"]
@@ -184,7 +205,9 @@ class Spacecraft:
             noise=float(de["noise_nm"]), bias_walk=float(de["bias_walk_nm_per_sqrt_s"])
         )
         co = cfg["controller"]
-        wn, zeta = float(co["bandwidth_rad_s"]), float(co["damping"])
+        # Per body axis: the stiffest loop on the axis least coupled to the arrays' modes.
+        wn = np.asarray(co["bandwidth_rad_s"], dtype=float)
+        zeta = float(co["damping"])
         Jd = np.diag(J)
         kp = Jd * wn**2
         controller = Controller(
@@ -193,6 +216,9 @@ class Spacecraft:
             ki=kp / float(co["integral_time_s"]),
             feedforward=bool(co["disturbance_feedforward"]),
             star_tracker_gain=float(co["star_tracker_gain"]),
+            rate_source=GYRO_SOURCES[co["rate_gyros"]],
+            estimator_source=GYRO_SOURCES[co["estimator_gyros"]],
+            clip=co["saturation"] == "clip",
         )
         un = cfg["uncertainty"]
         unc = Uncertainty(
@@ -206,6 +232,9 @@ class Spacecraft:
         failure = Failure(
             attitude=float(fa["attitude_deg"]) * DEG,
             rate=float(fa["rate_deg_s"]) * DEG,
+            burn_rate=float(fa["burn_rate_deg_s"]) * DEG,
+            rate_persistence_s=float(fa["rate_persistence_s"]),
+            torque_duty=float(fa["torque_duty"]),
             torque_saturation_s=float(fa["torque_saturation_s"]),
         )
         return cls(

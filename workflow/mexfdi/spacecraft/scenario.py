@@ -64,6 +64,13 @@ class Scenario:
     setpoint_deg: float = 0.0
     setpoint_period_s: float = 100.0
 
+    @property
+    def manoeuvres(self) -> bool:
+        """The AOCS is commanded to slew or dithered (the identification tests): its rate
+        monitor then keeps the burn's limit outside the burn too, since commanded slews
+        exceed the inertial-hold limit."""
+        return self.setpoint_deg > 0.0 or self.prbs_torque_nm > 0.0
+
     @classmethod
     def from_config(cls, name: str, cfg: dict[str, Any]) -> Scenario:
         s = cfg["scenarios"][name]
@@ -93,7 +100,8 @@ class Draws:
     center_of_mass : (runs, 3) m
     thrust : (runs, 8) N
     directions : (runs, 8, 3) unit force directions
-    engine_torque : (runs, 3) burn disturbance torque, N·m
+    engine_torque : (runs, 3) burn disturbance torque at the burn start, N·m
+    engine_growth : (runs, 3) its change over the burn (centre-of-mass migration), N·m
     gyro_bias : (runs, 6) turn-on bias, rad/s
     gyro_scale : (runs, 6) scale-factor error, –
     star_bias : (runs, 3) rad
@@ -107,6 +115,7 @@ class Draws:
     thrust: Array
     directions: Array
     engine_torque: Array
+    engine_growth: Array
     gyro_bias: Array
     gyro_scale: Array
     star_bias: Array
@@ -147,7 +156,10 @@ def _one_run(sc: Spacecraft, scenario: Scenario, seed: np.random.SeedSequence) -
     tilt[:2] = (en.tilt_3sigma_rad / 3.0) * plant_rng.standard_normal(2)
     offset[:2] = (en.offset_3sigma_m / 3.0) * plant_rng.standard_normal(2)
     e_dir = quat.rotate(quat.from_rotation_vector(tilt), en.direction)
-    engine_torque = np.cross(en.position + offset - com, en.thrust_n * e_dir)
+    force = en.thrust_n * e_dir
+    engine_torque = np.cross(en.position + offset - com, force)
+    # τ = (p − c) × F, so a migration Δc of the centre of mass changes it by F × Δc.
+    engine_growth = np.cross(force, en.com_drift_m)
 
     gy = sc.gyro
     n = sc.n_samples
@@ -157,6 +169,7 @@ def _one_run(sc: Spacecraft, scenario: Scenario, seed: np.random.SeedSequence) -
         "thrust": thrust,
         "directions": dirs,
         "engine_torque": engine_torque,
+        "engine_growth": engine_growth,
         "gyro_bias": gy.bias_sigma * sensor_rng.standard_normal(6),
         "gyro_scale": gy.scale_factor * sensor_rng.standard_normal(6),
         "star_bias": sc.star_tracker.bias * sensor_rng.standard_normal(3),

@@ -4,8 +4,9 @@ The controller's torque demand is split over the eight on/off thrusters by a tab
 once from the nominal geometry: for each signed body axis, the cheapest non-negative set of
 on-time fractions that produces a unit pure torque (a linear programme, minimising total
 on-time, i.e. propellant). A demand is the non-negative combination of the six axis
-solutions; if any thruster would need more than the whole cycle, all fractions are scaled
-down together (the torque direction is kept) and the cycle is flagged saturated.
+solutions; if any thruster would need more than the whole cycle, the cycle is flagged
+saturated and either all fractions are scaled down together (the torque direction is kept)
+or each is clipped at the whole cycle (``controller.saturation``).
 
 On-times shorter than the minimum impulse bit are accumulated over cycles rather than
 dropped (:func:`modulate`). Pulses are placed inside the control cycle by the propulsion
@@ -105,7 +106,7 @@ def allocation_table(torque_per_n: Array, force_n: float) -> Allocation:
     return Allocation(positive=pos, negative=neg, capacity=capacity)
 
 
-def allocate(table: Allocation, demand: Array) -> tuple[Array, Array]:
+def allocate(table: Allocation, demand: Array, clip: bool = False) -> tuple[Array, Array]:
     """On-time fractions for a torque demand.
 
     Parameters
@@ -113,6 +114,10 @@ def allocate(table: Allocation, demand: Array) -> tuple[Array, Array]:
     table : Allocation
     demand : ndarray, shape (runs, 3)
         Torque demand, body frame, N·m.
+    clip : bool
+        How a demand that does not fit in the cycle is cut: every fraction scaled down by the
+        busiest one (False: the torque keeps its direction) or each thruster clipped at the
+        whole cycle (True: the others keep their share, so more torque, skewed toward them).
 
     Returns
     -------
@@ -124,6 +129,8 @@ def allocate(table: Allocation, demand: Array) -> tuple[Array, Array]:
     f = np.maximum(demand, 0.0) @ table.positive + np.maximum(-demand, 0.0) @ table.negative
     peak = f.max(axis=1)
     saturated = peak > 1.0
+    if clip:
+        return np.minimum(f, 1.0), saturated
     return f / np.where(saturated, peak, 1.0)[:, None], saturated
 
 
