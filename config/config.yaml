@@ -126,6 +126,10 @@ ident:
     - {name: arx_cpse_gyro, method: arx, inputs: [cpse], outputs: [gyro], exclude: [cpse.mode, cpse.delay]}
     - {name: eiv_thruster_gyro, method: eiv, inputs: [thruster], outputs: [gyro]}
     - {name: arx_thruster_quaternion, method: arx, inputs: [thruster], outputs: [quaternion]}
+    # Beyond the lecture's sets: the torque the flight computer expects from its pulses and
+    # the disturbance estimate as inputs carry the impulse itself (a binary valve flag does
+    # not: it is on in every burn cycle of the thrusters that oppose the engine torque).
+    - {name: ss_torque_gyro, method: n4sid, inputs: [torque, disturbance], outputs: [gyro], exclude: [torque.demand_x, torque.demand_y, torque.demand_z]}
 
 design:
   # One detector per fault family (the lecture's thruster and gyro tables).
@@ -138,14 +142,17 @@ design:
   window_s: 20.0              # symptom memory (signature) or vote window (voting)
   isolation: signature        # signature | voting
   detectors:
-    - {name: thruster, model: pem_thruster_gyro, scheme: full, faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed]}
-    - {name: gyro, model: arx_thruster_gyro, scheme: dos, outputs: [gyro.g1, gyro.g2, gyro.g3, gyro.g4, gyro.g5, gyro.g6], faults: [Gyro1Null, Gyro1Drift, Gyro1Const]}
+    - {name: thruster, model: ss_torque_gyro, scheme: full, faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed]}
+    # The gyro detector adds hardware redundancy: the weighted mean of the difference of each
+    # pair of co-aligned channels (triad A − triad B) beside the model's residuals.
+    - {name: gyro, model: arx_thruster_gyro, scheme: dos, outputs: [gyro.g1, gyro.g2, gyro.g3, gyro.g4, gyro.g5, gyro.g6], faults: [Gyro1Null, Gyro1Drift, Gyro1Const],
+       redundancy: [[gyro.g1, gyro.g4], [gyro.g2, gyro.g5], [gyro.g3, gyro.g6]], redundancy_window_s: 2.0}
 
 tuning:
   # Held-out tuning runs: the tune stream from run first_run on (the tune dataset holds the
   # first ones, which set the bands), every detector fault at every campaign fault time.
   first_run: 100
-  runs: 10                    # per cell (and fault-free)
+  runs: 20                    # per cell (and fault-free): thresholds from 20 fault-free plants
   validation_runs: 10         # second held-out set, stream "tune-validation"
   false_alarm_target: 0.0
   persistence: 1              # samples outside the band before an alarm
@@ -154,6 +161,10 @@ tuning:
   cusum: {arl_samples: 100000, k: 0.5}   # two-sided CUSUM per component, h from the ARL
   chi2: {arl_samples: 100000, symptom_sigma: 1.0}  # χ² of the whitened residual vector
   adaptive: {th: 0.1, window_s: 10.0}    # band widening with input activity
+  # Signature-matched test per fault: weighted mean over window_s, threshold margin × the
+  # fault-free maximum, fault directions averaged over the first symptom_s after each onset,
+  # the decision taken over isolation_s after the first alarm and then latched.
+  matched: {window_s: 1.0, margin: 1.25, symptom_s: 1.0, isolation_s: 1.0}
   fixed:                      # further settings the campaign evaluates (the lecture's)
     thruster: {sigma: [3.0, 2.316], th: [0.1, 0.254]}
     gyro: {sigma: [3.0, 2.237], th: [0.1, 0.3]}

@@ -236,10 +236,14 @@ properties:
             scheme: {enum: [full, dos, gos]}
             outputs: {type: array, items: {type: string}, minItems: 1}
             faults: {type: array, items: {type: string}, minItems: 1, uniqueItems: true}
+            redundancy:
+              type: array
+              items: {type: array, items: {type: string}, minItems: 2, maxItems: 2}
+            redundancy_window_s: {$ref: "#/definitions/positive"}
   tuning:
     type: object
     additionalProperties: false
-    required: [first_run, runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, chi2, adaptive, fixed]
+    required: [first_run, runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, chi2, adaptive, matched, fixed]
     properties:
       first_run: {type: integer, minimum: 0}
       runs: {type: integer, minimum: 1}
@@ -269,6 +273,15 @@ properties:
         properties:
           th: {$ref: "#/definitions/nonneg"}
           window_s: {$ref: "#/definitions/positive"}
+      matched:
+        type: object
+        additionalProperties: false
+        required: [window_s, margin, symptom_s, isolation_s]
+        properties:
+          window_s: {$ref: "#/definitions/positive"}
+          margin: {type: number, minimum: 1}
+          symptom_s: {$ref: "#/definitions/positive"}
+          isolation_s: {$ref: "#/definitions/positive"}
       fixed:
         type: object
         additionalProperties:

@@ -129,3 +129,70 @@ def test_chi2_evaluator_detects_with_the_test_and_isolates_by_direction() -> Non
     # Symptoms only where the χ² test alarms, and the pushed component shows downwards.
     assert not a[~test].any()
     assert a[0, 200:, 3 + 1].mean() > 0.9 and a[0, 200:, 1].mean() < 0.05
+
+
+def test_matched_statistics_against_the_recursion() -> None:
+    """One-sided and two-sided weighted mean of the projection, written out by hand."""
+    rng = np.random.default_rng(11)
+    z = rng.standard_normal((2, 60, 2))
+    v = np.array([[0.6, 0.8], [1.0, 0.0]])
+    g = ev.matched_statistics(z, v, np.array([False, True]), lam=0.8)
+    for r in range(2):
+        m = np.zeros(2)
+        for t in range(60):
+            m = 0.8 * m + 0.2 * (v @ z[r, t])
+            np.testing.assert_allclose(g[r, t], [m[0], abs(m[1])], atol=1e-12)
+
+
+def _matched_case() -> tuple[ev.Matched, np.ndarray]:
+    # Fault-free: correlated Gaussian residuals. A pushes along +e0, B along −(e0 + e1)/√2,
+    # C either way along e2 (the sign differs from run to run, as for a frozen sensor).
+    rng = np.random.default_rng(4)
+    L = np.array([[1.0, 0.0, 0.0], [0.5, 1.0, 0.0], [0.2, -0.3, 0.7]])
+    free = rng.standard_normal((20, 2000, 3)) @ L.T
+    shifts = {"A": np.array([3.0, 0.0, 0.0]), "B": -np.array([2.0, 2.0, 0.0]) / np.sqrt(2)}
+
+    def faulty(f: str, runs: int) -> np.ndarray:
+        r = rng.standard_normal((runs, 200, 3)) @ L.T
+        if f == "C":
+            return r + rng.choice([-2.0, 2.0], size=(runs, 1, 1)) * np.array([0, 0, 1.0])
+        return r + shifts[f] @ L.T
+
+    test = ev.Matched.fit(("A", "B", "C"), free, {f: [faulty(f, 10)] for f in "ABC"},
+                          window=10.0, margin=1.25, symptom_samples=50)  # fmt: skip
+    return test, L
+
+
+def test_matched_fit_recovers_directions_sides_and_thresholds() -> None:
+    test, L = _matched_case()
+    W = np.linalg.inv(L)  # the whitening the fit should find, up to sampling error
+    expected = {0: W @ (np.array([3.0, 0, 0]) @ L.T), 1: W @ (-np.array([2.0, 2, 0]) @ L.T)}
+    for i, e in expected.items():
+        assert test.directions[i] @ (e / np.linalg.norm(e)) > 0.99
+    assert abs(test.directions[2] @ (W @ L @ np.array([0, 0, 1.0]))) / np.linalg.norm(
+        W @ L @ np.array([0, 0, 1.0])
+    ) > 0.99
+    np.testing.assert_array_equal(test.two_sided, [False, False, True])
+    back = ev.Matched.from_dict(test.to_dict())
+    np.testing.assert_array_equal(back.h, test.h)
+    assert back.faults == test.faults
+
+
+def test_judge_with_matched_cusum_detects_and_isolates() -> None:
+    test, L = _matched_case()
+    det = Detector("t", None, ("A", "B", "C"), (0,), np.zeros((3, 1), np.int8),  # type: ignore[arg-type]
+                   ("d0",), 1, 0)  # fmt: skip
+    rng = np.random.default_rng(9)
+    onset = 100
+    for truth, shift in enumerate((np.array([3.0, 0, 0]), -np.array([2.0, 2, 0]) / np.sqrt(2),
+                                   np.array([0, 0, -2.0]))):  # fmt: skip
+        r = rng.standard_normal((10, 400, 3)) @ L.T
+        r[:, onset + 1 :] += shift @ L.T
+        out = judge(det, directional(r), test, onset=onset, truth=truth, ts=0.1)
+        assert out.detected.all() and not out.false_alarm.any()
+        np.testing.assert_array_equal(out.decided, truth)
+        assert np.nanmax(out.detection_time) < 3.0  # a 2–3 σ shift: within a few seconds
+    with pytest.raises(DetectorError, match="matched test"):
+        other = Detector("t", None, ("A", "B"), (0,), np.zeros((2, 1), np.int8),  # type: ignore[arg-type]
+                         ("d0",), 1, 0)  # fmt: skip
+        judge(other, directional(r), test, onset=onset, truth=0, ts=0.1)

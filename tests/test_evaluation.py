@@ -63,11 +63,16 @@ def test_detection_definitions() -> None:
     alarm[1, 5] = True  # false alarm before onset, and a detection after it
     alarm[1, 15] = True
     # run 2: missed
-    alarm[3, 10] = True  # detected at the onset sample
+    alarm[3, 10] = True  # an alarm on the onset sample (pre-fault data): a false alarm …
+    alarm[3, 11] = True  # … and the detection one sample later
     d = ev.detect(alarm, onset=10, ts=0.1)
-    np.testing.assert_array_equal(d.false_alarm, [False, True, False, False])
+    np.testing.assert_array_equal(d.false_alarm, [False, True, False, True])
     np.testing.assert_array_equal(d.detected, [True, True, False, True])
-    np.testing.assert_allclose(d.detection_time, [0.2, 0.5, np.nan, 0.0])
+    np.testing.assert_allclose(d.detection_time, [0.2, 0.5, np.nan, 0.1])
+    only_onset = np.zeros((1, 20), dtype=bool)
+    only_onset[0, 10] = True
+    d1 = ev.detect(only_onset, onset=10, ts=0.1)
+    assert d1.false_alarm[0] and not d1.detected[0]
     free = ev.detect(alarm, onset=None, ts=0.1)
     np.testing.assert_array_equal(free.false_alarm, [True, True, False, True])
     assert not free.detected.any()

@@ -388,3 +388,23 @@ def test_unreadable_bank_file(tmp_path) -> None:
         "r", np.eye(1) * 0.5, np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1)),
         np.zeros((1, 1)), np.eye(1), ("a",), ("b",), [0.0], [0.0]),)), tmp_path / "b.npz"))
     assert FILE_FORMAT.startswith("mexfdi.residuals")
+
+
+def test_redundancy_observer_is_the_weighted_mean_of_the_difference() -> None:
+    """Against the recursion written out by hand, and its error dynamics λ."""
+    from mexfdi.residuals import redundancy_observer
+
+    ts, window = 0.1, 2.0
+    obs = redundancy_observer("gyro.g1", "gyro.g4", window, ts, "d1")
+    lam = np.exp(-ts / window)
+    assert obs.spectral_radius() == pytest.approx(lam, rel=1e-12)
+    rng = np.random.default_rng(5)
+    y, u = rng.standard_normal((2, 300))
+    y[150:] += 0.7  # a step in the primary channel: the weighted mean converges to it
+    r = residuals(ResidualBank((obs,)), np.stack([y, u], axis=1)[None], ["gyro.g1", "gyro.g4"])
+    expected = np.empty(300)
+    f = 0.0
+    for k in range(300):
+        f = lam * f + (1.0 - lam) * (y[k] - u[k])
+        expected[k] = f
+    np.testing.assert_allclose(r[0, :, 0], expected, rtol=0, atol=1e-12)

@@ -11,13 +11,15 @@ from scipy import stats
 from mexfdi import tables as tb
 
 
-def _o(case, t, run, *, fa=False, det=True, ok=True, dt=1.0, it=2.0, cpu=0.5, setting="s"):
+def _o(case, t, run, *, fa=False, det=True, ok=True, dt=1.0, it=2.0, cpu=0.5, setting="s",
+       crit="None", ft=math.nan, dormant=False):  # fmt: skip
     return {"detector": "thruster", "setting": setting, "fault_case": case, "fault_time": t,
             "run": run, "false_alarm": fa, "detected": det, "correct_isolation": ok,
             "detection_time": dt if det else math.nan, "isolation_time": it if ok else math.nan,
             "cpu_time_s": cpu, "decided_fault": case if ok else "Thruster4Open",
-            "failure_criterion": "None", "max_disturbance_time": 5.0, "max_depointing": 0.1,
-            "max_rate": 0.01, "simulation_time": 99.9}  # fmt: skip
+            "failure_criterion": crit, "failure_time": ft, "max_disturbance_time": 5.0,
+            "max_depointing": 0.1, "max_rate": 0.01, "simulation_time": 99.9,
+            "dormant": dormant}  # fmt: skip
 
 
 SPEC = tb.TableSpec("x", "monte_carlo", "thruster", "sigma", 3.0, "", math.nan)
@@ -48,6 +50,28 @@ def test_rates_by_hand() -> None:
     assert (row["correct_isolation_rate_lo"], row["correct_isolation_rate_hi"]) == pytest.approx(
         tb.clopper_pearson(2, 4)
     )
+    assert row["detected_before_failure_rate"] == 0.75  # the plant never failed: 3 detected
+    assert row["dormant_rate"] == 0.0
+    assert row["median_detection_time"] == 2.0
+
+
+def test_detection_before_failure_and_dormant_runs_by_hand() -> None:
+    nan = math.nan
+    outcomes = [
+        _o("None", nan, 0, det=False, ok=False),
+        _o("Thruster4Closed", 100.0, 0, dt=0.5, crit="Torque", ft=130.0),  # before the failure
+        _o("Thruster4Closed", 100.0, 1, dt=40.0, crit="Torque", ft=130.0),  # after it? no: at 140
+        _o("Thruster4Closed", 100.0, 2, dt=30.0, crit="Torque", ft=130.0),  # at the failure
+        _o("Thruster4Closed", 100.0, 3, det=False, ok=False, dormant=True),  # never commanded
+    ]  # fmt: skip
+    (row,) = tb.monte_carlo_rows(outcomes, "thruster", "s", [("Thruster4Closed", 100.0)], SPEC)
+    # Run 1 detects at 140 s, after the plant failed at 130 s (impossible in a real campaign,
+    # whose data stop at the failure, but the rule must not count it); run 2 at the failure
+    # sample itself: not before it.
+    assert row["detected_before_failure_rate"] == 0.25
+    assert row["dormant_rate"] == 0.25
+    assert row["missed_fault_rate"] == 0.25  # the dormant run stays a missed one
+    assert row["median_detection_time"] == 30.0  # over 0.5, 40, 30 (no dormant run detected)
 
 
 def test_clopper_pearson_against_definition() -> None:

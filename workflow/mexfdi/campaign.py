@@ -65,9 +65,13 @@ def find_shard(cfg: Mapping[str, Any], shard_id: str) -> Shard:
 
 
 def settings(entry: Mapping[str, Any]) -> dict[str, Setting]:
-    """The evaluators of one detector from ``thresholds.json``: bands, CUSUM, χ², adaptive."""
+    """The evaluators of one detector from ``thresholds.json``: bands, CUSUM, χ², adaptive,
+    matched test."""
     out: dict[str, Setting] = {}
     for name, s in entry["settings"].items():
+        if s["kind"] == "matched":
+            out[name] = ev.Matched.from_dict(s)
+            continue
         arr = {k: np.asarray(v, float) for k, v in s.items() if isinstance(v, list)}
         if s["kind"] == "cusum":
             out[name] = ev.Cusum(arr["mean"], arr["std"], float(s["h"]), float(s["k"]),
@@ -114,7 +118,7 @@ def run_shard(
             continue
         out, _, cpu = judge_cell(det, cell, settings(thresholds[det.name]), ts,
                                  int(cfg["tuning"]["persistence"]))  # fmt: skip
-        for row in outcome_rows(det, cell, out, cpu):
+        for row in outcome_rows(det, cell, out, cpu, ts):
             i = cell.runs.index(row["run"])
             row.update({k: float(v[i]) for k, v in extra.items()})
             rows.append(row)
@@ -126,7 +130,7 @@ def _schema() -> pa.Schema:
         "detector": pa.string(), "setting": pa.string(), "fault_case": pa.string(),
         "decided_fault": pa.string(), "failure_criterion": pa.string(), "run": pa.int64(),
         "n_valid": pa.int64(), "false_alarm": pa.bool_(), "detected": pa.bool_(),
-        "correct_isolation": pa.bool_(),
+        "correct_isolation": pa.bool_(), "dormant": pa.bool_(),
     }  # fmt: skip
     return pa.schema([(c, kinds.get(c, pa.float64())) for c in CAMPAIGN_COLUMNS])
 

@@ -176,12 +176,13 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from mexfdi import plots, telemetry
+    from mexfdi.campaign import settings
     from mexfdi.detector import Detector
     from mexfdi.evaluation import Chi2, Cusum, fit_adaptive
     from mexfdi.ident.study import tsv
     from mexfdi.montecarlo import scenario, simulate_cell
     from mexfdi.residuals import residuals
-    from mexfdi.tuning import TRADEOFF_COLUMNS, band, grid, tune
+    from mexfdi.tuning import TRADEOFF_COLUMNS, band, choose_setting, grid, score_bands, tune
 
     cfg = _config(args)
     tc = cfg["tuning"]
@@ -243,11 +244,50 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
                                          "c": ad.c.tolist(), "alpha": ad.alpha.tolist(),
                                          "th": ad.th, "window": ad.window,
                                          "text": ad.describe()}  # fmt: skip
+        mc = tc["matched"]
+        entry["settings"]["matched"] = _fit_matched(det, held, mc, ts).to_dict()
+        # The headline setting, chosen on the held-out tuning runs like the bands, and its
+        # rates on the second held-out set.
+        objs = settings(entry)
+        fa_target = float(tc["false_alarm_target"])
+        persistence = int(tc["persistence"])
+        scores = score_bands(det, held, objs, ts, persistence)
+        name = choose_setting(scores, fa_target)
+        val = score_bands(det, check, {name: objs[name]}, ts, persistence)[name]
+        entry["headline"] = {
+            "setting": name,
+            "tuning": {k: getattr(scores[name], k) for k in scores[name].__dataclass_fields__},
+            "validation": {k: getattr(val, k) for k in val.__dataclass_fields__},
+        }
+        log.info("%s: headline setting %s", det.name, name)
         doc[det.name] = entry
         log.info("%s tuned in %.1f s", det.name, time.perf_counter() - t0)
     import json
 
     write_text(out / "thresholds.json", json.dumps(doc, indent=1, allow_nan=True) + "\n")
+
+
+def _fit_matched(det, cells, spec: dict, ts: float):
+    """The signature-matched test of a detector from held-out tuning cells: directions from
+    the faulty ones (the first ``symptom_s`` after each onset), thresholds from the
+    fault-free one."""
+    from mexfdi.evaluation import Matched
+    from mexfdi.spacecraft import Fault
+
+    k = det.bank.n_components
+    free = None
+    faulty: dict[str, list] = {f: [] for f in det.faults}
+    for cell in cells:
+        r = det.channels(cell.sim.to_telemetry({}))[..., :k]
+        if cell.fault is None:
+            free = r
+        elif cell.fault in faulty:
+            k0 = Fault(cell.fault, float(cell.fault_time)).onset_sample(ts)
+            faulty[cell.fault].append(r[:, k0 + 1 :])
+    return Matched.fit(det.faults, free, faulty, float(spec["window_s"]) / ts,
+                       float(spec["margin"]), round(float(spec["symptom_s"]) / ts),
+                       burn_in=det.burn_in,
+                       isolation=round(float(spec["isolation_s"]) / ts))  # fmt: skip
 
 
 def cmd_campaign_shard(args: argparse.Namespace) -> None:
@@ -314,8 +354,42 @@ def cmd_tables(args: argparse.Namespace) -> None:
             write_text(out / f"{spec.id}_vs_lecture.md",
                         tb.vs_lecture(body, lecture_cols, spec, title))  # fmt: skip
     for d in detectors:
+        _write_headline(rows, cfg, thresholds, d, detectors[d], wall, out)
         plots.detection_times(rows, d, "tuned_sigma", out / f"{d}_detection_times.png")
     _write_failures(rows, cfg, out)
+
+
+def _write_headline(rows: Sequence[dict], cfg: dict, thresholds: dict, detector: str,
+                    faults: Sequence[str], wall: dict, out) -> None:  # fmt: skip
+    """``{detector}_headline.{tsv,md,tex}`` and ``_vs_lecture.md``: the detector's headline
+    setting (chosen on the tuning runs) beside the lecture's tables of its fault family."""
+    from mexfdi import tables as tb
+
+    try:
+        setting = thresholds[detector]["headline"]["setting"]
+    except KeyError as exc:
+        raise cfgmod.ConfigError(
+            f"thresholds file: detector {detector!r} has no headline setting ({exc})"
+        ) from exc
+    spec = tb.TableSpec(f"{detector}_headline", "monte_carlo", detector, "headline",
+                        math.nan, "", math.nan, setting_key=setting)  # fmt: skip
+    cells = [(f, float(t)) for f in cfg["campaign"]["faults"] if f in faults
+             for t in cfg["campaign"]["fault_times"]]  # fmt: skip
+    body = tb.monte_carlo_rows(rows, detector, setting, cells, spec)
+    cols = (*tb.MC_COLUMNS, *tb.MC_EXTRA)
+    title = f"{detector} detector, headline setting {setting}"
+    seconds = wall.get("None", 0.0) + sum(wall.get(f, 0.0) for f, _ in cells)
+    notes = [tb.wall_time_sentence(seconds) + " (serial sum of this detector's shards; every "
+             "threshold setting is judged in the same pass)",
+             thresholds[detector]["settings"][setting]["text"],
+             "Headline: the detector's best setting on the held-out tuning runs (false alarm, "
+             "then missed, then wrong isolation, then detection time)."]  # fmt: skip
+    write_text(out / f"{spec.id}.tsv", tb.to_tsv(body, cols))
+    write_text(out / f"{spec.id}.md", tb.to_markdown(body, cols, title, notes))
+    write_text(out / f"{spec.id}.tex", tb.to_latex(body, cols, title, spec.id))
+    family = [s for s in tb.manifest() if s.kind == "monte_carlo" and s.detector == detector]
+    write_text(out / f"{spec.id}_vs_lecture.md",
+               tb.vs_lectures(body, tb.MC_COLUMNS, family, title))  # fmt: skip
 
 
 def _write_failures(rows: Sequence[dict], cfg: dict, out) -> None:

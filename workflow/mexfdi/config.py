@@ -184,6 +184,8 @@ def _check_ident(ident: Mapping[str, Any]) -> None:
 
 
 def _check_design(cfg: Mapping[str, Any]) -> None:
+    from mexfdi import telemetry
+
     models = {m["name"] for m in cfg["ident"]["models"]}
     names = [d["name"] for d in cfg["design"]["detectors"]]
     for i, d in enumerate(cfg["design"]["detectors"]):
@@ -201,6 +203,18 @@ def _check_design(cfg: Mapping[str, Any]) -> None:
                 Fault(f, 0.0)
             except FaultError as exc:
                 raise ConfigError(f"config key 'design.detectors.{i}.faults': {exc}") from exc
+        for j, pair in enumerate(d.get("redundancy", [])):
+            for col in pair:
+                if col not in telemetry.COLUMNS:
+                    raise ConfigError(
+                        f"config key 'design.detectors.{i}.redundancy.{j}': value {col!r} is "
+                        "not a telemetry column"
+                    )
+            if pair[0] == pair[1]:
+                raise ConfigError(
+                    f"config key 'design.detectors.{i}.redundancy.{j}': value {pair} pairs a "
+                    "channel with itself"
+                )
     t = float(cfg["design"]["onset_s"])
     if round(t / float(cfg["ts"])) >= int(cfg["n_samples"]):
         raise ConfigError(f"config key 'design.onset_s': value {t} is past the horizon")

@@ -6,6 +6,8 @@ inputs) and ``gyro`` (faults on the outputs). A bank is either the selected mode
 observer (``full``: one observer, one residual component per output) or a structured bank
 re-identified with the selected model's method and order on the identification data:
 ``dos`` (observer i reads output i only) or ``gos`` (observer i reads every output but i).
+A detector may add hardware-redundancy residuals (``redundancy``: pairs of co-aligned
+sensor channels, :func:`mexfdi.residuals.redundancy_observer`) beside the model's.
 
 The simulated signature comes from held-out tuning runs (the ``tune`` scenario's seeds, never
 the campaign's) with each fault at ``design.onset_s``: a directional residual responds to a
@@ -27,7 +29,14 @@ from mexfdi import telemetry
 from mexfdi.datasets import simulate_scenario
 from mexfdi.detector import Detector, directional, directional_band, directional_labels
 from mexfdi.ident import StateSpaceModel, arx, n4sid, pem
-from mexfdi.residuals import Observer, ResidualBank, identify_bank, residuals, whiten_bank
+from mexfdi.residuals import (
+    Observer,
+    ResidualBank,
+    identify_bank,
+    redundancy_observer,
+    residuals,
+    whiten_bank,
+)
 from mexfdi.spacecraft import Fault
 
 
@@ -73,6 +82,13 @@ def build_bank(
         )  # fmt: skip
     if weighting == "whiten":
         bank = whiten_bank(bank, tune, burn_in=burn_in)
+    pairs = spec.get("redundancy") or []
+    if pairs:
+        # Hardware redundancy beside the model's residuals: one observer per co-aligned pair.
+        window = float(spec.get("redundancy_window_s", 2.0))
+        extra = [redundancy_observer(a, b, window, ts, f"d{i}")
+                 for i, (a, b) in enumerate(pairs, 1)]  # fmt: skip
+        bank = ResidualBank((*bank.observers, *extra), f"{bank.scheme}+redundancy")
     return bank
 
 

@@ -187,7 +187,7 @@ def symptom_memory(alarms: NDArray[np.bool_], window: int) -> NDArray[np.bool_]:
     return (c - prev) > 0
 
 
-Setting = ev.Band | ev.Cusum | ev.Chi2 | ev.AdaptiveBand
+Setting = ev.Band | ev.Cusum | ev.Chi2 | ev.AdaptiveBand | ev.Matched
 
 
 def channel_alarms(
@@ -219,6 +219,38 @@ def channel_alarms(
     return ev.outside(channels, -np.inf, np.concatenate((hi, -lo), axis=-1))
 
 
+def _matched_decisions(
+    det: Detector, test: ev.Matched, channels: Arr, persistence: int
+) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+    """Per-fault alarms (runs, samples, faults) and per-sample decisions of a matched test.
+
+    The tests read every residual component (their directions live in the whole residual
+    space); the decision is the alarming fault whose direction is nearest to the weighted
+    residual vector, −1 where none alarms, latched after ``test.isolation`` samples.
+    """
+    if test.faults != det.faults:
+        raise DetectorError(
+            f"matched test: faults {list(test.faults)} are not the detector's "
+            f"{list(det.faults)}"
+        )
+    g, cos = test.test(channels[..., : channels.shape[-1] // 2])
+    alarms = ev.persistent(g > test.h, persistence)
+    alarms[:, : det.burn_in] = False
+    best = np.argmax(np.where(alarms, cos, -np.inf), axis=2)
+    decisions = np.where(alarms.any(axis=2), best, -1).astype(np.int64)
+    # Latch: the fault named most often in the first `isolation` samples after the first
+    # alarm is the decision from then on. The closed loop reacts to a fault (the controller
+    # leans on other thrusters, the observer re-converges) and turns the residual away from
+    # the fault's own direction within seconds; the first seconds are the evidence.
+    n = decisions.shape[1]
+    first = ev.first_true(decisions >= 0)
+    for r in np.flatnonzero(first >= 0):
+        a, b = first[r], min(first[r] + test.isolation, n)
+        votes = np.bincount(decisions[r, a:b][decisions[r, a:b] >= 0], minlength=len(test.faults))
+        decisions[r, b:] = int(np.argmax(votes))
+    return alarms, decisions
+
+
 def judge(
     det: Detector,
     channels: Arr,
@@ -236,9 +268,10 @@ def judge(
     det : Detector
     channels : ndarray, shape (runs, samples, 2·components)
         From :meth:`Detector.channels`.
-    band : Band, Cusum or AdaptiveBand
+    band : Band, Cusum, Chi2, AdaptiveBand or Matched
         The evaluator (see :func:`channel_alarms`); its alarms are restricted to the selected
-        directional residuals.
+        directional residuals, except a matched test's, which test every component along
+        each fault's direction and decide the fault themselves.
     onset : int or None
         Onset sample; None for fault-free runs.
     truth : int or None
@@ -253,35 +286,38 @@ def judge(
     -------
     Outcome
     """
-    sel = list(det.selected)
-    r = channels[..., sel]
-    alarms = ev.persistent(channel_alarms(band, channels, activity)[..., sel], persistence)
-    alarms[:, : det.burn_in] = False
-    d = ev.detect(alarms.any(axis=2), onset, ts)
-    if det.isolation == "voting":
-        # Excursion beyond the threshold in threshold units, so residuals compare; other
-        # evaluators vote on the residual itself where it alarms.
-        if isinstance(band, ev.Band):
-            up = directional_band(band).upper[sel]
-            scale = np.where(np.isfinite(up) & (up != 0), np.abs(up), 1.0)
-            excess = np.maximum(r / scale - 1.0, 0.0)
-        else:
-            excess = np.where(alarms, np.abs(r), 0.0)
-        decisions = iso.isolate_voting(excess, det.window, det.voting_map(), alarms=alarms)
+    if isinstance(band, ev.Matched):
+        alarms, decisions = _matched_decisions(det, band, channels, persistence)
     else:
-        decisions = iso.isolate_signature(symptom_memory(alarms, det.window), det.signature)
+        sel = list(det.selected)
+        r = channels[..., sel]
+        alarms = ev.persistent(channel_alarms(band, channels, activity)[..., sel], persistence)
+        alarms[:, : det.burn_in] = False
+        if det.isolation == "voting":
+            # Excursion beyond the threshold in threshold units, so residuals compare; other
+            # evaluators vote on the residual itself where it alarms.
+            if isinstance(band, ev.Band):
+                up = directional_band(band).upper[sel]
+                scale = np.where(np.isfinite(up) & (up != 0), np.abs(up), 1.0)
+                excess = np.maximum(r / scale - 1.0, 0.0)
+            else:
+                excess = np.where(alarms, np.abs(r), 0.0)
+            decisions = iso.isolate_voting(excess, det.window, det.voting_map(), alarms=alarms)
+        else:
+            decisions = iso.isolate_signature(symptom_memory(alarms, det.window), det.signature)
+    d = ev.detect(alarms.any(axis=2), onset, ts)
     runs, n = decisions.shape
     named = decisions >= 0
     last = np.where(named.any(axis=1), n - 1 - np.argmax(named[:, ::-1], axis=1), -1)
     decided = np.where(last >= 0, decisions[np.arange(runs), np.maximum(last, 0)], -1)
     iso_t = np.full(runs, np.nan)
     if onset is not None and truth is not None:
-        valid = ~np.isnan(r[..., 0])
+        valid = ~np.isnan(channels[..., 0])
         wrong = (decisions != truth) & valid
-        wrong[:, :onset] = False
+        wrong[:, : onset + 1] = False  # the onset sample holds pre-fault data (see ev.detect)
         # First sample after which the decision is right until the end of the valid data.
         last_wrong = np.where(
-            wrong.any(axis=1), n - 1 - np.argmax(wrong[:, ::-1], axis=1), onset - 1
+            wrong.any(axis=1), n - 1 - np.argmax(wrong[:, ::-1], axis=1), onset
         )
         ok = (decided == truth) & d.detected
         iso_t = np.where(ok, (last_wrong + 1 - onset) * ts, np.nan)

@@ -35,7 +35,9 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -204,8 +206,9 @@ class Detection:
     Attributes
     ----------
     false_alarm : ndarray of bool, shape (runs,)
+        An alarm at or before the onset sample (any alarm in a fault-free run).
     detected : ndarray of bool, shape (runs,)
-        An alarm at or after the onset.
+        An alarm after the onset sample.
     detection_time : ndarray, shape (runs,)
         s after the onset; NaN where not detected.
     first_alarm : ndarray of int, shape (runs,)
@@ -239,8 +242,11 @@ def detect(alarm: NDArray[np.bool_], onset: int | None, ts: float) -> Detection:
     if onset is None:
         fa = first >= 0
         return Detection(fa, np.zeros(runs, bool), np.full(runs, np.nan), first)
-    fa = (first >= 0) & (first < onset)
-    after = first_true(alarm, onset)
+    # Row ``onset`` still holds the state before the fault acted (the fault changes the plant
+    # over the cycle that starts there), so an alarm at or before it is a false alarm and
+    # never a detection: the earliest detection is one sample after the onset.
+    fa = (first >= 0) & (first <= onset)
+    after = first_true(alarm, onset + 1)
     det = after >= 0
     dt = np.where(det, (after - onset) * ts, np.nan)
     return Detection(fa, det, dt, first)
@@ -346,6 +352,206 @@ class Cusum:
             f"CUSUM: drift k = {self.k:g} σ, threshold h = {self.h:.3f} σ "
             f"(ARL₀ {self.arl:g} samples)."
         )
+
+
+# -- signature-matched test -------------------------------------------------------------------
+
+
+def matched_statistics(
+    z: ArrayLike, directions: ArrayLike, two_sided: ArrayLike, lam: float
+) -> Arr:
+    """Exponentially weighted mean of the whitened residual projected on each fault's
+    direction.
+
+    ``s_f(t) = v_fᵀ z(t)``, ``m_f(t) = λ m_f(t−1) + (1 − λ) s_f(t)``; the statistic is
+    ``m_f`` for a fault that pushes the residual one way (a stuck-open valve) and ``|m_f|``
+    for one that pushes it either way (a frozen sensor). The weighting accumulates a fault's
+    evidence over ``≈ Ts/(1 − λ)`` like a CUSUM, but forgets: the residuals of an identified
+    model on a scattered plant carry a per-run bias that a CUSUM would integrate without
+    bound, while here it shifts the statistic by at most the bias.
+
+    Parameters
+    ----------
+    z : array_like, shape (runs, samples, k)
+        Whitened residuals (NaN after a stop: no evidence there).
+    directions : array_like, shape (faults, k)
+        Unit vectors in the whitened residual space.
+    two_sided : array_like of bool, shape (faults,)
+    lam : float
+        Forgetting factor in [0, 1).
+
+    Returns
+    -------
+    ndarray, shape (runs, samples, faults)
+    """
+    s = weighted_mean(z, lam) @ np.asarray(directions, float).T  # vᵀm = weighted mean of vᵀz
+    return np.where(np.asarray(two_sided, dtype=bool), np.abs(s), s)
+
+
+def weighted_mean(z: ArrayLike, lam: float) -> Arr:
+    """``m(t) = λ m(t−1) + (1 − λ) z(t)`` along axis 1 from ``m = 0`` (NaN counts as 0).
+
+    Parameters
+    ----------
+    z : array_like, shape (runs, samples, k)
+    lam : float
+        Forgetting factor in [0, 1).
+
+    Returns
+    -------
+    ndarray, shape (runs, samples, k)
+    """
+    z = np.nan_to_num(np.asarray(z, dtype=np.float64))
+    out = np.empty(z.shape)
+    m = np.zeros((z.shape[0], z.shape[2]))
+    for t in range(z.shape[1]):
+        m = lam * m + (1.0 - lam) * z[:, t]  # m = λ m + (1 − λ) z
+        out[:, t] = m
+    return out
+
+
+@dataclass(frozen=True)
+class Matched:
+    """Signature-matched test: one statistic per fault along the direction that fault gives
+    the whitened residual vector (:func:`matched_statistics`). Any statistic beyond its
+    threshold is an alarm; the decision is the alarming fault whose direction is nearest to
+    the weighted residual vector (largest cosine: the directional-residual isolation of
+    Gertler 1998, §7), so thresholds of different size do not bias it.
+
+    Attributes
+    ----------
+    faults : tuple of str
+        One test each, in the detector's fault order.
+    mean : ndarray, shape (k,)
+        Of the fault-free tuning residuals.
+    W : ndarray, shape (k, k)
+        Whitening of their covariance (``L⁻¹``).
+    directions : ndarray, shape (faults, k)
+        Unit vectors: each fault's mean whitened residual over the first seconds after its
+        onset in the faulty tuning runs (its principal axis for a fault that pushes either
+        way).
+    two_sided : ndarray of bool, shape (faults,)
+    window : float
+        Time constant of the weighting, samples.
+    h : ndarray, shape (faults,)
+        Thresholds: ``margin`` × the largest statistic of the fault-free tuning runs.
+    margin : float
+    isolation : int
+        Samples after the first alarm over which the decision is taken (the fault named
+        most often), then latched.
+    """
+
+    faults: tuple[str, ...]
+    mean: Arr
+    W: Arr
+    directions: Arr
+    two_sided: NDArray[np.bool_]
+    window: float
+    h: Arr
+    margin: float
+    isolation: int = 10
+
+    @property
+    def lam(self) -> float:
+        """Forgetting factor ``exp(−1/window)``."""
+        return float(np.exp(-1.0 / self.window))
+
+    def statistics(self, r: ArrayLike) -> Arr:
+        """``g_f`` for residual components ``r`` (runs, samples, k) → (runs, samples, faults)."""
+        return self.test(r)[0]
+
+    def test(self, r: ArrayLike) -> tuple[Arr, Arr]:
+        """Statistics ``g_f`` and the cosine between the weighted residual vector and each
+        fault's direction (its absolute value for a two-sided fault), both
+        (runs, samples, faults)."""
+        z = (np.asarray(r, dtype=np.float64) - self.mean) @ self.W.T
+        m = weighted_mean(z, self.lam)
+        s = m @ self.directions.T
+        g = np.where(self.two_sided, np.abs(s), s)
+        norm = np.linalg.norm(m, axis=2, keepdims=True)
+        return g, g / np.where(norm > 0.0, norm, np.inf)
+
+    def alarms(self, r: ArrayLike) -> NDArray[np.bool_]:
+        """Per-fault alarms ``g_f > h_f``, (runs, samples, faults)."""
+        return self.statistics(r) > self.h
+
+    @classmethod
+    def fit(
+        cls, faults: Sequence[str], r_free: ArrayLike, r_faulty: Mapping[str, Sequence[Arr]],
+        window: float, margin: float, symptom_samples: int, burn_in: int = 0,
+        isolation: int = 10,
+    ) -> Matched:  # fmt: skip
+        """Directions from faulty tuning runs, thresholds from fault-free ones.
+
+        Parameters
+        ----------
+        faults : sequence of str
+        r_free : array_like, shape (runs, samples, k)
+            Fault-free tuning residuals (at least 20 runs, so that the largest statistic is
+            a fair estimate of the fault-free extreme).
+        r_faulty : mapping fault → list of (runs, samples after the onset, k) arrays
+            Each fault's residuals from the sample after its onset, one array per fault time.
+        window : float
+            Time constant of the weighting, samples (> 0).
+        margin : float
+            Thresholds are ``margin`` × the largest fault-free statistic.
+        symptom_samples : int
+            Samples after the onset over which each fault's direction is averaged.
+        burn_in : int
+            Samples of ``r_free`` ignored at the start (observer transient).
+        isolation : int
+            Samples of the decision after the first alarm (see the class).
+        """
+        if not window > 0.0:
+            raise EvaluationError(f"matched test: window must be positive, got {window!r}")
+        free = np.asarray(r_free, dtype=np.float64)[:, burn_in:]
+        flat = _flat(free)
+        mean = flat.mean(axis=0)
+        cov = np.atleast_2d(np.cov(flat, rowvar=False))
+        W = np.linalg.inv(np.linalg.cholesky(cov))
+        dirs, sided = [], []
+        for f in faults:
+            z = np.concatenate([((x[:, :symptom_samples] - mean) @ W.T).reshape(-1, mean.size)
+                                for x in r_faulty[f]])  # fmt: skip
+            z = z[np.isfinite(z).all(axis=1)]
+            if not z.size:
+                raise EvaluationError(f"matched test: no valid residual after the onset of {f}")
+            m = z.mean(axis=0)
+            _, _, vt = np.linalg.svd(z, full_matrices=False)
+            axis = vt[0] * np.sign(vt[0] @ m or 1.0)
+            rms = np.sqrt(np.mean((z @ axis) ** 2))
+            # A fault whose mean shift is small against its spread along the axis pushes the
+            # residual either way (a sensor frozen at a value of either sign): two-sided.
+            two = abs(m @ axis) < 0.5 * rms
+            dirs.append(axis if two else m / np.linalg.norm(m))
+            sided.append(two)
+        directions = np.array(dirs)
+        two_sided = np.array(sided, dtype=bool)
+        g = matched_statistics((free - mean) @ W.T, directions, two_sided,
+                               float(np.exp(-1.0 / window)))  # fmt: skip
+        h = margin * np.nanmax(g.reshape(-1, len(faults)), axis=0)
+        return cls(tuple(faults), mean, W, directions, two_sided, float(window),
+                   np.maximum(h, 1e-9), float(margin), max(1, int(isolation)))  # fmt: skip
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "matched", "faults": list(self.faults), "mean": self.mean.tolist(),
+                "W": self.W.tolist(), "directions": self.directions.tolist(),
+                "two_sided": self.two_sided.tolist(), "window": self.window, "h": self.h.tolist(),
+                "margin": self.margin, "isolation": self.isolation,
+                "text": self.describe()}  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Matched:
+        return cls(tuple(d["faults"]), np.asarray(d["mean"], float), np.asarray(d["W"], float),
+                   np.asarray(d["directions"], float), np.asarray(d["two_sided"], bool),
+                   float(d["window"]), np.asarray(d["h"], float), float(d["margin"]),
+                   int(d["isolation"]))  # fmt: skip
+
+    def describe(self) -> str:
+        hs = ", ".join(f"{f} {h:.2f}" for f, h in zip(self.faults, self.h, strict=True))
+        return (f"Signature-matched test: weighted mean over {self.window:g} samples, "
+                f"thresholds {self.margin:g} × the fault-free maximum, σ ({hs}); decision "
+                f"over the {self.isolation} samples after the first alarm.")  # fmt: skip
 
 
 # -- χ² test -----------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from mexfdi import evaluation as ev
+from mexfdi import telemetry
 from mexfdi.detector import Detector, Outcome, Setting, judge
 from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
 
@@ -23,7 +24,7 @@ from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, sim
 OUTCOME_COLUMNS = (
     "detector", "setting", "fault_case", "fault_time", "run", "false_alarm", "detected",
     "detection_time", "decided_fault", "correct_isolation", "isolation_time", "cpu_time_s",
-    "failure_criterion", "failure_time", "max_depointing", "max_rate", "n_valid",
+    "failure_criterion", "failure_time", "max_depointing", "max_rate", "n_valid", "dormant",
 )  # fmt: skip
 
 
@@ -58,6 +59,23 @@ def simulate_cell(
     return Cell(fault, fault_time, tuple(int(r) for r in runs), sim)
 
 
+def dormant(cell: Cell, ts: float) -> np.ndarray:
+    """Per run, shape (runs,): the fault can never show, because the faulty actuator is
+    never commanded from the onset on (a stuck-closed valve whose drive stays off).
+
+    From the truth (the fault and the flight computer's valve drive), not from any residual:
+    these runs are still counted as missed where they are missed.
+    """
+    runs = len(cell.runs)
+    if cell.fault is None:
+        return np.zeros(runs, dtype=bool)
+    f = Fault(cell.fault, float(cell.fault_time))
+    if f.component != "thruster" or f.mode != "Closed":
+        return np.zeros(runs, dtype=bool)
+    drive = cell.sim.data[:, f.onset_sample(ts) :, telemetry.index(f"thruster.t{f.index + 1}")]
+    return ~(np.nan_to_num(drive) > 0.0).any(axis=1)
+
+
 def judge_cell(
     det: Detector, cell: Cell, bands: Mapping[str, Setting], ts: float, persistence: int = 1
 ) -> tuple[dict[str, Outcome], np.ndarray, float]:
@@ -88,11 +106,12 @@ def judge_cell(
 
 
 def outcome_rows(
-    det: Detector, cell: Cell, outcomes: Mapping[str, Outcome], cpu: float
+    det: Detector, cell: Cell, outcomes: Mapping[str, Outcome], cpu: float, ts: float
 ) -> list[dict[str, Any]]:
     """One row per (run, setting), columns :data:`OUTCOME_COLUMNS`."""
     rows = []
     sim = cell.sim
+    asleep = dormant(cell, ts)
     for name, o in outcomes.items():
         for i, run in enumerate(cell.runs):
             dec = int(o.decided[i])
@@ -109,6 +128,7 @@ def outcome_rows(
                 "failure_criterion": sim.criterion[i], "failure_time": float(sim.failure_time[i]),
                 "max_depointing": float(sim.max_depointing_deg[i]),
                 "max_rate": float(sim.max_rate_deg_s[i]), "n_valid": int(sim.n_valid[i]),
+                "dormant": bool(asleep[i]),
             })  # fmt: skip
     return rows
 

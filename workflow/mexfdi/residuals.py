@@ -878,6 +878,43 @@ def identify_bank(
     return bank
 
 
+def redundancy_observer(primary: str, backup: str, window_s: float, ts: float,
+                        name: str) -> Observer:  # fmt: skip
+    """Hardware-redundancy residual of two co-aligned sensors: the exponentially weighted mean
+    of their difference, as an innovation-form observer.
+
+    With ``d(t) = y(t) − u(t)`` (``y`` the primary channel, ``u`` the backup) and
+    ``λ = exp(−Ts/window)``, the residual is ``r(t) = λ x(t) + (1 − λ) d(t)`` and the state
+    ``x(t + 1) = r(t)``: the form ``x(t+1) = A x + B u + H (y − C x − D u)``,
+    ``r = W (y − C x − D u)`` with ``A = 0``, ``B = 0``, ``C = −λ/(1 − λ)``, ``D = 1``,
+    ``H = W = 1 − λ``, so ``A − HC = λ`` (a stable one-pole filter). Both sensors measure the
+    same body rate, so the model needs no identification: fault-free, ``d`` holds only the two
+    sensors' own errors (for integrating quantisers, the difference of two bounded angle
+    errors, whose weighted mean shrinks as the window grows), while a fault of either shows
+    in full and is held over the window.
+
+    Parameters
+    ----------
+    primary, backup : str
+        Telemetry columns, e.g. ``"gyro.g1"`` and ``"gyro.g4"``.
+    window_s : float
+        Time constant of the weighting, s (> 0).
+    ts : float
+        Sample time, s.
+    name : str
+        Residual name.
+    """
+    if not window_s > 0.0:
+        raise ResidualError(f"{name}: redundancy window must be positive, got {window_s!r}")
+    lam = float(np.exp(-ts / window_s))
+    g = 1.0 - lam
+    return Observer(
+        name=name, A=np.zeros((1, 1)), B=np.zeros((1, 1)), C=np.array([[-lam / g]]),
+        D=np.ones((1, 1)), H=np.array([[g]]), W=np.array([[g]]), inputs=(backup,),
+        outputs=(primary,), u_mean=np.zeros(1), y_mean=np.zeros(1), ts=ts,
+    )  # fmt: skip
+
+
 def _leave_one_out(cols: Sequence[str]) -> list[tuple[str, ...]]:
     return [tuple(c for c in cols if c != drop) for drop in cols]
 

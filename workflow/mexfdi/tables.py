@@ -13,7 +13,12 @@ decisions as in :mod:`mexfdi.evaluation` and :mod:`mexfdi.detector`):
 - mean detection time, mean isolation time: over the runs detected / correctly isolated, s;
 - mean CPU time: process time of residual generation and evaluation per run and setting, s;
 - every rate has a 95 % Clopper–Pearson interval (``*_lo``, ``*_hi``), and detection times
-  their median and 90th percentile.
+  their median and 90th percentile;
+- detected before failure rate: share of the row's runs detected before the plant met a
+  failure criterion (every detection of a run that never failed);
+- dormant rate: share of the row's runs whose faulty actuator is never commanded from the
+  onset on (:func:`mexfdi.montecarlo.dormant`; such runs stay counted as missed);
+- median detection time: over the detected runs that are not dormant, s.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ MC_EXTRA = (
     "wrong_isolation_rate_lo", "wrong_isolation_rate_hi",
     "missed_fault_rate_lo", "missed_fault_rate_hi",
     "detection_time_p50", "detection_time_p90", "fault_free_runs",
+    "detected_before_failure_rate", "dormant_rate", "median_detection_time",
 )  # fmt: skip
 SINGLE_COLUMNS = (
     "fault_case", "fault_time", "failure_criterion", "max_disturbance_time", "max_depointing",
@@ -98,7 +104,7 @@ def manifest(path: str | os.PathLike[str] = LECTURE_DIR / "manifest.tsv") -> lis
 #: Our own settings (keys of ``thresholds.json``) that get tables shaped like the lecture's
 #: Monte-Carlo ones, with the evaluation each one uses.
 OUR_SETTINGS = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "chi2": "chi2",
-                "adaptive": "adaptive"}  # fmt: skip
+                "adaptive": "adaptive", "matched": "matched"}  # fmt: skip
 
 
 def our_table_specs(detectors: Iterable[str]) -> list[TableSpec]:
@@ -127,6 +133,19 @@ def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
 def _mean(x: Sequence[float]) -> float:
     v = [a for a in x if not math.isnan(a)]
     return float(np.mean(v)) if v else float("nan")
+
+
+def _median(x: Sequence[float]) -> float:
+    v = [a for a in x if not math.isnan(a)]
+    return float(np.median(v)) if v else float("nan")
+
+
+def _before_failure(o: Mapping[str, Any]) -> bool:
+    # Detected strictly before the sample at which the plant met a failure criterion (a run
+    # that never failed: any detection).
+    return o["failure_criterion"] == "None" or (
+        o["fault_time"] + o["detection_time"] < o["failure_time"] - 1e-9
+    )
 
 
 def _row_order(spec: TableSpec, cells: Sequence[tuple[str, float]]) -> list[tuple[str, float]]:
@@ -171,6 +190,10 @@ def monte_carlo_rows(
             "detection_time_p50": float(np.median(dt)) if dt else float("nan"),
             "detection_time_p90": float(np.percentile(dt, 90)) if dt else float("nan"),
             "fault_free_runs": n_free,
+            "detected_before_failure_rate": sum(_before_failure(o) for o in det) / n,
+            "dormant_rate": sum(o["dormant"] for o in runs) / n,
+            "median_detection_time": _median([o["detection_time"] for o in det
+                                              if not o["dormant"]]),
         }  # fmt: skip
         for name, k, m in (
             ("false_alarm_rate", k_free, n_free), ("correct_isolation_rate", k_ok, n),
@@ -272,6 +295,36 @@ def vs_lecture(
                 cells.append(ours)
             else:
                 cells.append(f"{ours} / {ref[c] if ref and c in ref else '—'}")
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
+def vs_lectures(
+    rows: Sequence[Mapping[str, Any]], cols: Sequence[str], specs: Sequence[TableSpec],
+    title: str,
+) -> str:  # fmt: skip
+    """Markdown with ``ours / lecture table a / b / …`` in every cell: one of our tables
+    beside several of the lecture's for the same rows (e.g. a headline setting beside the
+    lecture's four tables of that fault family)."""
+    lec = []
+    for spec in specs:
+        path = LECTURE_DIR / spec.file
+        lec.append({(r["fault_case"], float(r["fault_time"])): r for r in read_tsv(path)})
+    ids = " / ".join(s.id for s in specs)
+    head = "| " + " | ".join(c.replace("_", " ") for c in cols) + " |"
+    out = [f"# {title}: ours / lecture tables {ids}", "",
+           f"Each cell: our value / the lecture's tables {ids} (— where a table has no such "
+           "row).", "", head, "| " + " | ".join("---" for _ in cols) + " |"]  # fmt: skip
+    for r in rows:
+        key = (r["fault_case"], float(r["fault_time"]))
+        cells = []
+        for c in cols:
+            ours = _fmt(r[c], c)
+            if c in ("fault_case", "fault_time"):
+                cells.append(ours)
+            else:
+                theirs = [t[key][c] if key in t and c in t[key] else "—" for t in lec]
+                cells.append(" / ".join([ours, *theirs]))
         out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
 

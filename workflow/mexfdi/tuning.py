@@ -76,22 +76,31 @@ class Tuned:
     validation: Rates
 
 
+def cost(r: Mapping[str, Any], fa_target: float) -> tuple[float, ...]:
+    """The lexicographic cost of a row of rates (module docstring); smaller is better."""
+
+    def v(x: float) -> float:
+        return float("inf") if not np.isfinite(x) else float(x)
+
+    return (
+        max(v(r["false_alarm_rate"]), fa_target),
+        v(r["missed_fault_rate"]),
+        v(r["wrong_isolation_rate"]),
+        v(r["mean_detection_time"]),
+    )
+
+
 def choose(rows: Sequence[Mapping[str, Any]], fa_target: float) -> float:
     """The parameter of the best row under the lexicographic cost (module docstring)."""
+    best = min(rows, key=lambda r: (*cost(r, fa_target), float(r["parameter"])))
+    return float(best["parameter"])
 
-    def key(r: Mapping[str, Any]) -> tuple[float, ...]:
-        def v(x: float) -> float:
-            return float("inf") if not np.isfinite(x) else float(x)
 
-        return (
-            max(v(r["false_alarm_rate"]), fa_target),
-            v(r["missed_fault_rate"]),
-            v(r["wrong_isolation_rate"]),
-            v(r["mean_detection_time"]),
-            float(r["parameter"]),
-        )
-
-    return float(min(rows, key=key)["parameter"])
+def choose_setting(scores: Mapping[str, Rates], fa_target: float) -> str:
+    """The headline setting: the best of a detector's settings on the held-out tuning runs
+    under the same cost; ties go to the setting listed first."""
+    order = {name: i for i, name in enumerate(scores)}
+    return min(scores, key=lambda k: (*cost(_rates_row(scores[k]), fa_target), order[k]))
 
 
 def tune(

@@ -50,8 +50,22 @@ rule tables:
         expand(
             "results/tables/{detector}_{setting}.{ext}",
             detector=DETECTORS,
-            setting=["tuned_sigma", "tuned_th", "cusum", "chi2", "adaptive"],
+            setting=["tuned_sigma", "tuned_th", "cusum", "chi2", "adaptive", "matched"],
             ext=["tsv", "md", "tex"],
+        ),
+        report(
+            expand("results/tables/{detector}_headline.md", detector=DETECTORS),
+            caption="../report/headline.rst",
+            category="Tables",
+            subcategory="Headline",
+        ),
+        expand("results/tables/{detector}_headline.{ext}", detector=DETECTORS,
+               ext=["tsv", "tex"]),
+        report(
+            expand("results/tables/{detector}_headline_vs_lecture.md", detector=DETECTORS),
+            caption="../report/headline.rst",
+            category="Tables",
+            subcategory="Headline",
         ),
         report(
             "results/tables/failures.md",

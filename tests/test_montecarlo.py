@@ -1,0 +1,32 @@
+"""Monte-Carlo cells: the dormant-run truth against the plant itself."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from mexfdi import config
+from mexfdi.montecarlo import dormant, scenario, simulate_cell
+
+
+def test_dormant_runs_are_exactly_the_runs_the_fault_never_touched() -> None:
+    """A stuck-closed valve that is never commanded after the onset changes nothing: with
+    common random numbers the faulty run equals the fault-free run bit for bit. Dormant must
+    be exactly those runs (thruster 3 fires rarely after the burn: a fault 5 s before the
+    end of the run is often never commanded)."""
+    cfg = copy.deepcopy(config.load("config/config.yaml"))
+    scen = scenario(cfg, "campaign")
+    runs = range(6)
+    free = simulate_cell(cfg, scen, None, None, runs)
+    ts = float(cfg["ts"])
+    seen = set()
+    for fault in ("Thruster3Closed", "Thruster2Closed", "Thruster2Open"):
+        cell = simulate_cell(cfg, scen, fault, 995.0, runs)
+        asleep = dormant(cell, ts)
+        same = np.array([np.array_equal(cell.sim.data[i], free.sim.data[i], equal_nan=True)
+                         for i in range(len(runs))])  # fmt: skip
+        np.testing.assert_array_equal(asleep, same)
+        seen |= set(asleep.tolist())
+    assert seen == {True, False}  # both kinds of run occur
+    assert not dormant(free, ts).any()
