@@ -124,3 +124,24 @@ def test_our_tables_read_their_setting_whatever_the_detector_name() -> None:
         spec = ours[f"gyro_1_{setting}"]
         assert (spec.setting, spec.detector, spec.evaluation) == (setting, "gyro_1", kind)
         assert spec.kind == "monte_carlo" and not spec.lecture
+
+
+def test_vs_lecture_puts_every_lecture_table_beside_ours() -> None:
+    family = [s for s in tb.manifest() if s.kind == "monte_carlo" and s.detector == "thruster"]
+    assert [s.id for s in family] == ["21", "22", "25", "26"]
+    row = {"fault_case": "Thruster4Closed", "fault_time": 300.0, "missed_fault_rate": 0.02}
+    text = tb.vs_lecture([row], ("fault_case", "fault_time", "missed_fault_rate"), family, "T")
+    line = next(x for x in text.splitlines() if x.startswith("| Thruster4Closed"))
+    # The lecture's own TSVs, read here without the module's reader.
+    theirs = []
+    for spec in family:
+        with open(tb.LECTURE_DIR / spec.file) as f:
+            hdr, *body = [x.rstrip("\n").split("\t") for x in f]
+        r = next(b for b in body if b[0] == "Thruster4Closed" and float(b[1]) == 300.0)
+        theirs.append(r[hdr.index("missed_fault_rate")])
+    assert line.split(" | ")[2].rstrip(" |") == " / ".join(["0.020", *theirs])
+    assert "ours / lecture table 21 / 22 / 25 / 26" in text
+    # A table the lecture does not have: dashes, never an error.
+    ours = tb.TableSpec("x", "monte_carlo", "thruster", "sigma", 3.0, "", math.nan)
+    assert "0.020 / —" in tb.vs_lecture([row], ("fault_case", "fault_time", "missed_fault_rate"),
+                                        [ours], "T")  # fmt: skip

@@ -352,7 +352,7 @@ def cmd_tables(args: argparse.Namespace) -> None:
         write_text(out / f"{spec.id}.tex", tb.to_latex(body, lecture_cols, title, spec.id))
         if spec.lecture:
             write_text(out / f"{spec.id}_vs_lecture.md",
-                        tb.vs_lecture(body, lecture_cols, spec, title))  # fmt: skip
+                        tb.vs_lecture(body, lecture_cols, [spec], title))  # fmt: skip
     for d in detectors:
         _write_headline(rows, cfg, thresholds, d, detectors[d], wall, out)
         plots.detection_times(rows, d, "tuned_sigma", out / f"{d}_detection_times.png")
@@ -389,7 +389,7 @@ def _write_headline(rows: Sequence[dict], cfg: dict, thresholds: dict, detector:
     write_text(out / f"{spec.id}.tex", tb.to_latex(body, cols, title, spec.id))
     family = [s for s in tb.manifest() if s.kind == "monte_carlo" and s.detector == detector]
     write_text(out / f"{spec.id}_vs_lecture.md",
-               tb.vs_lectures(body, tb.MC_COLUMNS, family, title))  # fmt: skip
+               tb.vs_lecture(body, tb.MC_COLUMNS, family, title))  # fmt: skip
 
 
 def _write_failures(rows: Sequence[dict], cfg: dict, out) -> None:

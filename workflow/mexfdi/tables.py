@@ -275,45 +275,19 @@ def to_latex(
 
 
 def vs_lecture(
-    rows: Sequence[Mapping[str, Any]], cols: Sequence[str], spec: TableSpec, title: str
-) -> str:
-    """Markdown with ``ours / lecture`` in every cell the lecture has."""
-    path = LECTURE_DIR / spec.file
-    lec = {}
-    if spec.file and path.is_file():
-        lec = {(r["fault_case"], float(r["fault_time"])): r for r in read_tsv(path)}
-    head = "| " + " | ".join(c.replace("_", " ") for c in cols) + " |"
-    out = [f"# {title}: ours / lecture", "",
-           "Each cell: our value / the lecture's (— where the lecture has no such row).", "",
-           head, "| " + " | ".join("---" for _ in cols) + " |"]  # fmt: skip
-    for r in rows:
-        ref = lec.get((r["fault_case"], float(r["fault_time"])))
-        cells = []
-        for c in cols:
-            ours = _fmt(r[c], c)
-            if c in ("fault_case", "fault_time"):
-                cells.append(ours)
-            else:
-                cells.append(f"{ours} / {ref[c] if ref and c in ref else '—'}")
-        out.append("| " + " | ".join(cells) + " |")
-    return "\n".join(out) + "\n"
-
-
-def vs_lectures(
     rows: Sequence[Mapping[str, Any]], cols: Sequence[str], specs: Sequence[TableSpec],
     title: str,
 ) -> str:  # fmt: skip
     """Markdown with ``ours / lecture table a / b / …`` in every cell: one of our tables
-    beside several of the lecture's for the same rows (e.g. a headline setting beside the
-    lecture's four tables of that fault family)."""
-    lec = []
-    for spec in specs:
-        path = LECTURE_DIR / spec.file
-        lec.append({(r["fault_case"], float(r["fault_time"])): r for r in read_tsv(path)})
-    ids = " / ".join(s.id for s in specs)
+    beside one or several of the lecture's for the same rows (a headline setting beside the
+    lecture's four tables of its fault family). ``—`` where a table has no such row."""
+    known = [s for s in specs if s.file and (LECTURE_DIR / s.file).is_file()]
+    lec = [{(r["fault_case"], float(r["fault_time"])): r for r in read_tsv(LECTURE_DIR / s.file)}
+           for s in known]  # fmt: skip
+    ids = " / ".join(s.id for s in known) or "—"
     head = "| " + " | ".join(c.replace("_", " ") for c in cols) + " |"
-    out = [f"# {title}: ours / lecture tables {ids}", "",
-           f"Each cell: our value / the lecture's tables {ids} (— where a table has no such "
+    out = [f"# {title}: ours / lecture table {ids}", "",
+           f"Each cell: our value / the lecture's table {ids} (— where a table has no such "
            "row).", "", head, "| " + " | ".join("---" for _ in cols) + " |"]  # fmt: skip
     for r in rows:
         key = (r["fault_case"], float(r["fault_time"]))
@@ -323,7 +297,7 @@ def vs_lectures(
             if c in ("fault_case", "fault_time"):
                 cells.append(ours)
             else:
-                theirs = [t[key][c] if key in t and c in t[key] else "—" for t in lec]
+                theirs = [t[key][c] if key in t and c in t[key] else "—" for t in lec] or ["—"]
                 cells.append(" / ".join([ours, *theirs]))
         out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
