@@ -146,13 +146,14 @@ design:
     # The gyro detector adds hardware redundancy: the weighted mean of the difference of each
     # pair of co-aligned channels (triad A − triad B) beside the model's residuals.
     - {name: gyro, model: arx_thruster_gyro, scheme: dos, outputs: [gyro.g1, gyro.g2, gyro.g3, gyro.g4, gyro.g5, gyro.g6], faults: [Gyro1Null, Gyro1Drift, Gyro1Const],
-       redundancy: [[gyro.g1, gyro.g4], [gyro.g2, gyro.g5], [gyro.g3, gyro.g6]], redundancy_window_s: 2.0}
+       redundancy: [[gyro.g1, gyro.g4], [gyro.g2, gyro.g5], [gyro.g3, gyro.g6]], redundancy_windows_s: [2.0, 20.0]}
 
 tuning:
   # Held-out tuning runs: the tune stream from run first_run on (the tune dataset holds the
   # first ones, which set the bands), every detector fault at every campaign fault time.
   first_run: 100
-  runs: 20                    # per cell (and fault-free): thresholds from 20 fault-free plants
+  runs: 10                    # per faulty cell
+  fault_free_runs: 20         # fault-free plants: the thresholds of the matched test come from them
   validation_runs: 10         # second held-out set, stream "tune-validation"
   false_alarm_target: 0.0
   persistence: 1              # samples outside the band before an alarm
@@ -163,8 +164,11 @@ tuning:
   adaptive: {th: 0.1, window_s: 10.0}    # band widening with input activity
   # Signature-matched test per fault: weighted mean over window_s, threshold margin × the
   # fault-free maximum, fault directions averaged over the first symptom_s after each onset,
-  # the decision taken over isolation_s after the first alarm and then latched.
-  matched: {window_s: 1.0, margin: 1.25, symptom_s: 1.0, isolation_s: 1.0}
+  # the decision taken over isolation_s after the first alarm and then latched. A stuck valve
+  # shows in the first second (the closed loop then hides it); a gyro ramp needs seconds to
+  # be told from a frozen reading.
+  matched: {window_s: 1.0, margin: 1.25, symptom_s: 1.0, isolation_s: 1.0,
+            detectors: {gyro: {symptom_s: 10.0, isolation_s: 10.0}}}
   fixed:                      # further settings the campaign evaluates (the lecture's)
     thruster: {sigma: [3.0, 2.316], th: [0.1, 0.254]}
     gyro: {sigma: [3.0, 2.237], th: [0.1, 0.3]}

@@ -239,14 +239,19 @@ properties:
             redundancy:
               type: array
               items: {type: array, items: {type: string}, minItems: 2, maxItems: 2}
-            redundancy_window_s: {$ref: "#/definitions/positive"}
+            redundancy_windows_s:
+              type: array
+              items: {$ref: "#/definitions/positive"}
+              minItems: 1
+              uniqueItems: true
   tuning:
     type: object
     additionalProperties: false
-    required: [first_run, runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, chi2, adaptive, matched, fixed]
+    required: [first_run, runs, fault_free_runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, chi2, adaptive, matched, fixed]
     properties:
       first_run: {type: integer, minimum: 0}
       runs: {type: integer, minimum: 1}
+      fault_free_runs: {type: integer, minimum: 1}
       validation_runs: {type: integer, minimum: 1}
       false_alarm_target: {type: number, minimum: 0, maximum: 1}
       persistence: {type: integer, minimum: 1}
@@ -282,6 +287,16 @@ properties:
           margin: {type: number, minimum: 1}
           symptom_s: {$ref: "#/definitions/positive"}
           isolation_s: {$ref: "#/definitions/positive"}
+          detectors:
+            type: object
+            additionalProperties:
+              type: object
+              additionalProperties: false
+              properties:
+                window_s: {$ref: "#/definitions/positive"}
+                margin: {type: number, minimum: 1}
+                symptom_s: {$ref: "#/definitions/positive"}
+                isolation_s: {$ref: "#/definitions/positive"}
       fixed:
         type: object
         additionalProperties:

@@ -22,6 +22,7 @@ design:
   burn_in_s: 10.0
 tuning:
   runs: 2
+  fault_free_runs: 2
   validation_runs: 2
   sigma_grid: [2.0, 4.0, 1.0]
   th_grid: [0.0, 0.4, 0.2]

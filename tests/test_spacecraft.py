@@ -1045,6 +1045,12 @@ BAD = {
     "inertia not PD": (_bad_inertia, "spacecraft.inertia", "900.0"),
     "missing key": (lambda c: c["spacecraft"]["thrusters"].pop("force_n"),
                     "spacecraft.thrusters.force_n", "missing"),
+    "redundancy column": (lambda c: c["design"]["detectors"][1].update(
+        redundancy=[["gyro.g1", "gyro.g7"]]), "design.detectors.1.redundancy.0", "gyro.g7"),
+    "redundancy self pair": (lambda c: c["design"]["detectors"][1].update(
+        redundancy=[["gyro.g1", "gyro.g1"]]), "design.detectors.1.redundancy.0", "gyro.g1"),
+    "matched detector name": (lambda c: c["tuning"]["matched"]["detectors"].update(gyr={}),
+                              "tuning.matched.detectors.gyr", "gyro"),
 }
 
 

@@ -190,25 +190,26 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     tune_tel = telemetry.read(args.tune)
     out = Path(args.out_dir)
     doc: dict = {}
-    first, n = int(tc["first_run"]), int(tc["runs"])
+    first, n, n_free = int(tc["first_run"]), int(tc["runs"]), int(tc["fault_free_runs"])
 
-    def cells(scen, runs, faults):
+    def cells(scen, free_runs, runs, faults):
         plan = [(None, None)] + [(f, t) for f in faults for t in cfg["campaign"]["fault_times"]]
         out = []
         for i, (f, t) in enumerate(plan, 1):
-            out.append(simulate_cell(cfg, scen, f, t, runs))
+            out.append(simulate_cell(cfg, scen, f, t, free_runs if f is None else runs))
             # A periodic line: the tuning simulates many cells before it can report.
             log.info("%s: simulated cell %d/%d (%s at %s s, %d runs)", scen.name, i, len(plan),
-                     f or "fault-free", t, len(runs))  # fmt: skip
+                     f or "fault-free", t, len(free_runs if f is None else runs))  # fmt: skip
         return out
 
     for path in args.detectors:
         det = Detector.load(path)
         r_ff = residuals(det.bank, tune_tel)[:, det.burn_in :]
         t0 = time.perf_counter()
-        held = cells(scenario(cfg, "tune"), range(first, first + n), det.faults)
-        check = cells(scenario(cfg, "tune", "tune-validation"), range(int(tc["validation_runs"])),
-                      det.faults)  # fmt: skip
+        held = cells(scenario(cfg, "tune"), range(first, first + n_free),
+                     range(first, first + n), det.faults)  # fmt: skip
+        val = range(int(tc["validation_runs"]))
+        check = cells(scenario(cfg, "tune", "tune-validation"), val, val, det.faults)
         entry: dict = {"tuned": {}, "settings": {}}
         for kind, spec in (("sigma", tc["sigma_grid"]), ("th", tc["th_grid"])):
             res = tune(det, kind, grid(spec), r_ff, held, check, ts,
@@ -244,7 +245,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
                                          "c": ad.c.tolist(), "alpha": ad.alpha.tolist(),
                                          "th": ad.th, "window": ad.window,
                                          "text": ad.describe()}  # fmt: skip
-        mc = tc["matched"]
+        mc = {**tc["matched"], **tc["matched"].get("detectors", {}).get(det.name, {})}
         entry["settings"]["matched"] = _fit_matched(det, held, mc, ts).to_dict()
         # The headline setting, chosen on the held-out tuning runs like the bands, and its
         # rates on the second held-out set.

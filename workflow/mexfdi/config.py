@@ -215,6 +215,12 @@ def _check_design(cfg: Mapping[str, Any]) -> None:
                     f"config key 'design.detectors.{i}.redundancy.{j}': value {pair} pairs a "
                     "channel with itself"
                 )
+    for name in cfg["tuning"]["matched"].get("detectors", {}):
+        if name not in names:
+            raise ConfigError(
+                f"config key 'tuning.matched.detectors.{name}': no detector of that name in "
+                f"design.detectors ({', '.join(names)})"
+            )
     t = float(cfg["design"]["onset_s"])
     if round(t / float(cfg["ts"])) >= int(cfg["n_samples"]):
         raise ConfigError(f"config key 'design.onset_s': value {t} is past the horizon")

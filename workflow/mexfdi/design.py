@@ -84,10 +84,12 @@ def build_bank(
         bank = whiten_bank(bank, tune, burn_in=burn_in)
     pairs = spec.get("redundancy") or []
     if pairs:
-        # Hardware redundancy beside the model's residuals: one observer per co-aligned pair.
-        window = float(spec.get("redundancy_window_s", 2.0))
-        extra = [redundancy_observer(a, b, window, ts, f"d{i}")
-                 for i, (a, b) in enumerate(pairs, 1)]  # fmt: skip
+        # Hardware redundancy beside the model's residuals: one observer per co-aligned pair
+        # and weighting window (a short one sees a step at once, a long one tells a ramp from
+        # an oscillation).
+        windows = [float(w) for w in spec.get("redundancy_windows_s", [2.0])]
+        extra = [redundancy_observer(a, b, w, ts, f"d{i}_{w:g}s")
+                 for w in windows for i, (a, b) in enumerate(pairs, 1)]  # fmt: skip
         bank = ResidualBank((*bank.observers, *extra), f"{bank.scheme}+redundancy")
     return bank
 
