@@ -12,6 +12,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import asdict
 
 from mexfdi import __version__
 from mexfdi import config as cfgmod
@@ -217,8 +218,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
             log.info("%s: %s", det.name, res.band.describe())
             entry["tuned"][kind] = {
                 **res.band.to_dict(),
-                "validation": {k: getattr(res.validation, k)
-                               for k in res.validation.__dataclass_fields__},
+                "validation": asdict(res.validation),
             }  # fmt: skip
             write_text(out / f"{det.name}_{kind}_tradeoff.tsv", tsv(res.rows, TRADEOFF_COLUMNS))
             plots.tradeoff(res.rows, kind, res.parameter,
@@ -257,8 +257,8 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
         val = score_bands(det, check, {name: objs[name]}, ts, persistence)[name]
         entry["headline"] = {
             "setting": name,
-            "tuning": {k: getattr(scores[name], k) for k in scores[name].__dataclass_fields__},
-            "validation": {k: getattr(val, k) for k in val.__dataclass_fields__},
+            "tuning": asdict(scores[name]),
+            "validation": asdict(val),
         }
         log.info("%s: headline setting %s", det.name, name)
         doc[det.name] = entry
@@ -341,19 +341,12 @@ def cmd_tables(args: argparse.Namespace) -> None:
         else:
             body = tb.single_run_rows(rows, spec.detector, setting, cells, spec)
             cols = lecture_cols = tb.SINGLE_COLUMNS
-        seconds = wall.get("None", 0.0) + sum(wall.get(f, 0.0) for f, _ in cells)
         title = f"Table {spec.id}: {spec.detector} faults, {setting}"
-        notes = [tb.wall_time_sentence(seconds) + " (serial sum of this detector's shards; "
-                 "every threshold setting is judged in the same pass)"]  # fmt: skip
-        notes.append(thresholds[spec.detector]["settings"][setting]["text"])
+        notes = [_wall_note(wall, cells), thresholds[spec.detector]["settings"][setting]["text"]]
         if spec.kind == "monte_carlo" and not math.isnan(spec.wall_time_s):
             notes.append("The lecture's: " + tb.wall_time_sentence(spec.wall_time_s))
-        write_text(out / f"{spec.id}.tsv", tb.to_tsv(body, cols))
-        write_text(out / f"{spec.id}.md", tb.to_markdown(body, cols, title, notes))
-        write_text(out / f"{spec.id}.tex", tb.to_latex(body, lecture_cols, title, spec.id))
-        if spec.lecture:
-            write_text(out / f"{spec.id}_vs_lecture.md",
-                        tb.vs_lecture(body, lecture_cols, [spec], title))  # fmt: skip
+        _write_table(out, spec.id, body, cols, lecture_cols, title, notes,
+                     [spec] if spec.lecture else [])  # fmt: skip
     for d in detectors:
         _write_headline(rows, cfg, thresholds, d, detectors[d], wall, out)
         plots.detection_times(rows, d, "tuned_sigma", out / f"{d}_detection_times.png")
@@ -379,18 +372,34 @@ def _write_headline(rows: Sequence[dict], cfg: dict, thresholds: dict, detector:
     body = tb.monte_carlo_rows(rows, detector, setting, cells, spec)
     cols = (*tb.MC_COLUMNS, *tb.MC_EXTRA)
     title = f"{detector} detector, headline setting {setting}"
-    seconds = wall.get("None", 0.0) + sum(wall.get(f, 0.0) for f, _ in cells)
-    notes = [tb.wall_time_sentence(seconds) + " (serial sum of this detector's shards; every "
-             "threshold setting is judged in the same pass)",
-             thresholds[detector]["settings"][setting]["text"],
+    notes = [_wall_note(wall, cells), thresholds[detector]["settings"][setting]["text"],
              "Headline: the detector's best setting on the held-out tuning runs (false alarm, "
              "then missed, then wrong isolation, then detection time)."]  # fmt: skip
-    write_text(out / f"{spec.id}.tsv", tb.to_tsv(body, cols))
-    write_text(out / f"{spec.id}.md", tb.to_markdown(body, cols, title, notes))
-    write_text(out / f"{spec.id}.tex", tb.to_latex(body, cols, title, spec.id))
     family = [s for s in tb.manifest() if s.kind == "monte_carlo" and s.detector == detector]
-    write_text(out / f"{spec.id}_vs_lecture.md",
-               tb.vs_lecture(body, tb.MC_COLUMNS, family, title))  # fmt: skip
+    _write_table(out, spec.id, body, cols, cols, title, notes, family, tb.MC_COLUMNS)
+
+
+def _wall_note(wall: dict, cells: Sequence[tuple[str, float]]) -> str:
+    from mexfdi import tables as tb
+
+    seconds = wall.get("None", 0.0) + sum(wall.get(f, 0.0) for f, _ in cells)
+    return (tb.wall_time_sentence(seconds) + " (serial sum of this detector's shards; every "
+            "threshold setting is judged in the same pass)")  # fmt: skip
+
+
+def _write_table(out, table_id: str, body: Sequence[dict], cols: Sequence[str],
+                 tex_cols: Sequence[str], title: str, notes: Sequence[str],
+                 lecture: Sequence, vs_cols: Sequence[str] | None = None) -> None:  # fmt: skip
+    """``{id}.{tsv,md,tex}`` and, when ``lecture`` names tables of the lecture,
+    ``{id}_vs_lecture.md`` beside them (on ``vs_cols``, by default ``tex_cols``)."""
+    from mexfdi import tables as tb
+
+    write_text(out / f"{table_id}.tsv", tb.to_tsv(body, cols))
+    write_text(out / f"{table_id}.md", tb.to_markdown(body, cols, title, notes))
+    write_text(out / f"{table_id}.tex", tb.to_latex(body, tex_cols, title, table_id))
+    if lecture:
+        write_text(out / f"{table_id}_vs_lecture.md",
+                   tb.vs_lecture(body, vs_cols or tex_cols, lecture, title))  # fmt: skip
 
 
 def _write_failures(rows: Sequence[dict], cfg: dict, out) -> None:

@@ -36,12 +36,14 @@ References
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, stats
+
+from mexfdi.residuals import whitening
 
 Arr = NDArray[np.float64]
 
@@ -384,7 +386,12 @@ def matched_statistics(
     -------
     ndarray, shape (runs, samples, faults)
     """
-    s = weighted_mean(z, lam) @ np.asarray(directions, float).T  # vᵀm = weighted mean of vᵀz
+    return _project(weighted_mean(z, lam), directions, two_sided)
+
+
+def _project(m: Arr, directions: ArrayLike, two_sided: ArrayLike) -> Arr:
+    # vᵀm is the weighted mean of vᵀz; its magnitude for a fault that pushes either way.
+    s = m @ np.asarray(directions, float).T
     return np.where(np.asarray(two_sided, dtype=bool), np.abs(s), s)
 
 
@@ -466,14 +473,9 @@ class Matched:
         (runs, samples, faults)."""
         z = (np.asarray(r, dtype=np.float64) - self.mean) @ self.W.T
         m = weighted_mean(z, self.lam)
-        s = m @ self.directions.T
-        g = np.where(self.two_sided, np.abs(s), s)
+        g = _project(m, self.directions, self.two_sided)
         norm = np.linalg.norm(m, axis=2, keepdims=True)
         return g, g / np.where(norm > 0.0, norm, np.inf)
-
-    def alarms(self, r: ArrayLike) -> NDArray[np.bool_]:
-        """Per-fault alarms ``g_f > h_f``, (runs, samples, faults)."""
-        return self.statistics(r) > self.h
 
     @classmethod
     def fit(
@@ -507,8 +509,7 @@ class Matched:
         free = np.asarray(r_free, dtype=np.float64)[:, burn_in:]
         flat = _flat(free)
         mean = flat.mean(axis=0)
-        cov = np.atleast_2d(np.cov(flat, rowvar=False))
-        W = np.linalg.inv(np.linalg.cholesky(cov))
+        W = whitening(flat)
         dirs, sided = [], []
         for f in faults:
             z = np.concatenate([((x[:, :symptom_samples] - mean) @ W.T).reshape(-1, mean.size)
@@ -525,13 +526,12 @@ class Matched:
             two = abs(m @ axis) < 0.5 * rms
             dirs.append(axis if two else m / np.linalg.norm(m))
             sided.append(two)
-        directions = np.array(dirs)
-        two_sided = np.array(sided, dtype=bool)
-        g = matched_statistics((free - mean) @ W.T, directions, two_sided,
-                               float(np.exp(-1.0 / window)))  # fmt: skip
+        test = cls(tuple(faults), mean, W, np.array(dirs), np.array(sided, dtype=bool),
+                   float(window), np.ones(len(faults)), float(margin),
+                   max(1, int(isolation)))  # fmt: skip
+        g = test.statistics(free)
         h = margin * np.nanmax(g.reshape(-1, len(faults)), axis=0)
-        return cls(tuple(faults), mean, W, directions, two_sided, float(window),
-                   np.maximum(h, 1e-9), float(margin), max(1, int(isolation)))  # fmt: skip
+        return replace(test, h=np.maximum(h, 1e-9))
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "matched", "faults": list(self.faults), "mean": self.mean.tolist(),
@@ -611,8 +611,7 @@ class Chi2:
     @classmethod
     def fit(cls, r_h: ArrayLike, arl: float, symptom_sigma: float = 1.0) -> Chi2:
         flat = _flat(r_h)
-        cov = np.atleast_2d(np.cov(flat, rowvar=False))
-        W = np.linalg.inv(np.linalg.cholesky(cov))
+        W = whitening(flat)
         thr = chi2_threshold(flat.shape[1], arl)
         return cls(flat.mean(axis=0), flat.std(axis=0, ddof=1), W, thr, float(arl), symptom_sigma)
 
