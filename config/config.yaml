@@ -153,7 +153,7 @@ tuning:
   # first ones, which set the bands), every detector fault at every campaign fault time.
   first_run: 100
   runs: 10                    # per faulty cell
-  fault_free_runs: 20         # fault-free plants: the thresholds of the matched test come from them
+  fault_free_runs: 100        # fault-free plants: the thresholds of the matched test come from them
   validation_runs: 10         # second held-out set, stream "tune-validation"
   false_alarm_target: 0.0
   persistence: 1              # samples outside the band before an alarm

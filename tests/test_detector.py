@@ -196,3 +196,16 @@ def test_judge_with_matched_cusum_detects_and_isolates() -> None:
         other = Detector("t", None, ("A", "B"), (0,), np.zeros((2, 1), np.int8),  # type: ignore[arg-type]
                          ("d0",), 1, 0)  # fmt: skip
         judge(other, directional(r), test, onset=onset, truth=0, ts=0.1)
+
+
+def test_matched_fit_a_weak_fault_that_pushes_one_way_is_one_sided() -> None:
+    # A shift of 0.3 σ along e0 in every faulty run: small against the sample noise (the
+    # spread of single samples is ≈ 3 × the shift) but of one sign in every run, as a
+    # stuck-closed valve that fires seldom. One-sided, its direction the shift's.
+    rng = np.random.default_rng(11)
+    free = rng.standard_normal((20, 2000, 2))
+    faulty = rng.standard_normal((30, 100, 2)) + np.array([0.3, 0.0])
+    test = ev.Matched.fit(("A",), free, {"A": [faulty]}, window=10.0, margin=1.25,
+                          symptom_samples=100)  # fmt: skip
+    assert not test.two_sided[0]
+    assert test.directions[0] @ np.array([1.0, 0.0]) > 0.95

@@ -193,24 +193,27 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     doc: dict = {}
     first, n, n_free = int(tc["first_run"]), int(tc["runs"]), int(tc["fault_free_runs"])
 
-    def cells(scen, free_runs, runs, faults):
-        plan = [(None, None)] + [(f, t) for f in faults for t in cfg["campaign"]["fault_times"]]
-        out = []
+    def cells(scen, free, runs, faults):
+        plan = [(f, t) for f in faults for t in cfg["campaign"]["fault_times"]]
+        out = [free]
         for i, (f, t) in enumerate(plan, 1):
-            out.append(simulate_cell(cfg, scen, f, t, free_runs if f is None else runs))
+            out.append(simulate_cell(cfg, scen, f, t, runs))
             # A periodic line: the tuning simulates many cells before it can report.
             log.info("%s: simulated cell %d/%d (%s at %s s, %d runs)", scen.name, i, len(plan),
-                     f or "fault-free", t, len(free_runs if f is None else runs))  # fmt: skip
+                     f, t, len(runs))  # fmt: skip
         return out
 
+    # The fault-free cells are the same plants for every detector: simulated once.
+    tune_scen, val_scen = scenario(cfg, "tune"), scenario(cfg, "tune", "tune-validation")
+    val_runs = range(int(tc["validation_runs"]))
+    free = simulate_cell(cfg, tune_scen, None, None, range(first, first + n_free))
+    free_val = simulate_cell(cfg, val_scen, None, None, val_runs)
     for path in args.detectors:
         det = Detector.load(path)
         r_ff = residuals(det.bank, tune_tel)[:, det.burn_in :]
         t0 = time.perf_counter()
-        held = cells(scenario(cfg, "tune"), range(first, first + n_free),
-                     range(first, first + n), det.faults)  # fmt: skip
-        val = range(int(tc["validation_runs"]))
-        check = cells(scenario(cfg, "tune", "tune-validation"), val, val, det.faults)
+        held = cells(tune_scen, free, range(first, first + n), det.faults)
+        check = cells(val_scen, free_val, val_runs, det.faults)
         entry: dict = {"tuned": {}, "settings": {}}
         for kind, spec in (("sigma", tc["sigma_grid"]), ("th", tc["th_grid"])):
             res = tune(det, kind, grid(spec), r_ff, held, check, ts,
@@ -276,19 +279,20 @@ def _fit_matched(det, cells, spec: dict, ts: float):
     from mexfdi.spacecraft import Fault
 
     k = det.bank.n_components
-    free = None
+    free = mode = None
     faulty: dict[str, list] = {f: [] for f in det.faults}
     for cell in cells:
-        r = det.channels(cell.sim.to_telemetry({}))[..., :k]
+        tel = cell.sim.to_telemetry({})
+        r = det.channels(tel)[..., :k]
         if cell.fault is None:
-            free = r
+            free, mode = r, tel.flight_mode()
         elif cell.fault in faulty:
             k0 = Fault(cell.fault, float(cell.fault_time)).onset_sample(ts)
             faulty[cell.fault].append(r[:, k0 + 1 :])
     return Matched.fit(det.faults, free, faulty, float(spec["window_s"]) / ts,
                        float(spec["margin"]), round(float(spec["symptom_s"]) / ts),
-                       burn_in=det.burn_in,
-                       isolation=round(float(spec["isolation_s"]) / ts))  # fmt: skip
+                       burn_in=det.burn_in, isolation=round(float(spec["isolation_s"]) / ts),
+                       mode_free=mode)  # fmt: skip
 
 
 def cmd_campaign_shard(args: argparse.Namespace) -> None:
@@ -485,7 +489,8 @@ def cmd_recordings(args: argparse.Namespace) -> None:
             band = settings(thresholds[det.name])[args.setting]
             ch = det.channels(tel)
             truth = det.faults.index(fault) if fault in det.faults else None
-            o = judge(det, ch, band, onset, truth, ts, int(cfg["tuning"]["persistence"]))
+            o = judge(det, ch, band, onset, truth, ts, int(cfg["tuning"]["persistence"]),
+                      mode=tel.flight_mode())
             panel = rec.residual_panel(det.name, ch[0, :n], det.selected, det.residual_names,
                                        det.bank.component_labels, band.lower, band.upper,
                                        band.describe())  # fmt: skip

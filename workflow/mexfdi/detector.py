@@ -220,8 +220,9 @@ def channel_alarms(
 
 
 def _matched_decisions(
-    det: Detector, test: ev.Matched, channels: Arr, persistence: int
-) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+    det: Detector, test: ev.Matched, channels: Arr, persistence: int,
+    mode: NDArray[np.int64] | None,
+) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:  # fmt: skip
     """Per-fault alarms (runs, samples, faults) and per-sample decisions of a matched test.
 
     The tests read every residual component (their directions live in the whole residual
@@ -234,7 +235,7 @@ def _matched_decisions(
             f"{list(det.faults)}"
         )
     g, cos = test.test(channels[..., : channels.shape[-1] // 2])
-    alarms = ev.persistent(g > test.h, persistence)
+    alarms = ev.persistent(g > test.thresholds(mode, g.shape[:2]), persistence)
     alarms[:, : det.burn_in] = False
     best = np.argmax(np.where(alarms, cos, -np.inf), axis=2)
     decisions = np.where(alarms.any(axis=2), best, -1).astype(np.int64)
@@ -260,6 +261,7 @@ def judge(
     ts: float,
     persistence: int = 1,
     activity: Arr | None = None,
+    mode: NDArray[np.int64] | None = None,
 ) -> Outcome:
     """Alarms, detection and isolation for one fault case.
 
@@ -281,13 +283,16 @@ def judge(
         Consecutive samples outside before an alarm.
     activity : ndarray, shape (runs, samples), optional
         Input activity, for an adaptive band.
+    mode : ndarray of int, shape (runs, samples), optional
+        Flight mode (:meth:`mexfdi.telemetry.Telemetry.flight_mode`), for a matched test
+        whose thresholds are scheduled on it.
 
     Returns
     -------
     Outcome
     """
     if isinstance(band, ev.Matched):
-        alarms, decisions = _matched_decisions(det, band, channels, persistence)
+        alarms, decisions = _matched_decisions(det, band, channels, persistence, mode)
     else:
         sel = list(det.selected)
         r = channels[..., sel]

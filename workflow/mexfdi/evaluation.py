@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, stats
 
 from mexfdi.residuals import whitening
+from mexfdi.schedule import ModeSchedule
 
 Arr = NDArray[np.float64]
 
@@ -440,8 +441,9 @@ class Matched:
     two_sided : ndarray of bool, shape (faults,)
     window : float
         Time constant of the weighting, samples.
-    h : ndarray, shape (faults,)
-        Thresholds: ``margin`` × the largest statistic of the fault-free tuning runs.
+    schedule : ModeSchedule
+        Thresholds by flight mode and time in it: ``margin`` × the fault-free tuning runs'
+        envelope of each statistic (:mod:`mexfdi.schedule`).
     margin : float
     isolation : int
         Samples after the first alarm over which the decision is taken (the fault named
@@ -454,7 +456,7 @@ class Matched:
     directions: Arr
     two_sided: NDArray[np.bool_]
     window: float
-    h: Arr
+    schedule: ModeSchedule
     margin: float
     isolation: int = 10
 
@@ -462,6 +464,23 @@ class Matched:
     def lam(self) -> float:
         """Forgetting factor ``exp(−1/window)``."""
         return float(np.exp(-1.0 / self.window))
+
+    @property
+    def h(self) -> Arr:
+        """The largest threshold of each fault over every mode, shape (faults,)."""
+        return self.schedule.peak
+
+    def thresholds(self, mode: ArrayLike | None, shape: tuple[int, int]) -> Arr:
+        """Thresholds along runs of flight modes ``mode`` (runs, samples) → (runs, samples,
+        faults); without modes, a test fitted on one mode only."""
+        if mode is None:
+            if len(self.schedule.modes) > 1:
+                raise EvaluationError(
+                    f"matched test: thresholds scheduled on modes {list(self.schedule.modes)} "
+                    "need the flight mode of the runs it judges"
+                )
+            mode = np.full(shape, self.schedule.modes[0])
+        return self.schedule.at(mode)
 
     def statistics(self, r: ArrayLike) -> Arr:
         """``g_f`` for residual components ``r`` (runs, samples, k) → (runs, samples, faults)."""
@@ -481,7 +500,7 @@ class Matched:
     def fit(
         cls, faults: Sequence[str], r_free: ArrayLike, r_faulty: Mapping[str, Sequence[Arr]],
         window: float, margin: float, symptom_samples: int, burn_in: int = 0,
-        isolation: int = 10,
+        isolation: int = 10, mode_free: ArrayLike | None = None,
     ) -> Matched:  # fmt: skip
         """Directions from faulty tuning runs, thresholds from fault-free ones.
 
@@ -496,62 +515,79 @@ class Matched:
         window : float
             Time constant of the weighting, samples (> 0).
         margin : float
-            Thresholds are ``margin`` × the largest fault-free statistic.
+            Thresholds are ``margin`` × the fault-free envelope.
         symptom_samples : int
             Samples after the onset over which each fault's direction is averaged.
         burn_in : int
             Samples of ``r_free`` ignored at the start (observer transient).
         isolation : int
             Samples of the decision after the first alarm (see the class).
+        mode_free : array_like of int, shape (runs, samples), optional
+            Flight mode of the fault-free runs; the thresholds are scheduled on it, with a
+            timing tolerance of one ``window`` (:meth:`ModeSchedule.fit`). Without it, one
+            threshold per fault: ``margin`` × the largest fault-free statistic.
         """
         if not window > 0.0:
             raise EvaluationError(f"matched test: window must be positive, got {window!r}")
-        free = np.asarray(r_free, dtype=np.float64)[:, burn_in:]
-        flat = _flat(free)
+        r_free = np.asarray(r_free, dtype=np.float64)
+        flat = _flat(r_free[:, burn_in:])
         mean = flat.mean(axis=0)
         W = whitening(flat)
         dirs, sided = [], []
         for f in faults:
-            z = np.concatenate([((x[:, :symptom_samples] - mean) @ W.T).reshape(-1, mean.size)
+            # One mean per faulty run over the symptom window: the run-to-run spread of a
+            # fault's effect, with the sample noise averaged out.
+            M = np.concatenate([np.nanmean((x[:, :symptom_samples] - mean) @ W.T, axis=1)
                                 for x in r_faulty[f]])  # fmt: skip
-            z = z[np.isfinite(z).all(axis=1)]
-            if not z.size:
+            M = M[np.isfinite(M).all(axis=1)]
+            if not M.size:
                 raise EvaluationError(f"matched test: no valid residual after the onset of {f}")
-            m = z.mean(axis=0)
-            _, _, vt = np.linalg.svd(z, full_matrices=False)
-            axis = vt[0] * np.sign(vt[0] @ m or 1.0)
-            rms = np.sqrt(np.mean((z @ axis) ** 2))
-            # A fault whose mean shift is small against its spread along the axis pushes the
-            # residual either way (a sensor frozen at a value of either sign): two-sided.
-            two = abs(m @ axis) < 0.5 * rms
+            _, _, vt = np.linalg.svd(M, full_matrices=False)
+            axis = vt[0] * np.sign(vt[0] @ M.sum(axis=0) or 1.0)
+            s = M @ axis
+            # A fault that pushes the residual one way does so in (nearly) every run; one
+            # that pushes it either way (a sensor frozen at a value of either sign) has runs
+            # of both signs: less than three quarters of the weight on one side.
+            two = abs(s.sum()) < 0.5 * np.abs(s).sum()
+            m = M.mean(axis=0)
             dirs.append(axis if two else m / np.linalg.norm(m))
             sided.append(two)
         test = cls(tuple(faults), mean, W, np.array(dirs), np.array(sided, dtype=bool),
-                   float(window), np.ones(len(faults)), float(margin),
+                   float(window), ModeSchedule.constant(np.ones(len(faults))), float(margin),
                    max(1, int(isolation)))  # fmt: skip
-        g = test.statistics(free)
-        h = margin * np.nanmax(g.reshape(-1, len(faults)), axis=0)
-        return replace(test, h=np.maximum(h, 1e-9))
+        g = test.statistics(r_free)
+        if mode_free is None:
+            h = margin * np.nanmax(g[:, burn_in:].reshape(-1, len(faults)), axis=0)
+            return replace(test, schedule=ModeSchedule.constant(np.maximum(h, 1e-12)))
+        sched = ModeSchedule.fit(g, mode_free, float(margin), lag=int(np.ceil(window)),
+                                 start=burn_in)  # fmt: skip
+        return replace(test, schedule=sched)
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "matched", "faults": list(self.faults), "mean": self.mean.tolist(),
                 "W": self.W.tolist(), "directions": self.directions.tolist(),
-                "two_sided": self.two_sided.tolist(), "window": self.window, "h": self.h.tolist(),
-                "margin": self.margin, "isolation": self.isolation,
-                "text": self.describe()}  # fmt: skip
+                "two_sided": self.two_sided.tolist(), "window": self.window,
+                "schedule": self.schedule.to_dict(), "margin": self.margin,
+                "isolation": self.isolation, "text": self.describe()}  # fmt: skip
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Matched:
         return cls(tuple(d["faults"]), np.asarray(d["mean"], float), np.asarray(d["W"], float),
                    np.asarray(d["directions"], float), np.asarray(d["two_sided"], bool),
-                   float(d["window"]), np.asarray(d["h"], float), float(d["margin"]),
-                   int(d["isolation"]))  # fmt: skip
+                   float(d["window"]), ModeSchedule.from_dict(d["schedule"]),
+                   float(d["margin"]), int(d["isolation"]))  # fmt: skip
 
     def describe(self) -> str:
-        hs = ", ".join(f"{f} {h:.2f}" for f, h in zip(self.faults, self.h, strict=True))
+        per_mode = "; ".join(
+            f"mode {m}: " + ", ".join(f"{f} {lo:.2f}–{hi:.2f}" for f, lo, hi in
+                                      zip(self.faults, h.min(axis=0), h.max(axis=0),
+                                          strict=True))
+            for m, h in zip(self.schedule.modes, self.schedule.h, strict=True)
+        )  # fmt: skip
         return (f"Signature-matched test: weighted mean over {self.window:g} samples, "
-                f"thresholds {self.margin:g} × the fault-free maximum, σ ({hs}); decision "
-                f"over the {self.isolation} samples after the first alarm.")  # fmt: skip
+                f"thresholds {self.margin:g} × the fault-free envelope by flight mode and "
+                f"time in it, σ ({per_mode}); decision over the {self.isolation} samples "
+                "after the first alarm.")  # fmt: skip
 
 
 # -- χ² test -----------------------------------------------------------------------------------

@@ -96,9 +96,10 @@ def judge_cell(
     truth = det.faults.index(cell.fault) if cell.fault in det.faults else None
     windows = {b.window for b in bands.values() if isinstance(b, ev.AdaptiveBand)}
     act = {w: det.activity(tel, w) for w in windows}
+    mode = tel.flight_mode()
     out = {
         name: judge(det, ch, b, onset, truth, ts, persistence,
-                    act.get(b.window) if isinstance(b, ev.AdaptiveBand) else None)
+                    act.get(b.window) if isinstance(b, ev.AdaptiveBand) else None, mode)
         for name, b in bands.items()
     }  # fmt: skip
     cpu = (time.process_time() - t0) / (len(cell.runs) * max(1, len(bands)))

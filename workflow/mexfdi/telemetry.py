@@ -439,6 +439,12 @@ class Telemetry:
         """One signal, shape ``(runs, samples)`` (a view), unit as in the catalogue."""
         return self.data[:, :, index(name)]
 
+    def flight_mode(self) -> np.ndarray:
+        """The commanded control mode (``cpse.mode``), int64 (runs, samples); −1 after a
+        run stops."""
+        m = self.column("cpse.mode")
+        return np.where(np.isfinite(m), m, -1).astype(np.int64)
+
     def equals(self, other: Telemetry) -> bool:
         """Exact equality of arrays (NaN equal to NaN) and metadata."""
         return (
