@@ -144,9 +144,11 @@ design:
   detectors:
     - {name: thruster, model: ss_torque_gyro, scheme: full, faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed]}
     # The gyro detector adds hardware redundancy: the weighted mean of the difference of each
-    # pair of co-aligned channels (triad A − triad B) beside the model's residuals.
+    # pair of co-aligned channels (triad A − triad B) beside the model's residuals, and the
+    # difference of their stuck-reading indicators (a frozen or dead channel stops moving).
     - {name: gyro, model: arx_thruster_gyro, scheme: dos, outputs: [gyro.g1, gyro.g2, gyro.g3, gyro.g4, gyro.g5, gyro.g6], faults: [Gyro1Null, Gyro1Drift, Gyro1Const],
-       redundancy: [[gyro.g1, gyro.g4], [gyro.g2, gyro.g5], [gyro.g3, gyro.g6]], redundancy_windows_s: [2.0, 20.0]}
+       redundancy: [[gyro.g1, gyro.g4], [gyro.g2, gyro.g5], [gyro.g3, gyro.g6]], redundancy_windows_s: [2.0, 20.0],
+       redundancy_indicators: [frozen, zero]}
 
 tuning:
   # Held-out tuning runs: the tune stream from run first_run on (the tune dataset holds the
@@ -162,13 +164,15 @@ tuning:
   cusum: {arl_samples: 100000, k: 0.5}   # two-sided CUSUM per component, h from the ARL
   chi2: {arl_samples: 100000, symptom_sigma: 1.0}  # χ² of the whitened residual vector
   adaptive: {th: 0.1, window_s: 10.0}    # band widening with input activity
-  # Signature-matched test per fault: weighted mean over window_s, threshold margin × the
-  # fault-free maximum, fault directions averaged over the first symptom_s after each onset,
-  # the decision taken over isolation_s after the first alarm and then latched. A stuck valve
-  # shows in the first second (the closed loop then hides it); a gyro ramp needs seconds to
-  # be told from a frozen reading.
+  # Signature-matched test per fault: weighted mean over window_s, thresholds margin × the
+  # fault-free envelope by flight mode and time in it, fault directions averaged over the
+  # first symptom_s after each onset, the decision taken over isolation_s after the first
+  # alarm and then latched. A stuck valve shows in the first second (the closed loop then
+  # hides it); a gyro ramp needs seconds to be told from a frozen reading, and the gyro's
+  # decision bounds each component to ±clip σ (a loop diverging after a gyro fault drives
+  # the triad difference far beyond the components that tell the faults apart).
   matched: {window_s: 1.0, margin: 1.25, symptom_s: 1.0, isolation_s: 1.0,
-            detectors: {gyro: {symptom_s: 10.0, isolation_s: 10.0}}}
+            detectors: {gyro: {symptom_s: 10.0, isolation_s: 10.0, clip: 3.0}}}
   fixed:                      # further settings the campaign evaluates (the lecture's)
     thruster: {sigma: [3.0, 2.316], th: [0.1, 0.254]}
     gyro: {sigma: [3.0, 2.237], th: [0.1, 0.3]}

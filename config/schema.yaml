@@ -244,6 +244,13 @@ properties:
               items: {$ref: "#/definitions/positive"}
               minItems: 1
               uniqueItems: true
+            redundancy_indicators:
+              description: >-
+                Stuck-reading indicators (frozen: the reading repeats; zero: it reads 0) whose
+                difference over each redundancy pair is a residual too (mexfdi.indicators).
+              type: array
+              items: {enum: [frozen, zero]}
+              uniqueItems: true
   tuning:
     type: object
     additionalProperties: false
@@ -287,6 +294,11 @@ properties:
           margin: {type: number, minimum: 1}
           symptom_s: {$ref: "#/definitions/positive"}
           isolation_s: {$ref: "#/definitions/positive"}
+          clip:
+            description: >-
+              Bound (in σ) on each whitened residual component in the isolation decision;
+              absent: none (mexfdi.evaluation.Matched.test).
+            $ref: "#/definitions/positive"
           detectors:
             type: object
             additionalProperties:
@@ -295,6 +307,7 @@ properties:
               properties:
                 window_s: {$ref: "#/definitions/positive"}
                 margin: {type: number, minimum: 1}
+                clip: {$ref: "#/definitions/positive"}
                 symptom_s: {$ref: "#/definitions/positive"}
                 isolation_s: {$ref: "#/definitions/positive"}
       fixed:

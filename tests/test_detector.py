@@ -209,3 +209,27 @@ def test_matched_fit_a_weak_fault_that_pushes_one_way_is_one_sided() -> None:
                           symptom_samples=100)  # fmt: skip
     assert not test.two_sided[0]
     assert test.directions[0] @ np.array([1.0, 0.0]) > 0.95
+
+
+def test_matched_clipped_isolation_is_not_led_by_one_diverging_component() -> None:
+    # Fault A (a dead sensor): +3 σ on e1 at once, and on e0 ±2 σ over the symptom window,
+    # growing to 30 σ later (the loop diverges, either way). Fault B (a drift): +10 σ on e0
+    # and −1 σ on e1. Unclipped, a run of A whose e0 has grown lies nearest B's direction;
+    # with the components clipped to ±3 σ, e1 decides.
+    rng = np.random.default_rng(21)
+    free = rng.standard_normal((20, 2000, 2))
+    shift_a = np.stack([2.0 * rng.choice([-1.0, 1.0], size=20), np.full(20, 3.0)], axis=1)
+    faulty = {"A": [rng.standard_normal((20, 200, 2)) + shift_a[:, None, :]],
+              "B": [rng.standard_normal((20, 200, 2)) + np.array([10.0, -1.0])]}  # fmt: skip
+    det = Detector("t", None, ("A", "B"), (0,), np.zeros((2, 1), np.int8), ("d0",), 1, 0)  # type: ignore[arg-type]
+    onset = 100
+    r = rng.standard_normal((10, 400, 2))
+    r[:, onset + 1 :] += np.array([30.0, 3.0])
+    for clip, decided in ((np.inf, 1), (3.0, 0)):
+        # The decision over 5 time constants of the weighting, as the gyro's (the weighted
+        # mean forgets the pre-onset samples first).
+        test = ev.Matched.fit(("A", "B"), free, faulty, window=10.0, margin=1.25,
+                              symptom_samples=200, isolation=50, clip=clip)  # fmt: skip
+        out = judge(det, directional(r), test, onset=onset, truth=0, ts=0.1)
+        assert out.detected.all()
+        np.testing.assert_array_equal(out.decided, decided)

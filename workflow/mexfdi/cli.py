@@ -292,7 +292,7 @@ def _fit_matched(det, cells, spec: dict, ts: float):
     return Matched.fit(det.faults, free, faulty, float(spec["window_s"]) / ts,
                        float(spec["margin"]), round(float(spec["symptom_s"]) / ts),
                        burn_in=det.burn_in, isolation=round(float(spec["isolation_s"]) / ts),
-                       mode_free=mode)  # fmt: skip
+                       mode_free=mode, clip=float(spec.get("clip", "inf")))  # fmt: skip
 
 
 def cmd_campaign_shard(args: argparse.Namespace) -> None:

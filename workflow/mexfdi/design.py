@@ -7,7 +7,9 @@ observer (``full``: one observer, one residual component per output) or a struct
 re-identified with the selected model's method and order on the identification data:
 ``dos`` (observer i reads output i only) or ``gos`` (observer i reads every output but i).
 A detector may add hardware-redundancy residuals (``redundancy``: pairs of co-aligned
-sensor channels, :func:`mexfdi.residuals.redundancy_observer`) beside the model's.
+sensor channels, :func:`mexfdi.residuals.redundancy_observer`) beside the model's, on the
+readings and on their stuck-reading indicators (``redundancy_indicators``,
+:mod:`mexfdi.indicators`).
 
 The simulated signature comes from held-out tuning runs (the ``tune`` scenario's seeds, never
 the campaign's) with each fault at ``design.onset_s``: a directional residual responds to a
@@ -24,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from mexfdi import evaluation as ev
+from mexfdi import indicators, telemetry
 from mexfdi import isolation as iso
-from mexfdi import telemetry
 from mexfdi.datasets import simulate_scenario
 from mexfdi.detector import Detector, directional, directional_band, directional_labels
 from mexfdi.ident import StateSpaceModel, arx, n4sid, pem
@@ -90,6 +92,12 @@ def build_bank(
         windows = [float(w) for w in spec.get("redundancy_windows_s", [2.0])]
         extra = [redundancy_observer(a, b, w, ts, f"d{i}_{w:g}s")
                  for w in windows for i, (a, b) in enumerate(pairs, 1)]  # fmt: skip
+        # The same difference of each pair's stuck-reading indicators: a frozen or dead
+        # channel stops moving where a drifting one does not (mexfdi.indicators).
+        extra += [redundancy_observer(indicators.column(a, k), indicators.column(b, k), w, ts,
+                                      f"d{i}{k}_{w:g}s")
+                  for k in spec.get("redundancy_indicators", [])
+                  for w in windows for i, (a, b) in enumerate(pairs, 1)]  # fmt: skip
         bank = ResidualBank((*bank.observers, *extra), f"{bank.scheme}+redundancy")
     return bank
 

@@ -441,6 +441,11 @@ class Matched:
     two_sided : ndarray of bool, shape (faults,)
     window : float
         Time constant of the weighting, samples.
+    clip : float
+        Bound on each whitened residual component in the isolation (``inf``: none).
+    iso_directions : ndarray, shape (faults, k)
+        The directions of the isolation: as ``directions``, from the clipped components.
+    iso_two_sided : ndarray of bool, shape (faults,)
     schedule : ModeSchedule
         Thresholds by flight mode and time in it: ``margin`` × the fault-free tuning runs'
         envelope of each statistic (:mod:`mexfdi.schedule`).
@@ -456,6 +461,9 @@ class Matched:
     directions: Arr
     two_sided: NDArray[np.bool_]
     window: float
+    clip: float
+    iso_directions: Arr
+    iso_two_sided: NDArray[np.bool_]
     schedule: ModeSchedule
     margin: float
     isolation: int = 10
@@ -487,20 +495,31 @@ class Matched:
         return self.test(r)[0]
 
     def test(self, r: ArrayLike) -> tuple[Arr, Arr]:
-        """Statistics ``g_f`` and the cosine between the weighted residual vector and each
-        fault's direction (its absolute value for a two-sided fault), both
-        (runs, samples, faults)."""
+        """Statistics ``g_f`` and the cosine between the weighted, clipped residual vector and
+        each fault's isolation direction (its absolute value for a two-sided fault), both
+        (runs, samples, faults).
+
+        The isolation bounds each whitened component to ``±clip`` before the weighting (a
+        bounded-influence estimate, Huber 1981, ch. 1): a fault whose closed loop diverges
+        drives one residual far beyond every other, and the nearest direction would follow
+        that one residual alone, which several faults share; bounded, the components that
+        tell the faults apart keep their say. Detection uses the raw components, whose
+        growth is the evidence.
+        """
         z = (np.asarray(r, dtype=np.float64) - self.mean) @ self.W.T
         m = weighted_mean(z, self.lam)
         g = _project(m, self.directions, self.two_sided)
+        if np.isfinite(self.clip):
+            m = weighted_mean(np.clip(z, -self.clip, self.clip), self.lam)
+        gi = _project(m, self.iso_directions, self.iso_two_sided)
         norm = np.linalg.norm(m, axis=2, keepdims=True)
-        return g, g / np.where(norm > 0.0, norm, np.inf)
+        return g, gi / np.where(norm > 0.0, norm, np.inf)
 
     @classmethod
     def fit(
         cls, faults: Sequence[str], r_free: ArrayLike, r_faulty: Mapping[str, Sequence[Arr]],
         window: float, margin: float, symptom_samples: int, burn_in: int = 0,
-        isolation: int = 10, mode_free: ArrayLike | None = None,
+        isolation: int = 10, mode_free: ArrayLike | None = None, clip: float = np.inf,
     ) -> Matched:  # fmt: skip
         """Directions from faulty tuning runs, thresholds from fault-free ones.
 
@@ -526,34 +545,24 @@ class Matched:
             Flight mode of the fault-free runs; the thresholds are scheduled on it, with a
             timing tolerance of one ``window`` (:meth:`ModeSchedule.fit`). Without it, one
             threshold per fault: ``margin`` × the largest fault-free statistic.
+        clip : float
+            Bound on the whitened components in the isolation (> 0; see :meth:`test`).
         """
         if not window > 0.0:
             raise EvaluationError(f"matched test: window must be positive, got {window!r}")
+        if not clip > 0.0:
+            raise EvaluationError(f"matched test: clip must be positive, got {clip!r}")
         r_free = np.asarray(r_free, dtype=np.float64)
         flat = _flat(r_free[:, burn_in:])
         mean = flat.mean(axis=0)
         W = whitening(flat)
-        dirs, sided = [], []
-        for f in faults:
-            # One mean per faulty run over the symptom window: the run-to-run spread of a
-            # fault's effect, with the sample noise averaged out.
-            M = np.concatenate([np.nanmean((x[:, :symptom_samples] - mean) @ W.T, axis=1)
-                                for x in r_faulty[f]])  # fmt: skip
-            M = M[np.isfinite(M).all(axis=1)]
-            if not M.size:
-                raise EvaluationError(f"matched test: no valid residual after the onset of {f}")
-            _, _, vt = np.linalg.svd(M, full_matrices=False)
-            axis = vt[0] * np.sign(vt[0] @ M.sum(axis=0) or 1.0)
-            s = M @ axis
-            # A fault that pushes the residual one way does so in (nearly) every run; one
-            # that pushes it either way (a sensor frozen at a value of either sign) has runs
-            # of both signs: less than three quarters of the weight on one side.
-            two = abs(s.sum()) < 0.5 * np.abs(s).sum()
-            m = M.mean(axis=0)
-            dirs.append(axis if two else m / np.linalg.norm(m))
-            sided.append(two)
-        test = cls(tuple(faults), mean, W, np.array(dirs), np.array(sided, dtype=bool),
-                   float(window), ModeSchedule.constant(np.ones(len(faults))), float(margin),
+        z = {f: [(x[:, :symptom_samples] - mean) @ W.T for x in r_faulty[f]] for f in faults}
+        dirs, sided = _fault_directions(z, faults)
+        iso_dirs, iso_sided = _fault_directions(
+            {f: [np.clip(x, -clip, clip) for x in zs] for f, zs in z.items()}, faults
+        )
+        test = cls(tuple(faults), mean, W, dirs, sided, float(window), float(clip), iso_dirs,
+                   iso_sided, ModeSchedule.constant(np.ones(len(faults))), float(margin),
                    max(1, int(isolation)))  # fmt: skip
         g = test.statistics(r_free)
         if mode_free is None:
@@ -567,6 +576,9 @@ class Matched:
         return {"kind": "matched", "faults": list(self.faults), "mean": self.mean.tolist(),
                 "W": self.W.tolist(), "directions": self.directions.tolist(),
                 "two_sided": self.two_sided.tolist(), "window": self.window,
+                "clip": self.clip if np.isfinite(self.clip) else None,
+                "iso_directions": self.iso_directions.tolist(),
+                "iso_two_sided": self.iso_two_sided.tolist(),
                 "schedule": self.schedule.to_dict(), "margin": self.margin,
                 "isolation": self.isolation, "text": self.describe()}  # fmt: skip
 
@@ -574,7 +586,9 @@ class Matched:
     def from_dict(cls, d: Mapping[str, Any]) -> Matched:
         return cls(tuple(d["faults"]), np.asarray(d["mean"], float), np.asarray(d["W"], float),
                    np.asarray(d["directions"], float), np.asarray(d["two_sided"], bool),
-                   float(d["window"]), ModeSchedule.from_dict(d["schedule"]),
+                   float(d["window"]), np.inf if d["clip"] is None else float(d["clip"]),
+                   np.asarray(d["iso_directions"], float),
+                   np.asarray(d["iso_two_sided"], bool), ModeSchedule.from_dict(d["schedule"]),
                    float(d["margin"]), int(d["isolation"]))  # fmt: skip
 
     def describe(self) -> str:
@@ -584,10 +598,38 @@ class Matched:
                                           strict=True))
             for m, h in zip(self.schedule.modes, self.schedule.h, strict=True)
         )  # fmt: skip
+        clip = (f" on components clipped to ±{self.clip:g} σ" if np.isfinite(self.clip)
+                else "")  # fmt: skip
         return (f"Signature-matched test: weighted mean over {self.window:g} samples, "
                 f"thresholds {self.margin:g} × the fault-free envelope by flight mode and "
                 f"time in it, σ ({per_mode}); decision over the {self.isolation} samples "
-                "after the first alarm.")  # fmt: skip
+                f"after the first alarm{clip}.")  # fmt: skip
+
+
+def _fault_directions(
+    z: Mapping[str, Sequence[Arr]], faults: Sequence[str]
+) -> tuple[Arr, NDArray[np.bool_]]:
+    """Each fault's unit direction and sidedness from its whitened faulty residuals ``z``
+    (fault → list of (runs, symptom samples, k)), shapes (faults, k) and (faults,)."""
+    dirs, sided = [], []
+    for f in faults:
+        # One mean per faulty run over the symptom window: the run-to-run spread of a
+        # fault's effect, with the sample noise averaged out.
+        M = np.concatenate([np.nanmean(x, axis=1) for x in z[f]])
+        M = M[np.isfinite(M).all(axis=1)]
+        if not M.size:
+            raise EvaluationError(f"matched test: no valid residual after the onset of {f}")
+        _, _, vt = np.linalg.svd(M, full_matrices=False)
+        axis = vt[0] * np.sign(vt[0] @ M.sum(axis=0) or 1.0)
+        s = M @ axis
+        # A fault that pushes the residual one way does so in (nearly) every run; one
+        # that pushes it either way (a sensor frozen at a value of either sign) has runs
+        # of both signs: less than three quarters of the weight on one side.
+        two = abs(s.sum()) < 0.5 * np.abs(s).sum()
+        m = M.mean(axis=0)
+        dirs.append(axis if two else m / np.linalg.norm(m))
+        sided.append(two)
+    return np.array(dirs), np.array(sided, dtype=bool)
 
 
 # -- χ² test -----------------------------------------------------------------------------------

@@ -74,6 +74,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi import indicators
 from mexfdi.evaluation import Band, outside
 from mexfdi.residuals import Observer, ResidualBank
 
@@ -304,12 +305,15 @@ def structural_signature(
 
 def _structural_entry(o: Observer, ch: FaultChannel, plant: Observer | None) -> tuple[float, str]:
     c = ch.column
+    # An observer of a stuck-reading indicator reads the channel it is computed from.
+    outputs, inputs = ([p[0] if (p := indicators.parse(y)) else y for y in cols]
+                       for cols in (o.outputs, o.inputs))  # fmt: skip
     if ch.kind == "output":
-        if c in o.outputs:
-            return float(np.linalg.norm(o.W[:, o.outputs.index(c)])), f"reads output {c}"
+        if c in outputs:
+            return float(np.linalg.norm(o.W[:, outputs.index(c)])), f"reads output {c}"
         return 0.0, f"does not read output {c}"
-    if c in o.inputs:
-        k = o.inputs.index(c)
+    if c in inputs:
+        k = inputs.index(c)
         g = _markov_gain(o.A, o.B[:, k], o.C, o.D[:, k])
         return g, f"own model: {c} → {', '.join(o.outputs)}"
     if ch.kind == "input_sensor":

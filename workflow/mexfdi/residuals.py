@@ -71,6 +71,7 @@ import scipy.linalg
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi import indicators
 from mexfdi.fileio import atomic_open, read_npz
 from mexfdi.ident.model import Dimensions
 
@@ -662,6 +663,7 @@ def _generate(bank: ResidualBank | Observer, data: Any, columns: Sequence[str] |
     if isinstance(bank, Observer):
         bank = ResidualBank((bank,))
     arr, index, nv, squeeze = _as_batch(data, columns, n_valid)
+    arr, index = indicators.extend(arr, index, bank.columns)
     idx = [_column_indices(o, index) for o in bank.observers]
     used = np.unique(np.concatenate([np.concatenate(p) for p in idx]))
     z, nv = _prepare(arr, used, nv, index)

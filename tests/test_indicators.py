@@ -1,0 +1,46 @@
+"""Stuck-reading indicators: their definition on hand-made readings, and the residual of a
+pair of them through the bank equal to the weighted share computed by hand."""
+
+import numpy as np
+import pytest
+
+from mexfdi import indicators
+from mexfdi.residuals import ResidualBank, redundancy_observer, residuals
+
+
+def test_indicators_on_hand_made_readings() -> None:
+    x = np.array([[0.0, 0.0, 0.1, 0.1, 0.2, np.nan]])
+    np.testing.assert_array_equal(indicators.indicator(x, "frozen"), [[0, 1, 0, 1, 0, np.nan]])
+    np.testing.assert_array_equal(indicators.indicator(x, "zero"), [[1, 1, 0, 0, 0, np.nan]])
+    assert indicators.parse("gyro.g1~frozen") == ("gyro.g1", "frozen")
+    assert indicators.parse("gyro.g1") is None and indicators.parse("a~other") is None
+    with pytest.raises(ValueError, match="indicator kind"):
+        indicators.column("gyro.g1", "stuck")
+
+
+def test_extend_appends_only_the_indicators_asked_for() -> None:
+    arr = np.arange(12.0).reshape(1, 4, 3)
+    out, index = indicators.extend(arr, {"a": 0, "b": 1, "c": 2}, ["a", "b~zero", "z~zero"])
+    assert out.shape == (1, 4, 4) and index["b~zero"] == 3 and "z~zero" not in index
+    np.testing.assert_array_equal(out[..., 3], indicators.indicator(arr[..., 1], "zero"))
+
+
+def test_indicator_redundancy_residual_is_the_weighted_share_of_frozen_samples() -> None:
+    # Channel a freezes at sample 50; b keeps moving. The residual of the pair is the
+    # exponentially weighted mean of frozen(a) − frozen(b), computed here by hand.
+    rng = np.random.default_rng(2)
+    ts, window = 0.1, 2.0
+    a = np.round(rng.standard_normal((3, 200)) * 2.0)
+    b = np.round(rng.standard_normal((3, 200)) * 2.0)
+    a[:, 50:] = a[:, 50:51]
+    data = np.stack([a, b], axis=2)
+    obs = redundancy_observer("a~frozen", "b~frozen", window, ts, "d")
+    r = residuals(ResidualBank((obs,)), data, ["a", "b"])[..., 0]
+    d = indicators.indicator(a, "frozen") - indicators.indicator(b, "frozen")
+    lam = np.exp(-ts / window)
+    m = np.zeros(3)
+    for t in range(200):
+        m = lam * m + (1 - lam) * d[:, t]
+        np.testing.assert_allclose(r[:, t], m, atol=1e-12)
+    # Frozen for good: the share climbs towards 1 − P(b repeats), far above fault-free.
+    assert np.all(r[:, -1] > 0.5)

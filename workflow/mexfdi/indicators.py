@@ -1,0 +1,76 @@
+"""Stuck-reading indicators of quantised sensors, as derived telemetry columns.
+
+A rate gyro that dies reads 0; one whose electronics latch reads the same value for ever.
+Both stop the reading from moving, which a quantised sensor in good health does only part of
+the time (in inertial hold the default study's gyros repeat their previous reading in 30–43 %
+of the samples, and a run of 20 repeats has a probability below 10⁻⁷). A frozen channel and
+a drifting one can push the difference of two co-aligned gyros the same way for seconds; the
+indicators tell them apart at once: the frozen one stops moving, the drifting one does not.
+This is the signal-based symptom of limit and trend checking (Isermann 2006, §7.1) for the
+one trend a model residual cannot see, the absence of noise.
+
+Indicator columns are named ``<column>~<kind>`` and computed from the column on demand
+(:func:`extend`), so an observer of the residual bank reads them like any telemetry column:
+the hardware-redundancy residual of two indicators (:func:`mexfdi.residuals.redundancy_observer`)
+is the weighted share of samples in which one channel is frozen (or reads 0) and its
+co-aligned partner is not.
+
+References
+----------
+R. Isermann, *Fault-Diagnosis Systems*, Springer, 2006, §7.1 (limit and trend checking).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+#: Indicator kinds: ``frozen`` is 1 where the reading equals the previous one (0 on the first
+#: sample), ``zero`` is 1 where the reading is exactly 0. NaN where the reading is NaN.
+KINDS = ("frozen", "zero")
+
+
+def column(base: str, kind: str) -> str:
+    """The name of indicator ``kind`` of telemetry column ``base``."""
+    if kind not in KINDS:
+        raise ValueError(f"indicator kind {kind!r} is not one of {', '.join(KINDS)}")
+    return f"{base}~{kind}"
+
+
+def parse(name: str) -> tuple[str, str] | None:
+    """``(base column, kind)`` of an indicator column name, None for any other name."""
+    base, sep, kind = name.rpartition("~")
+    return (base, kind) if sep and base and kind in KINDS else None
+
+
+def indicator(x: NDArray[np.float64], kind: str) -> NDArray[np.float64]:
+    """Indicator ``kind`` of readings ``x`` (runs, samples) → (runs, samples), 0/1 or NaN."""
+    if kind == "frozen":
+        out = np.zeros(x.shape)
+        out[:, 1:] = x[:, 1:] == x[:, :-1]
+    elif kind == "zero":
+        out = (x == 0.0).astype(np.float64)
+    else:
+        raise ValueError(f"indicator kind {kind!r} is not one of {', '.join(KINDS)}")
+    return np.where(np.isnan(x), np.nan, out)
+
+
+def extend(
+    arr: NDArray[np.float64], index: Mapping[str, int], names: Iterable[str]
+) -> tuple[NDArray[np.float64], dict[str, int]]:
+    """``arr`` (runs, samples, signals) with the indicator columns among ``names`` that it
+    lacks appended, and the column index that includes them. Other names are left to the
+    caller to report."""
+    index = dict(index)
+    extra = []
+    for name in names:
+        p = parse(name)
+        if name in index or p is None or p[0] not in index:
+            continue
+        index[name] = arr.shape[2] + len(extra)
+        extra.append(indicator(arr[:, :, index[p[0]]], p[1]))
+    if not extra:
+        return arr, index
+    return np.concatenate([arr, np.stack(extra, axis=2)], axis=2), index
