@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import itertools
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import _env
+from conftest import snakemake as _snakemake
 
 from mexfdi import config, telemetry
 from mexfdi import tables as tb
@@ -24,30 +25,6 @@ from mexfdi.tuning import choose
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.workflow
-
-
-def _env() -> dict[str, str]:
-    # The rules call `python -m mexfdi`: put this interpreter first on PATH.
-    env = dict(os.environ)
-    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    return env
-
-
-def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    cmd = [
-        sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir),
-        "-c2", *args,
-    ]  # fmt: skip
-    return subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=600)
-
-
-@pytest.fixture(scope="module")
-def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    work = tmp_path_factory.mktemp("study")
-    # No target: the default one, which is every stage.
-    proc = _snakemake(work, "--configfile", str(ROOT / "config" / "test.yaml"))
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return work
 
 
 def test_datasets_written_and_equal_to_direct_simulation(study: Path) -> None:

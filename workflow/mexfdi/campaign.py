@@ -9,11 +9,13 @@ shard size or the number of cores.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,6 +31,16 @@ from mexfdi.montecarlo import OUTCOME_COLUMNS, judge_cell, outcome_rows, scenari
 FAULT_FREE = "None"
 #: Extra per-run columns of the campaign beyond :data:`mexfdi.montecarlo.OUTCOME_COLUMNS`.
 CAMPAIGN_COLUMNS = (*OUTCOME_COLUMNS, "max_disturbance_time", "simulation_time")
+
+
+class ThresholdsError(ValueError):
+    """A ``thresholds.json`` that cannot be used (the message names the file, the detector,
+    the setting, the field and the value)."""
+
+
+class OutcomeError(ValueError):
+    """A campaign shard file that cannot be used: unreadable, wrong columns or types, or not
+    exactly the runs its shard should hold (the message names the file and the field)."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +99,153 @@ def settings(entry: Mapping[str, Any]) -> dict[str, Setting]:
     return out
 
 
+#: Fields of each setting kind of ``thresholds.json``: "num" a number, "int" an integer,
+#: "str" a string, "vec" numbers per residual component (k,), "mat" a (k, k) matrix, "strs"
+#: strings, "bools" booleans, "fvec" numbers per fault, "fmat" a (faults, k) matrix.
+_SETTING_FIELDS: dict[str, dict[str, str]] = {
+    "band": {"parameter": "num", "lower": "vec", "upper": "vec", "text": "str"},
+    "cusum": {"mean": "vec", "std": "vec", "h": "num", "k": "num", "arl": "num", "text": "str"},
+    "chi2": {"mean": "vec", "std": "vec", "W": "mat", "threshold": "num", "arl": "num",
+             "symptom_sigma": "num", "text": "str"},
+    "adaptive": {"centre": "vec", "c": "vec", "alpha": "vec", "th": "num", "window": "int",
+                 "text": "str"},
+    "matched": {"faults": "strs", "mean": "vec", "W": "mat", "directions": "fmat",
+                "two_sided": "bools", "window": "num", "h": "fvec", "margin": "num",
+                "isolation": "int", "text": "str"},
+}  # fmt: skip
+_BAND_KINDS = ("sigma", "th", "custom")
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def _check_setting(where: str, s: Any, k: int | None) -> int:
+    """Check one setting's fields; return its number of residual components."""
+    if not isinstance(s, dict):
+        raise ThresholdsError(f"{where}: is {type(s).__name__} {str(s)[:60]!r}, expected object")
+    kind = s.get("kind")
+    group = "band" if kind in _BAND_KINDS else kind
+    if not isinstance(kind, str) or group not in _SETTING_FIELDS:
+        raise ThresholdsError(f"{where}: field 'kind' is {kind!r}, expected one of "
+                              f"{[*_BAND_KINDS, *list(_SETTING_FIELDS)[1:]]}")  # fmt: skip
+    fields = _SETTING_FIELDS[group]
+    n_faults = len(s["faults"]) if isinstance(s.get("faults"), list) else None
+    for name, kind_ in fields.items():
+        if name not in s:
+            raise ThresholdsError(f"{where}: field {name!r} is missing")
+        v, at = s[name], f"{where}: field {name!r}"
+        if kind_ == "num" and not (_is_num(v) and math.isfinite(v)):
+            raise ThresholdsError(f"{at} is {v!r}, expected a finite number")
+        if kind_ == "int" and not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+            raise ThresholdsError(f"{at} is {v!r}, expected an integer >= 1")
+        if kind_ == "str" and not isinstance(v, str):
+            raise ThresholdsError(f"{at} is {v!r}, expected a string")
+        if kind_ in ("strs", "bools"):
+            want = str if kind_ == "strs" else bool
+            if not (isinstance(v, list) and v and all(isinstance(x, want) for x in v)):
+                raise ThresholdsError(f"{at} is {str(v)[:60]!r}, expected a list of "
+                                      f"{want.__name__}")  # fmt: skip
+        if kind_ in ("vec", "fvec", "mat", "fmat"):
+            rows = v if kind_ in ("mat", "fmat") else [v]
+            ok = isinstance(v, list) and bool(v) and all(
+                isinstance(r, list) and r and all(_is_num(x) and not math.isnan(x) for x in r)
+                for r in rows
+            )
+            if not ok:
+                raise ThresholdsError(f"{at} is {str(v)[:60]!r}, expected "
+                                      f"{'a matrix' if kind_.endswith('mat') else 'a list'} of "
+                                      "numbers (not NaN)")  # fmt: skip
+            shape = (len(rows), len(rows[0])) if kind_.endswith("mat") else (len(v),)
+            if any(len(r) != len(rows[0]) for r in rows):
+                raise ThresholdsError(f"{at}: rows of unequal length")
+            if kind_ in ("vec", "mat"):
+                k = k if k is not None else shape[-1]
+            expected = {"vec": (k,), "fvec": (n_faults,), "mat": (k, k),
+                        "fmat": (n_faults, k)}[kind_]  # fmt: skip
+            if shape != expected:
+                raise ThresholdsError(f"{at} has shape {shape}, expected {expected} "
+                                      "(residual components, faults)")  # fmt: skip
+    if group == "matched" and len(s["two_sided"]) != n_faults:
+        raise ThresholdsError(f"{where}: field 'two_sided' has {len(s['two_sided'])} entries, "
+                              f"expected {n_faults} (one per fault)")  # fmt: skip
+    assert k is not None
+    return k
+
+
+def read_thresholds(
+    path: str | os.PathLike[str],
+    required: Mapping[str, Sequence[str]] | None = None,
+    components: Mapping[str, int] | None = None,
+) -> dict[str, Any]:
+    """Read and validate ``thresholds.json``.
+
+    Parameters
+    ----------
+    path : path-like
+    required : mapping of str to sequence of str, optional
+        Detector name → setting names the caller needs (the headline setting is always
+        required).
+    components : mapping of str to int, optional
+        Detector name → residual components of its bank: every per-component list of its
+        settings must have this length.
+
+    Returns
+    -------
+    dict
+        The document: detector → ``{"tuned", "settings", "headline"}``; every setting builds
+        an evaluator with :func:`settings`.
+
+    Raises
+    ------
+    ThresholdsError
+        Missing or unreadable file, not JSON, a detector, setting or field missing, a value
+        of the wrong type (a string where a number belongs), a non-finite number, lists of the
+        wrong length; the message names the file, the detector, the setting and the field.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise ThresholdsError(f"{p}: no such thresholds file") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ThresholdsError(f"{p}: cannot read thresholds file ({exc})") from exc
+    try:
+        doc = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise ThresholdsError(f"{p}: not valid JSON ({exc})") from exc
+    if not isinstance(doc, dict) or not doc:
+        raise ThresholdsError(f"{p}: expected an object of detectors, got {str(doc)[:60]!r}")
+    for det in required or {}:
+        if det not in doc:
+            raise ThresholdsError(f"{p}: detector {det!r} is missing (has: {', '.join(doc)})")
+    for det, entry in doc.items():
+        where = f"{p}: detector {det!r}"
+        if not isinstance(entry, dict):
+            raise ThresholdsError(f"{where}: is {str(entry)[:60]!r}, expected an object")
+        sets = entry.get("settings")
+        if not isinstance(sets, dict) or not sets:
+            raise ThresholdsError(f"{where}: field 'settings' is {str(sets)[:60]!r}, expected a "
+                                  "non-empty object")  # fmt: skip
+        head = entry.get("headline")
+        name = head.get("setting") if isinstance(head, dict) else None
+        if not isinstance(name, str) or name not in sets:
+            raise ThresholdsError(f"{where}: field 'headline.setting' is {name!r}, expected one "
+                                  f"of its settings ({', '.join(sets)})")  # fmt: skip
+        for need in (required or {}).get(det, ()):
+            if need not in sets:
+                raise ThresholdsError(f"{where}: setting {need!r} is missing (has: "
+                                      f"{', '.join(sets)})")  # fmt: skip
+        k = (components or {}).get(det)
+        for sname, s in sets.items():
+            k = _check_setting(f"{where}, setting {sname!r}", s, k)
+        try:
+            settings(entry)
+        except (ValueError, TypeError, KeyError, IndexError) as exc:
+            raise ThresholdsError(f"{where}: settings do not build evaluators ({exc})") from exc
+    return doc
+
+
 def run_shard(
     cfg: Mapping[str, Any], detectors: Sequence[Detector], thresholds: Mapping[str, Any],
     shard: Shard,
@@ -138,11 +297,11 @@ def _schema() -> pa.Schema:
 def write_outcomes(
     path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]], meta: Mapping[str, str]
 ) -> None:
-    """Per-run outcomes as Parquet (atomic)."""
+    """Per-run outcomes as Parquet (atomic), with page checksums (verified on read)."""
     schema = _schema().with_metadata({k: str(v) for k, v in meta.items()})
     table = pa.Table.from_pylist(list(rows), schema=schema)
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp)
+        pq.write_table(table, tmp, write_page_checksum=True)
 
 
 def _order(r: Mapping[str, Any]) -> tuple[Any, ...]:
@@ -150,20 +309,152 @@ def _order(r: Mapping[str, Any]) -> tuple[Any, ...]:
     return (r["detector"], r["setting"], r["fault_case"], t, r["run"])
 
 
+def expected_runs(
+    cfg: Mapping[str, Any], thresholds: Mapping[str, Any]
+) -> dict[str, tuple[Shard, set[tuple[str, str, int]]]]:
+    """Shard id → (shard, the (detector, setting, run) rows its file must hold exactly once).
+
+    A detector judges the fault-free shards and those of the faults it covers
+    (``design.detectors[].faults``), with every setting of ``thresholds.json``.
+    """
+    dets = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
+    out = {}
+    for sh in shards(cfg):
+        keys = {(d, s, r) for d, faults in dets.items()
+                if sh.case == FAULT_FREE or sh.case in faults
+                for s in thresholds.get(d, {}).get("settings", {}) for r in sh.runs}  # fmt: skip
+        out[sh.id] = (sh, keys)
+    return out
+
+
+def _read_shard(p: Path) -> pa.Table:
+    try:
+        t = pq.read_table(p, page_checksum_verification=True)
+    except FileNotFoundError as exc:
+        raise OutcomeError(f"{p}: no such campaign outcome file") from exc
+    except Exception as exc:
+        # pyarrow raises many types for a damaged file (ArrowInvalid, OSError from thrift,
+        # checksum mismatches, ...): one typed error naming the file.
+        raise OutcomeError(
+            f"{p}: not a readable campaign outcome file ({type(exc).__name__}: {exc})"
+        ) from exc
+    want = _schema()
+    for f in want:
+        if f.name not in t.column_names:
+            raise OutcomeError(f"{p}: outcome column {f.name!r} is missing")
+        got = t.schema.field(f.name).type
+        if got != f.type:
+            raise OutcomeError(f"{p}: outcome column {f.name!r} has type {got}, expected {f.type}")
+        col = t.column(f.name)
+        if col.null_count and f.type != pa.float64():
+            raise OutcomeError(f"{p}: outcome column {f.name!r} has {col.null_count} nulls")
+    return t
+
+
+def _check_rows(p: Path, rows: Sequence[Mapping[str, Any]], shard: Shard,
+                keys: set[tuple[str, str, int]], cfg: Mapping[str, Any]) -> None:  # fmt: skip
+    """Exactly the expected (detector, setting, run) rows, each once, of this shard's case and
+    fault time, with values in their physical ranges."""
+    seen: dict[tuple[str, str, int], int] = {}
+    span = int(cfg["n_samples"]) * float(cfg["ts"])  # s, the longest run
+    limits = {
+        "detection_time": (-span, span), "isolation_time": (-span, span),
+        "failure_time": (0.0, span), "max_disturbance_time": (0.0, span),
+        "simulation_time": (0.0, span), "cpu_time_s": (0.0, math.inf),
+        "max_depointing": (0.0, telemetry.PHYSICAL_BOUNDS["attitude"]),
+        "max_rate": (0.0, telemetry.PHYSICAL_BOUNDS["gyro"]),
+    }  # fmt: skip
+    for i, r in enumerate(rows):
+        key = (r["detector"], r["setting"], r["run"])
+        if key in seen:
+            raise OutcomeError(f"{p}: row {i} duplicates row {seen[key]} (detector "
+                               f"{key[0]!r}, setting {key[1]!r}, run {key[2]})")  # fmt: skip
+        seen[key] = i
+        if key not in keys:
+            raise OutcomeError(f"{p}: row {i} (detector {key[0]!r}, setting {key[1]!r}, run "
+                               f"{key[2]}) is not part of shard {shard.id}")  # fmt: skip
+        if r["fault_case"] != shard.case:
+            raise OutcomeError(f"{p}: row {i}: field 'fault_case' is {r['fault_case']!r}, "
+                               f"expected {shard.case!r}")  # fmt: skip
+        ft = r["fault_time"]
+        if (shard.case == FAULT_FREE) != math.isnan(ft) or (
+                shard.case != FAULT_FREE and ft != shard.fault_time):  # fmt: skip
+            raise OutcomeError(f"{p}: row {i}: field 'fault_time' is {ft!r}, expected "
+                               f"{shard.fault_time if shard.case != FAULT_FREE else math.nan}")
+        if not 1 <= r["n_valid"] <= int(cfg["n_samples"]):
+            raise OutcomeError(f"{p}: row {i}: field 'n_valid' is {r['n_valid']}, expected "
+                               f"1..{cfg['n_samples']}")  # fmt: skip
+        for c, (lo, hi) in limits.items():
+            v = r[c]
+            if v is None or not (math.isnan(v) or lo <= v <= hi):
+                raise OutcomeError(f"{p}: row {i}: field {c!r} is {v!r}, outside [{lo:g}, "
+                                   f"{hi:g}]")  # fmt: skip
+    missing = sorted(keys - seen.keys())
+    if missing:
+        d, s, r = missing[0]
+        raise OutcomeError(f"{p}: {len(missing)} of the {len(keys)} rows of shard {shard.id} "
+                           f"are missing, e.g. detector {d!r}, setting {s!r}, run {r} "
+                           f"(file has {len(rows)} rows)")  # fmt: skip
+
+
 def read_outcomes(
     paths: Sequence[str | os.PathLike[str]],
+    cfg: Mapping[str, Any] | None = None,
+    thresholds: Mapping[str, Any] | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, float]]:
-    """All rows of the shard files, sorted, and the wall time (s) per fault case."""
+    """All rows of the shard files, sorted, and the wall time (s) per fault case.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        Shard Parquet files.
+    cfg, thresholds : mapping, optional
+        Given (the ``tables`` stage gives both), the files must be exactly the campaign's
+        shards, each holding exactly its expected runs (:func:`expected_runs`): no shard
+        missing or repeated, no row missing, duplicated or foreign, values in range.
+
+    Raises
+    ------
+    OutcomeError
+        An unreadable or damaged file (page checksums are verified), a column missing or of
+        another type, a shard's rows not its expected runs; the message names the file.
+    """
     rows: list[dict[str, Any]] = []
     wall: dict[str, float] = {}
-    for p in paths:
-        t = pq.read_table(p)
-        missing = [c for c in CAMPAIGN_COLUMNS if c not in t.column_names]
-        if missing:
-            raise ValueError(f"{p}: outcome column {missing[0]!r} is missing")
-        rows.extend(t.to_pylist())
-        meta = t.schema.metadata or {}
-        case = meta.get(b"case", b"?").decode()
-        wall[case] = wall.get(case, 0.0) + float(meta.get(b"wall_s", b"nan"))
+    expected = expected_runs(cfg, thresholds) if cfg is not None and thresholds else None
+    done: dict[str, Path] = {}
+    for p in map(Path, paths):
+        t = _read_shard(p)
+        meta = {k.decode(errors="replace"): v.decode(errors="replace")
+                for k, v in (t.schema.metadata or {}).items()}  # fmt: skip
+        part = t.to_pylist()
+        try:
+            w = float(meta.get("wall_s", "nan"))
+        except ValueError:
+            w = math.nan
+        if expected is not None:
+            sid = meta.get("shard")
+            if sid not in expected:
+                raise OutcomeError(f"{p}: metadata 'shard' is {sid!r}, not a shard of the "
+                                   "configured campaign")  # fmt: skip
+            if sid in done:
+                raise OutcomeError(f"{p}: shard {sid} already read from {done[sid]}")
+            done[sid] = p
+            shard, keys = expected[sid]
+            if meta.get("case") != shard.case:
+                raise OutcomeError(f"{p}: metadata 'case' is {meta.get('case')!r}, expected "
+                                   f"{shard.case!r}")  # fmt: skip
+            if not (math.isfinite(w) and w >= 0):
+                raise OutcomeError(f"{p}: metadata 'wall_s' is {meta.get('wall_s')!r}, "
+                                   "expected a time >= 0 s")  # fmt: skip
+            _check_rows(p, part, shard, keys, cfg)
+        rows.extend(part)
+        case = meta.get("case", "?")
+        wall[case] = wall.get(case, 0.0) + w
+    if expected is not None:
+        absent = [sid for sid in expected if sid not in done]
+        if absent:
+            raise OutcomeError(f"shard {absent[0]} of the configured campaign has no outcome "
+                               f"file among the {len(done)} given")  # fmt: skip
     rows.sort(key=_order)
     return rows, wall

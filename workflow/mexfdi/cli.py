@@ -16,6 +16,7 @@ from dataclasses import asdict
 
 from mexfdi import __version__
 from mexfdi import config as cfgmod
+from mexfdi.campaign import OutcomeError, ThresholdsError
 from mexfdi.detector import DetectorError
 from mexfdi.evaluation import EvaluationError
 from mexfdi.fileio import write_text
@@ -38,6 +39,8 @@ _INPUT_ERRORS: tuple[type[Exception], ...] = (
     IsolationError,
     EvaluationError,
     DetectorError,
+    ThresholdsError,
+    OutcomeError,
 )
 
 
@@ -97,8 +100,8 @@ def cmd_models(args: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     res = sweep(
         spec,
-        telemetry.read(args.ident),
-        telemetry.read(args.valid),
+        telemetry.read(args.ident, ts=float(cfg["ts"])),
+        telemetry.read(args.valid, ts=float(cfg["ts"])),
         list(orders),
         ts=float(cfg["ts"]),
         block_rows=int(ic["block_rows"]),
@@ -122,14 +125,11 @@ def cmd_models(args: argparse.Namespace) -> None:
 
 def cmd_vaf_table(args: argparse.Namespace) -> None:
     """Merge the per-model sweeps into order_sweep.tsv and the lecture-style vaf_table.tsv."""
-    import csv
-
-    from mexfdi.ident.study import SWEEP_COLUMNS, VAF_COLUMNS, tsv, vaf_table
+    from mexfdi.ident.study import SWEEP_COLUMNS, VAF_COLUMNS, read_sweep, tsv, vaf_table
 
     rows: list[dict] = []
     for p in args.sweeps:
-        with open(p, newline="") as f:
-            rows.extend(csv.DictReader(f, delimiter="\t"))
+        rows.extend(read_sweep(p))
     write_text(args.order_sweep, tsv(rows, SWEEP_COLUMNS))
     write_text(args.vaf_table, tsv(vaf_table(rows), VAF_COLUMNS))
 
@@ -139,12 +139,12 @@ def cmd_design(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from mexfdi import telemetry
-    from mexfdi.design import design_detector, isolability_md, signatures_tsv
-    from mexfdi.ident import StateSpaceModel
+    from mexfdi.design import design_detector, isolability_md, load_model, signatures_tsv
     from mexfdi.residuals import save_bank
 
     cfg = _config(args)
-    ident, tune = telemetry.read(args.ident), telemetry.read(args.tune)
+    ts = float(cfg["ts"])
+    ident, tune = telemetry.read(args.ident, ts=ts), telemetry.read(args.tune, ts=ts)
     models = {Path(p).stem: p for p in args.models}
     out = Path(args.out_dir)
     designs = []
@@ -153,7 +153,7 @@ def cmd_design(args: argparse.Namespace) -> None:
             raise cfgmod.ConfigError(
                 f"config key 'design.detectors': model {spec['model']!r} not among the inputs"
             )
-        d = design_detector(cfg, spec, StateSpaceModel.load(models[spec["model"]]), ident, tune)
+        d = design_detector(cfg, spec, load_model(models[spec["model"]], ts), ident, tune)
         save_bank(d.detector.bank, out / f"{spec['name']}_bank.npz")
         d.detector.save(out / f"{spec['name']}.json", f"{spec['name']}_bank.npz")
         log.info(
@@ -178,7 +178,6 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
 
     from mexfdi import plots, telemetry
     from mexfdi.campaign import settings
-    from mexfdi.detector import Detector
     from mexfdi.evaluation import Chi2, Cusum, fit_adaptive
     from mexfdi.ident.study import tsv
     from mexfdi.montecarlo import scenario, simulate_cell
@@ -188,7 +187,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     cfg = _config(args)
     tc = cfg["tuning"]
     ts = float(cfg["ts"])
-    tune_tel = telemetry.read(args.tune)
+    tune_tel = telemetry.read(args.tune, ts=ts)
     out = Path(args.out_dir)
     doc: dict = {}
     first, n, n_free = int(tc["first_run"]), int(tc["runs"]), int(tc["fault_free_runs"])
@@ -204,7 +203,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
         return out
 
     for path in args.detectors:
-        det = Detector.load(path)
+        det = _detector(cfg, path)
         r_ff = residuals(det.bank, tune_tel)[:, det.burn_in :]
         t0 = time.perf_counter()
         held = cells(scenario(cfg, "tune"), range(first, first + n_free),
@@ -291,18 +290,33 @@ def _fit_matched(det, cells, spec: dict, ts: float):
                        isolation=round(float(spec["isolation_s"]) / ts))  # fmt: skip
 
 
+def _detector(cfg: dict, path: str):
+    """A detector file, checked against the config's detector of the same name (its faults,
+    so no campaign fault is silently left unjudged)."""
+    from mexfdi.detector import Detector, DetectorError
+
+    det = Detector.load(path)
+    specs = {d["name"]: d for d in cfg["design"]["detectors"]}
+    if det.name not in specs:
+        raise DetectorError(f"{path}: field 'name' is {det.name!r}, not a detector of the config "
+                            f"({', '.join(specs)})")  # fmt: skip
+    want = tuple(specs[det.name]["faults"])
+    if det.faults != want:
+        raise DetectorError(f"{path}: field 'faults' is {list(det.faults)}, the config's "
+                            f"design.detectors {det.name!r} has {list(want)}")  # fmt: skip
+    return det
+
+
 def cmd_campaign_shard(args: argparse.Namespace) -> None:
     """One Monte-Carlo shard: simulate, generate residuals, judge every setting; Parquet out."""
-    import json
 
-    from mexfdi.campaign import find_shard, run_shard, write_outcomes
-    from mexfdi.detector import Detector
+    from mexfdi.campaign import find_shard, read_thresholds, run_shard, write_outcomes
 
     cfg = _config(args)
     shard = find_shard(cfg, args.shard)
-    with open(args.thresholds) as f:
-        thresholds = json.load(f)
-    detectors = [Detector.load(p) for p in args.detectors]
+    detectors = [_detector(cfg, p) for p in args.detectors]
+    thresholds = read_thresholds(args.thresholds, {d.name: () for d in detectors},
+                                 {d.name: d.bank.n_components for d in detectors})  # fmt: skip
     rows, wall = run_shard(cfg, detectors, thresholds, shard)
     write_outcomes(args.out, rows, {"shard": shard.id, "case": shard.case, "wall_s": f"{wall:.6f}"})
     log.info("shard %s: %d runs, %d outcome rows in %.2f s", shard.id, len(shard.runs),
@@ -311,19 +325,21 @@ def cmd_campaign_shard(args: argparse.Namespace) -> None:
 
 def cmd_tables(args: argparse.Namespace) -> None:
     """The lecture's tables (TSV, Markdown, LaTeX) and ours beside the lecture's."""
-    import json
     from pathlib import Path
 
     from mexfdi import plots
     from mexfdi import tables as tb
-    from mexfdi.campaign import read_outcomes
+    from mexfdi.campaign import read_outcomes, read_thresholds
 
     cfg = _config(args)
-    rows, wall = read_outcomes(args.outcomes)
-    with open(args.thresholds) as f:
-        thresholds = json.load(f)
-    out = Path(args.out_dir)
     detectors = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
+    need: dict[str, list[str]] = {d: ["tuned_sigma"] for d in detectors}
+    for spec in tb.manifest() + tb.our_table_specs(detectors):
+        if spec.detector in need:  # a table of an unknown detector: ConfigError below
+            need[spec.detector].append(spec.setting)
+    thresholds = read_thresholds(args.thresholds, need)
+    rows, wall = read_outcomes(args.outcomes, cfg, thresholds)
+    out = Path(args.out_dir)
     times = [float(t) for t in cfg["campaign"]["fault_times"]]
     for spec in tb.manifest() + tb.our_table_specs(detectors):
         setting = spec.setting
@@ -443,13 +459,12 @@ def cmd_calibration(args: argparse.Namespace) -> None:
 def cmd_recordings(args: argparse.Namespace) -> None:
     """Rerun recordings (.rrd) of run 0 of every fault case and a fault-free run, and a PNG of
     each detector's residuals with their bands."""
-    import json
     from pathlib import Path
 
     from mexfdi import plots, telemetry
     from mexfdi import recording as rec
-    from mexfdi.campaign import settings
-    from mexfdi.detector import Detector, judge
+    from mexfdi.campaign import read_thresholds, settings
+    from mexfdi.detector import judge
     from mexfdi.montecarlo import scenario, simulate_cell
     from mexfdi.spacecraft import Fault, Spacecraft
 
@@ -457,14 +472,9 @@ def cmd_recordings(args: argparse.Namespace) -> None:
     ts, run = float(cfg["ts"]), 0
     times = cfg["campaign"].get("fault_times") or [cfg["design"]["onset_s"]]
     t_fault = float(times[0])
-    with open(args.thresholds) as f:
-        thresholds = json.load(f)
-    detectors = [Detector.load(p) for p in args.detectors]
-    for det in detectors:
-        if det.name not in thresholds or args.setting not in thresholds[det.name]["settings"]:
-            raise cfgmod.ConfigError(
-                f"{args.thresholds}: no setting {args.setting!r} for detector {det.name!r}"
-            )
+    detectors = [_detector(cfg, p) for p in args.detectors]
+    thresholds = read_thresholds(args.thresholds, {d.name: [args.setting] for d in detectors},
+                                 {d.name: d.bank.n_components for d in detectors})  # fmt: skip
     geometry = rec.Geometry.from_spacecraft(Spacecraft.from_config(cfg))
     out = Path(args.out_dir)
     traces: dict[str, dict] = {d.name: {} for d in detectors}

@@ -17,6 +17,8 @@ fault when it leaves its fault-free ``th`` band after the onset in at least
 
 from __future__ import annotations
 
+import math
+import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -29,6 +31,7 @@ from mexfdi import telemetry
 from mexfdi.datasets import simulate_scenario
 from mexfdi.detector import Detector, directional, directional_band, directional_labels
 from mexfdi.ident import StateSpaceModel, arx, n4sid, pem
+from mexfdi.ident.errors import ModelFileError
 from mexfdi.residuals import (
     Observer,
     ResidualBank,
@@ -38,6 +41,67 @@ from mexfdi.residuals import (
     whiten_bank,
 )
 from mexfdi.spacecraft import Fault
+
+#: Identification methods a design model can come from (``ident.models[].method``).
+MODEL_METHODS = ("arx", "eiv", "n4sid", "pem")
+
+
+def load_model(path: str | os.PathLike[str], ts: float) -> StateSpaceModel:
+    """A selected model file, checked as a design input.
+
+    Beyond :meth:`StateSpaceModel.load` (arrays, shapes, finiteness): the ``meta`` fields the
+    design reads (``inputs`` and ``outputs``: catalogue columns, one per column of ``B`` and
+    row of ``C``; ``method``; ``order`` >= 1; ``u_mean`` and ``y_mean`` of matching lengths),
+    the sample time equal to the config's and a convergent one-step predictor,
+    ``ρ(A − HC) < 1`` (the residual generator is that predictor; an unstable one gives
+    residuals that grow without a fault).
+
+    Parameters
+    ----------
+    path : path-like
+        ``results/models/<name>.npz``.
+    ts : float
+        The config's sample time, s.
+
+    Raises
+    ------
+    ModelFileError
+        The message names the file, the field and the value.
+    """
+    m = StateSpaceModel.load(path)
+    meta = m.meta
+    n_in, n_out = m.B.shape[1], m.C.shape[0]
+    for key, size in (("inputs", n_in), ("outputs", n_out)):
+        cols = meta.get(key)
+        if not (isinstance(cols, list) and all(isinstance(c, str) for c in cols)):
+            raise ModelFileError(f"{path}: field 'meta.{key}' is {cols!r}, expected a list of "
+                                 "telemetry columns")  # fmt: skip
+        if len(cols) != size:
+            raise ModelFileError(f"{path}: field 'meta.{key}' has {len(cols)} columns, the "
+                                 f"model's matrices {size}")  # fmt: skip
+        unknown = [c for c in cols if c not in telemetry.COLUMNS]
+        if unknown:
+            raise ModelFileError(f"{path}: field 'meta.{key}': unknown column {unknown[0]!r}")
+    for key, size in (("u_mean", n_in), ("y_mean", n_out)):
+        v = meta.get(key)
+        ok = isinstance(v, list) and len(v) == size and all(
+            isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x) for x in v)
+        if not ok:
+            raise ModelFileError(f"{path}: field 'meta.{key}' is {str(v)[:60]!r}, expected "
+                                 f"{size} finite numbers")  # fmt: skip
+    if meta.get("method") not in MODEL_METHODS:
+        raise ModelFileError(f"{path}: field 'meta.method' is {meta.get('method')!r}, expected "
+                             f"one of {MODEL_METHODS}")  # fmt: skip
+    order = meta.get("order")
+    if isinstance(order, bool) or not isinstance(order, int) or order < 1:
+        raise ModelFileError(f"{path}: field 'meta.order' is {order!r}, expected an integer >= 1")
+    if not math.isclose(m.ts, ts, rel_tol=1e-9):
+        raise ModelFileError(f"{path}: field 'ts' is {m.ts!r} s, the config's ts is {ts!r} s")
+    rho = float(np.max(np.abs(np.linalg.eigvals(m.A - m.H @ m.C)))) if m.A.size else 0.0
+    if not rho < 1.0:
+        raise ModelFileError(f"{path}: fields 'A', 'H', 'C': predictor spectral radius "
+                             f"ρ(A − HC) = {rho:.6g} >= 1 (unstable observer)")  # fmt: skip
+    return m
 
 
 def identifier(method: str, ts: float) -> Callable[[np.ndarray, np.ndarray, int], Any]:

@@ -33,6 +33,7 @@ from mexfdi import evaluation as ev
 from mexfdi import isolation as iso
 from mexfdi.fileio import write_text
 from mexfdi.residuals import ResidualBank, load_bank, residuals
+from mexfdi.spacecraft.faults import Fault, FaultError
 
 Arr = NDArray[np.float64]
 
@@ -138,30 +139,89 @@ class Detector:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Detector:
-        """Read a detector JSON and its bank (path relative to the JSON's folder or absolute)."""
+        """Read a detector JSON and its bank (path relative to the JSON's folder or absolute).
+
+        Raises
+        ------
+        DetectorError
+            Unreadable file, a field missing or of the wrong type, an unknown or repeated
+            fault name, ``selected`` outside the bank's directional residuals, ``window`` < 1,
+            ``burn_in`` < 0, a signature not of 0/1 of shape (faults, selected); the message
+            names the file, the field and the value. The bank's own errors
+            (:class:`~mexfdi.residuals.ResidualFileError`) pass through.
+        """
         try:
             doc = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
             raise DetectorError(f"{path}: cannot read detector file: {exc}") from exc
+        if not isinstance(doc, dict):
+            raise DetectorError(f"{path}: expected a JSON object, got {str(doc)[:60]!r}")
         for key in ("format", "name", "bank", "faults", "selected", "signature", "window",
                     "burn_in", "residual_names"):  # fmt: skip
             if key not in doc:
                 raise DetectorError(f"{path}: field {key!r} is missing")
         if doc["format"] != "mexfdi.detector/1":
             raise DetectorError(f"{path}: field 'format' is {doc['format']!r}")
+        where = f"{path}: field"
+
+        def ints(key: str, lo: int, hi: int | None = None) -> list[int]:
+            v = doc[key]
+            items = v if isinstance(v, list) else [v]
+            if not items or not all(
+                isinstance(x, int) and not isinstance(x, bool) and x >= lo
+                and (hi is None or x < hi) for x in items
+            ):  # fmt: skip
+                rng = f"{lo}..{hi - 1}" if hi is not None else f">= {lo}"
+                raise DetectorError(f"{where} {key!r} is {str(v)[:60]!r}, expected integers {rng}")
+            return items
+
+        if not isinstance(doc["name"], str) or not doc["name"]:
+            raise DetectorError(f"{where} 'name' is {doc['name']!r}, expected a non-empty string")
+        if not isinstance(doc["bank"], str):
+            raise DetectorError(f"{where} 'bank' is {doc['bank']!r}, expected a file name")
+        faults = doc["faults"]
+        if not (isinstance(faults, list) and faults and all(isinstance(f, str) for f in faults)):
+            raise DetectorError(f"{where} 'faults' is {str(faults)[:60]!r}, expected fault names")
+        for f in faults:
+            try:
+                Fault(f, 0.0)
+            except FaultError as exc:
+                raise DetectorError(f"{where} 'faults': {exc}") from exc
+        if len(set(faults)) != len(faults):
+            raise DetectorError(f"{where} 'faults' repeats a fault: {faults}")
         bank_path = Path(doc["bank"])
         if not bank_path.is_absolute():
             bank_path = Path(path).parent / bank_path
-        sig = np.asarray(doc["signature"], dtype=np.int8)
-        if sig.shape != (len(doc["faults"]), len(doc["selected"])):
+        bank = load_bank(bank_path)
+        selected = ints("selected", 0, 2 * bank.n_components)
+        window = ints("window", 1)[0]
+        burn_in = ints("burn_in", 0)[0]
+        if isinstance(doc["window"], list) or isinstance(doc["burn_in"], list):
+            raise DetectorError(f"{where} 'window' and 'burn_in' must be single integers")
+        names = doc["residual_names"]
+        if not (isinstance(names, list) and len(names) == len(selected)
+                and all(isinstance(x, str) for x in names)):  # fmt: skip
+            raise DetectorError(f"{where} 'residual_names' is {str(names)[:60]!r}, expected "
+                                f"{len(selected)} names (one per selected residual)")  # fmt: skip
+        raw = doc["signature"]
+        if not (isinstance(raw, list) and all(isinstance(r, list) and all(
+                x in (0, 1) and not isinstance(x, float) for x in r) for r in raw)):  # fmt: skip
+            raise DetectorError(f"{where} 'signature' is {str(raw)[:60]!r}, expected rows of 0/1")
+        try:
+            sig = np.asarray(raw, dtype=np.int8)
+        except ValueError as exc:
+            raise DetectorError(f"{where} 'signature': rows of unequal length ({exc})") from exc
+        if sig.shape != (len(faults), len(selected)):
             raise DetectorError(
                 f"{path}: field 'signature' has shape {sig.shape}, expected "
-                f"({len(doc['faults'])}, {len(doc['selected'])})"
+                f"({len(faults)}, {len(selected)})"
             )
-        return cls(doc["name"], load_bank(bank_path), tuple(doc["faults"]),
-                   tuple(int(i) for i in doc["selected"]), sig, tuple(doc["residual_names"]),
-                   int(doc["window"]), int(doc["burn_in"]),
-                   doc.get("isolation", "signature"))  # fmt: skip
+        isolation = doc.get("isolation", "signature")
+        if isolation not in iso.ISOLATION_METHODS:
+            raise DetectorError(f"{where} 'isolation' is {isolation!r}, expected one of "
+                                f"{iso.ISOLATION_METHODS}")  # fmt: skip
+        return cls(doc["name"], bank, tuple(faults), tuple(selected), sig, tuple(names),
+                   window, burn_in, isolation)
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,10 @@ readers of the project's own ``.npz`` formats (model files, residual banks) open
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
+import re
+import time
 import uuid
 import zipfile
 from collections.abc import Iterator
@@ -19,6 +22,57 @@ from typing import IO
 
 import numpy as np
 
+#: Start of this process (seconds since the epoch, as file modification times): a temporary
+#: file older than this was left by an earlier process, which can no longer be writing it.
+_PROCESS_START = time.time()
+_TMP_RE = r"\.{name}\.[0-9a-f]{{32}}\.tmp{suffix}"
+
+
+def temp_name(target: Path) -> Path:
+    """A fresh temporary path next to ``target``: ``.<name>.<32 hex>.tmp<suffix>``."""
+    return target.with_name(f".{target.name}.{uuid.uuid4().hex}.tmp{target.suffix}")
+
+
+def remove_stale_temps(target: str | os.PathLike[str]) -> list[Path]:
+    """Delete the temporary files of ``target`` left by killed earlier writers.
+
+    Only files of ``target``'s own pattern (:func:`temp_name`) whose modification time is
+    before the start of this process are removed: a writer running in parallel on another
+    target, or on this one in this process, is never touched.
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    target = Path(target)
+    pattern = re.compile(_TMP_RE.format(name=re.escape(target.name),
+                                        suffix=re.escape(target.suffix)))  # fmt: skip
+    removed = []
+    try:
+        candidates = list(target.parent.glob(f".{glob.escape(target.name)}.*.tmp*"))
+    except OSError:
+        return removed
+    for p in candidates:
+        if pattern.fullmatch(p.name) is None:
+            continue
+        try:
+            if p.stat().st_mtime < _PROCESS_START:
+                p.unlink()
+                removed.append(p)
+        except FileNotFoundError:
+            continue
+    return removed
+
+
+def fsync_path(path: str | os.PathLike[str], directory: bool = False) -> None:
+    """Flush a file's (or a directory's entries') data to disk."""
+    fd = os.open(path, os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
@@ -26,27 +80,31 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
 
     The temporary name keeps the target's suffix (writers that infer the format from it,
     such as matplotlib, see the right one) and is not created here, so the writer creates
-    it with the usual umask permissions. Same directory, so the rename is atomic.
+    it with the usual umask permissions. Same directory, so the rename is atomic. Before the
+    block, temporary files of the same target left by an earlier, killed process are deleted
+    (:func:`remove_stale_temps`); after it, the file is synced to disk before the rename and
+    the directory after it, so a crash leaves either the old or the new complete file.
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex}.tmp{target.suffix}")
+    remove_stale_temps(target)
+    tmp = temp_name(target)
     try:
         yield tmp
+        fsync_path(tmp)
         os.replace(tmp, target)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    fsync_path(target.parent, directory=True)
 
 
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
     """Open a temporary file for writing (``"wb"`` or ``"w"``); it replaces ``path``, synced
-    to disk, only if the block succeeds."""
+    to disk (by :func:`atomic_path`), only if the block succeeds."""
     with atomic_path(path) as tmp, open(tmp, mode.replace("w", "x")) as f:
         yield f
-        f.flush()
-        os.fsync(f.fileno())
 
 
 def write_text(path: str | os.PathLike[str], text: str) -> None:

@@ -1008,7 +1008,8 @@ def load_bank(path: str | os.PathLike[str]) -> ResidualBank:
     ------
     ResidualFileError
         Unreadable file, wrong ``format``, malformed ``header``, a missing or malformed
-        ``obs<i>.<field>`` array; the message names the file and the field.
+        ``obs<i>.<field>`` array, an unstable observer (``ρ(A − HC) >= 1``); the message
+        names the file and the field.
     """
     p = Path(path)
     data = read_npz(p, FILE_FORMAT, ResidualFileError, "bank")
@@ -1040,10 +1041,15 @@ def load_bank(path: str | os.PathLike[str]) -> ResidualBank:
             raise ResidualFileError(f"{p}: field 'header.observers[{i}]' is malformed "
                                     f"({exc!r})") from exc
         try:
-            observers.append(Observer(**kw))
+            obs = Observer(**kw)
         except ResidualError as exc:
             # The observer's message names "<name>.<field>"; add the stored key.
             raise ResidualFileError(f"{p}: observer obs{i}: {exc}") from exc
+        rho = obs.spectral_radius()
+        if not rho < 1.0:
+            raise ResidualFileError(f"{p}: observer obs{i} ({obs.name}): fields 'A', 'H', 'C': "
+                                    f"ρ(A − HC) = {rho:.6g} >= 1 (unstable observer)")
+        observers.append(obs)
     try:
         return ResidualBank(tuple(observers), scheme)
     except ResidualError as exc:

@@ -45,11 +45,13 @@ __all__ = [
     "COLUMNS",
     "GROUPS",
     "GROUP_DESCRIPTIONS",
+    "PHYSICAL_BOUNDS",
     "SCHEMA_VERSION",
     "SIGNALS",
     "Signal",
     "Telemetry",
     "TelemetryError",
+    "check_pipeline",
     "index",
     "indices",
     "json_schema",
@@ -610,7 +612,9 @@ def write_parquet(path: str | os.PathLike[str], telemetry: Telemetry) -> None:
     ]
     table = pa.Table.from_arrays(arrays, schema=schema)
     with atomic_open(path) as f:
-        pq.write_table(table, f, compression="zstd")
+        # Page checksums (CRC-32 of every data page), verified by read_parquet: a flipped
+        # byte in the values fails the read instead of reading back as another number.
+        pq.write_table(table, f, compression="zstd", write_page_checksum=True)
 
 
 def read_parquet(path: str | os.PathLike[str]) -> Telemetry:
@@ -631,11 +635,12 @@ def read_parquet(path: str | os.PathLike[str]) -> Telemetry:
     TelemetryError
         Missing file or column, wrong column type, rows not ordered by run and strictly
         increasing time, runs not 0..R-1, different time grids, non-finite values, unknown
-        schema version, or an unreadable file; the message names the file and the field.
+        schema version, a data page whose checksum does not match (a damaged file), or an
+        unreadable file; the message names the file and the field.
     """
     path = Path(path)
     with _reading(path, "Parquet"):
-        pf = pq.ParquetFile(path)
+        pf = pq.ParquetFile(path, page_checksum_verification=True)
         names = set(pf.schema_arrow.names)
         for col in ("run", "time", *COLUMNS):
             if col not in names:
@@ -877,6 +882,119 @@ def _numbers(value: Any, where: str) -> np.ndarray:
 # Dispatch on suffix
 # --------------------------------------------------------------------------------------------
 
+# --------------------------------------------------------------------------------------------
+# The pipeline's telemetry: sample time, gaps and physical plausibility
+# --------------------------------------------------------------------------------------------
+
+#: Relative tolerance on the time step (float times ``k * ts`` differ from ``ts`` by rounding
+#: only, ~1e-13 relative; a deleted row makes one step ``2 ts``).
+_TS_RTOL = 1e-6
+#: Bound on ``|value|`` per group of continuous signals, in the catalogue's units. Each is far
+#: (≥ 10²) beyond what the spacecraft can produce, so a valid run never reaches it, and far
+#: below a value scaled by 10⁶ (units confused, a damaged file):
+#:
+#: - ``torque`` and ``disturbance``, N·m: eight 10 N thrusters on a ~2 m bus give ~10² N·m;
+#:   the PD demand up to the 2° depointing limit (where a run stops) is of the same order.
+#: - ``gyro``, deg/s: 360 deg/s is a turn per second; the safe-mode rate limits are 0.04 and
+#:   1 deg/s and spacecraft rate gyros saturate at tens of deg/s.
+#: - ``attitude``, deg: a small-angle component of an error rotation cannot exceed 180°.
+PHYSICAL_BOUNDS: Mapping[str, float] = MappingProxyType(
+    {"torque": 1.0e4, "disturbance": 1.0e4, "gyro": 360.0, "attitude": 180.0}
+)
+#: Groups and columns that are flags: 0 or 1 exactly.
+_FLAG_COLUMNS = (
+    *(c for c in GROUPS["cpse"] if ".flag" in c),
+    "cpse.mode",
+    *GROUPS["thruster"],
+    *GROUPS["failure"],
+)
+#: Tolerance on the unit norm of the measured quaternion (the simulator normalises it; float
+#: rounding leaves ~1e-12).
+_QUATERNION_NORM_TOL = 1.0e-6
+
+
+def check_pipeline(telemetry: Telemetry, ts: float, where: str = "telemetry") -> None:
+    """Check telemetry as the pipeline's: the config's sample time, no gaps, plausible values.
+
+    Parameters
+    ----------
+    telemetry : Telemetry
+        Data already valid as a :class:`Telemetry` (shapes, finiteness, one time grid).
+    ts : float
+        The config's sample time, s.
+    where : str
+        Prefix of the messages (the file name).
+
+    Raises
+    ------
+    TelemetryError
+        A time step other than ``ts`` (another sample time, or rows deleted: a gap of
+        ``2 ts``); a flag not 0 or 1; a thruster on-time outside ``[0, ts]`` or a pulse delay
+        outside ``[0, ts/2]`` (the propulsion electronics centre the pulses in the cycle); a
+        torque, rate or angle beyond :data:`PHYSICAL_BOUNDS`; a quaternion whose norm is not
+        1; a run shorter than the grid whose last sample meets no failure criterion. The
+        message names the column, the run, the sample and the value.
+    """
+    t = telemetry
+    step = np.diff(t.time)
+    off = np.flatnonzero(np.abs(step - ts) > _TS_RTOL * ts)
+    if off.size:
+        k = int(off[0]) + 1
+        raise TelemetryError(
+            f"{where}: field 'time': step {step[k - 1]!r} s from sample {k - 1} "
+            f"({t.time[k - 1]!r} s) to {k} ({t.time[k]!r} s) differs from the config's "
+            f"ts = {ts!r} s (another sample time, or rows deleted)"
+        )
+    valid = np.arange(t.samples)[None, :] < t.n_valid[:, None]  # (runs, samples)
+
+    def reject(j: int, mask: np.ndarray, rule: str) -> None:
+        hit = np.argwhere(mask & valid)
+        if hit.size:
+            r, k = (int(v) for v in hit[0])
+            raise TelemetryError(
+                f"{where}: column {COLUMNS[j]!r}: value {t.data[r, k, j]!r} at run {r}, sample "
+                f"{k} (time {t.time[k]!r} s) {rule}"
+            )
+
+    for c in _FLAG_COLUMNS:
+        j = _INDEX[c]
+        x = t.data[:, :, j]
+        reject(j, (x != 0.0) & (x != 1.0), "is not a flag (0 or 1)")
+    tol = 1e-9 * ts
+    for c in GROUPS["cpse"]:
+        j = _INDEX[c]
+        x = t.data[:, :, j]
+        if ".duration" in c:
+            reject(j, (x < 0.0) | (x > ts + tol), f"is outside the control cycle [0, {ts!r}] s")
+        elif c == "cpse.delay":
+            reject(j, (x < 0.0) | (x > 0.5 * ts + tol), f"is outside [0, ts/2 = {0.5 * ts!r}] s")
+    for g, bound in PHYSICAL_BOUNDS.items():
+        for c in GROUPS[g]:
+            j = _INDEX[c]
+            unit = _SIGNAL_BY_COLUMN[c].unit
+            reject(j, np.abs(t.data[:, :, j]) > bound,
+                   f"exceeds the physical bound {bound:g} {unit}")  # fmt: skip
+    # A run stops early only when a failure criterion is met, at the sample that meets it; a
+    # shorter run without a failure flag on its last sample lost rows at its end.
+    last = t.group("failure")[np.arange(t.runs), t.n_valid - 1]  # (runs, 3)
+    cut = np.flatnonzero((t.n_valid < t.samples) & ~np.any(last == 1.0, axis=1))
+    if cut.size:
+        r = int(cut[0])
+        raise TelemetryError(
+            f"{where}: run {r} ends at sample {int(t.n_valid[r]) - 1} of {t.samples} "
+            "without a failure flag (a run stops early only on a failure criterion: rows deleted?)"
+        )
+    q = t.group("quaternion")
+    norm = np.sqrt(np.sum(q * q, axis=-1))
+    bad = np.argwhere(valid & (np.abs(norm - 1.0) > _QUATERNION_NORM_TOL))
+    if bad.size:
+        r, k = (int(v) for v in bad[0])
+        raise TelemetryError(
+            f"{where}: group 'quaternion': norm {norm[r, k]!r} at run {r}, sample {k} "
+            f"(time {t.time[k]!r} s) is not 1"
+        )
+
+
 _READERS = {".parquet": read_parquet, ".mcap": read_mcap}
 _WRITERS = {".parquet": write_parquet, ".mcap": write_mcap}
 
@@ -890,9 +1008,20 @@ def _suffix(path: str | os.PathLike[str]) -> str:
     return suffix
 
 
-def read(path: str | os.PathLike[str]) -> Telemetry:
-    """Read a ``.parquet`` or ``.mcap`` file (:func:`read_parquet`, :func:`read_mcap`)."""
-    return _READERS[_suffix(path)](path)
+def read(path: str | os.PathLike[str], ts: float | None = None) -> Telemetry:
+    """Read a ``.parquet`` or ``.mcap`` file (:func:`read_parquet`, :func:`read_mcap`).
+
+    Parameters
+    ----------
+    path : path-like
+    ts : float, optional
+        The config's sample time, s. Given (every pipeline stage gives it), the data are also
+        checked as the pipeline's telemetry by :func:`check_pipeline`.
+    """
+    tel = _READERS[_suffix(path)](path)
+    if ts is not None:
+        check_pipeline(tel, float(ts), str(path))
+    return tel
 
 
 def write(path: str | os.PathLike[str], telemetry: Telemetry) -> None:

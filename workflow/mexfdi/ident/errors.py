@@ -16,6 +16,7 @@ __all__ = [
     "IdentificationError",
     "IoData",
     "ModelFileError",
+    "SweepFileError",
     "as_io_data",
     "check_order",
 ]
@@ -35,6 +36,11 @@ class ModelFileError(ValueError):
     Raised for a missing file, a missing array, an array of the wrong shape, non-finite
     entries or unreadable metadata. The message names the field and the value/shape.
     """
+
+
+class SweepFileError(ModelFileError):
+    """An order-sweep table of a model set that cannot be merged (missing, empty, wrong
+    columns, values that are not numbers, not exactly one selected order)."""
 
 
 @dataclass(frozen=True, eq=False)

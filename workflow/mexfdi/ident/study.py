@@ -19,9 +19,12 @@ identified and are dropped; the kept columns are stored in ``meta["inputs"]``.
 
 from __future__ import annotations
 
+import csv
 import logging
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,7 +32,7 @@ from numpy.typing import NDArray
 
 from mexfdi import telemetry
 from mexfdi.ident.equation_error import ArxModel, arx_sweep
-from mexfdi.ident.errors import IdentificationError
+from mexfdi.ident.errors import IdentificationError, SweepFileError
 from mexfdi.ident.errors_in_variables import frisch
 from mexfdi.ident.metrics import aic, fpe, ppcre, select_order, vaf
 from mexfdi.ident.model import StateSpaceModel
@@ -288,6 +291,59 @@ def tsv(rows: Sequence[Mapping[str, Any]], cols: Sequence[str]) -> str:
     """Tab-separated text of ``rows`` with header ``cols``."""
     lines = ["\t".join(cols)] + ["\t".join(_fmt(r[c]) for c in cols) for r in rows]
     return "\n".join(lines) + "\n"
+
+
+def read_sweep(path: str | os.PathLike[str]) -> list[dict[str, str]]:
+    """Rows of one model set's order-sweep TSV (written by the ``models`` stage), checked.
+
+    Raises
+    ------
+    SweepFileError
+        Missing or unreadable file, a header other than :data:`SWEEP_COLUMNS`, no rows (an
+        empty sweep would silently drop its model from the tables), a row of another length,
+        a non-numeric ``order``/``selected``/score, more than one model name, not exactly
+        one selected order; the message names the file, the row and the field.
+    """
+    p = Path(path)
+    try:
+        with open(p, newline="", encoding="utf-8") as f:
+            lines = list(csv.reader(f, delimiter="\t"))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise SweepFileError(f"{p}: cannot read sweep file ({exc})") from exc
+    if not lines or tuple(lines[0]) != SWEEP_COLUMNS:
+        raise SweepFileError(f"{p}: header is {lines[0] if lines else []!r}, expected "
+                             f"{list(SWEEP_COLUMNS)}")  # fmt: skip
+    if len(lines) < 2:
+        raise SweepFileError(f"{p}: no rows (a sweep has one row per order)")
+    rows = []
+    for i, line in enumerate(lines[1:], 1):
+        if len(line) != len(SWEEP_COLUMNS):
+            raise SweepFileError(f"{p}: row {i} has {len(line)} fields, expected "
+                                 f"{len(SWEEP_COLUMNS)}")  # fmt: skip
+        r = dict(zip(SWEEP_COLUMNS, line, strict=True))
+        for c in ("order", "n_params", "selected"):
+            if not r[c].isdigit():
+                raise SweepFileError(f"{p}: row {i}: field {c!r} is {r[c]!r}, expected an "
+                                     "integer >= 0")  # fmt: skip
+        if r["selected"] not in ("0", "1"):
+            raise SweepFileError(f"{p}: row {i}: field 'selected' is {r['selected']!r}, "
+                                 "expected 0 or 1")  # fmt: skip
+        for c in SWEEP_COLUMNS[7:-1]:
+            try:
+                float(r[c])
+            except ValueError as exc:
+                raise SweepFileError(f"{p}: row {i}: field {c!r} is {r[c]!r}, expected a "
+                                     "number") from exc  # fmt: skip
+        rows.append(r)
+    models = {r["model"] for r in rows}
+    if len(models) != 1:
+        raise SweepFileError(f"{p}: field 'model' has {len(models)} values {sorted(models)}, "
+                             "expected one model set")  # fmt: skip
+    chosen = [r["order"] for r in rows if r["selected"] == "1"]
+    if len(chosen) != 1:
+        raise SweepFileError(f"{p}: field 'selected': {len(chosen)} selected orders "
+                             f"{chosen}, expected exactly one")  # fmt: skip
+    return rows
 
 
 def vaf_table(sweep_rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:

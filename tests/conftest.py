@@ -1,0 +1,38 @@
+"""Shared fixtures: the Snakemake workflow on config/test.yaml, run once per session."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _env() -> dict[str, str]:
+    # The rules call `python -m mexfdi`: put this interpreter first on PATH.
+    env = dict(os.environ)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    return env
+
+
+def snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    """Run the workflow in ``workdir`` with two cores."""
+    cmd = [
+        sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir),
+        "-c2", *args,
+    ]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=600)
+
+
+@pytest.fixture(scope="session")
+def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A scratch directory holding every result of the test study (do not modify it)."""
+    work = tmp_path_factory.mktemp("study")
+    # No target: the default one, which is every stage.
+    proc = snakemake(work, "--configfile", str(ROOT / "config" / "test.yaml"))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return work
