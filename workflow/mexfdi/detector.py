@@ -172,7 +172,7 @@ class Detector:
                 and (hi is None or x < hi) for x in items
             ):  # fmt: skip
                 rng = f"{lo}..{hi - 1}" if hi is not None else f">= {lo}"
-                raise DetectorError(f"{where} {key!r} is {str(v)[:60]!r}, expected integers {rng}")
+                raise DetectorError(f"{where} {key!r} is {repr(v)[:60]}, expected integers {rng}")
             return items
 
         if not isinstance(doc["name"], str) or not doc["name"]:
@@ -181,7 +181,7 @@ class Detector:
             raise DetectorError(f"{where} 'bank' is {doc['bank']!r}, expected a file name")
         faults = doc["faults"]
         if not (isinstance(faults, list) and faults and all(isinstance(f, str) for f in faults)):
-            raise DetectorError(f"{where} 'faults' is {str(faults)[:60]!r}, expected fault names")
+            raise DetectorError(f"{where} 'faults' is {repr(faults)[:60]}, expected fault names")
         for f in faults:
             try:
                 Fault(f, 0.0)
@@ -201,12 +201,12 @@ class Detector:
         names = doc["residual_names"]
         if not (isinstance(names, list) and len(names) == len(selected)
                 and all(isinstance(x, str) for x in names)):  # fmt: skip
-            raise DetectorError(f"{where} 'residual_names' is {str(names)[:60]!r}, expected "
+            raise DetectorError(f"{where} 'residual_names' is {repr(names)[:60]}, expected "
                                 f"{len(selected)} names (one per selected residual)")  # fmt: skip
         raw = doc["signature"]
         if not (isinstance(raw, list) and all(isinstance(r, list) and all(
                 x in (0, 1) and not isinstance(x, float) for x in r) for r in raw)):  # fmt: skip
-            raise DetectorError(f"{where} 'signature' is {str(raw)[:60]!r}, expected rows of 0/1")
+            raise DetectorError(f"{where} 'signature' is {repr(raw)[:60]}, expected rows of 0/1")
         try:
             sig = np.asarray(raw, dtype=np.int8)
         except ValueError as exc:

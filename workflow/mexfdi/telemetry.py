@@ -941,9 +941,9 @@ def check_pipeline(telemetry: Telemetry, ts: float, where: str = "telemetry") ->
     if off.size:
         k = int(off[0]) + 1
         raise TelemetryError(
-            f"{where}: field 'time': step {step[k - 1]!r} s from sample {k - 1} "
-            f"({t.time[k - 1]!r} s) to {k} ({t.time[k]!r} s) differs from the config's "
-            f"ts = {ts!r} s (another sample time, or rows deleted)"
+            f"{where}: field 'time': step {float(step[k - 1]):.6g} s from sample {k - 1} "
+            f"({float(t.time[k - 1])!r} s) to {k} ({float(t.time[k])!r} s) differs from the "
+            f"config's ts = {ts!r} s (another sample time, or rows deleted)"
         )
     valid = np.arange(t.samples)[None, :] < t.n_valid[:, None]  # (runs, samples)
 
@@ -952,8 +952,8 @@ def check_pipeline(telemetry: Telemetry, ts: float, where: str = "telemetry") ->
         if hit.size:
             r, k = (int(v) for v in hit[0])
             raise TelemetryError(
-                f"{where}: column {COLUMNS[j]!r}: value {t.data[r, k, j]!r} at run {r}, sample "
-                f"{k} (time {t.time[k]!r} s) {rule}"
+                f"{where}: column {COLUMNS[j]!r}: value {float(t.data[r, k, j])!r} at run {r}, "
+                f"sample {k} (time {float(t.time[k])!r} s) {rule}"
             )
 
     for c in _FLAG_COLUMNS:
@@ -990,8 +990,8 @@ def check_pipeline(telemetry: Telemetry, ts: float, where: str = "telemetry") ->
     if bad.size:
         r, k = (int(v) for v in bad[0])
         raise TelemetryError(
-            f"{where}: group 'quaternion': norm {norm[r, k]!r} at run {r}, sample {k} "
-            f"(time {t.time[k]!r} s) is not 1"
+            f"{where}: group 'quaternion': norm {float(norm[r, k])!r} at run {r}, sample {k} "
+            f"(time {float(t.time[k])!r} s) is not 1"
         )
 
 
