@@ -177,6 +177,7 @@ def read_thresholds(
     path: str | os.PathLike[str],
     required: Mapping[str, Sequence[str]] | None = None,
     components: Mapping[str, int] | None = None,
+    headline: bool = True,
 ) -> dict[str, Any]:
     """Read and validate ``thresholds.json``.
 
@@ -189,6 +190,8 @@ def read_thresholds(
     components : mapping of str to int, optional
         Detector name → residual components of its bank: every per-component list of its
         settings must have this length.
+    headline : bool, default True
+        Require each detector's ``headline.setting`` (the recordings need only their setting).
 
     Returns
     -------
@@ -229,7 +232,7 @@ def read_thresholds(
                                   "non-empty object")  # fmt: skip
         head = entry.get("headline")
         name = head.get("setting") if isinstance(head, dict) else None
-        if not isinstance(name, str) or name not in sets:
+        if (headline or head is not None) and (not isinstance(name, str) or name not in sets):
             raise ThresholdsError(f"{where}: field 'headline.setting' is {name!r}, expected one "
                                   f"of its settings ({', '.join(sets)})")  # fmt: skip
         for need in (required or {}).get(det, ()):

@@ -464,7 +464,7 @@ def cmd_recordings(args: argparse.Namespace) -> None:
     from mexfdi import plots, telemetry
     from mexfdi import recording as rec
     from mexfdi.campaign import read_thresholds, settings
-    from mexfdi.detector import judge
+    from mexfdi.detector import Detector, judge
     from mexfdi.montecarlo import scenario, simulate_cell
     from mexfdi.spacecraft import Fault, Spacecraft
 
@@ -472,9 +472,10 @@ def cmd_recordings(args: argparse.Namespace) -> None:
     ts, run = float(cfg["ts"]), 0
     times = cfg["campaign"].get("fault_times") or [cfg["design"]["onset_s"]]
     t_fault = float(times[0])
-    detectors = [_detector(cfg, p) for p in args.detectors]
+    detectors = [Detector.load(p) for p in args.detectors]
     thresholds = read_thresholds(args.thresholds, {d.name: [args.setting] for d in detectors},
-                                 {d.name: d.bank.n_components for d in detectors})  # fmt: skip
+                                 {d.name: d.bank.n_components for d in detectors},
+                                 headline=False)  # fmt: skip
     geometry = rec.Geometry.from_spacecraft(Spacecraft.from_config(cfg))
     out = Path(args.out_dir)
     traces: dict[str, dict] = {d.name: {} for d in detectors}
