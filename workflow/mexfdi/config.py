@@ -51,8 +51,39 @@ def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any
     return out
 
 
+def read(path: str | os.PathLike[str]) -> Any:
+    """The content of one config file: JSON for ``*.json``, YAML otherwise.
+
+    JSON is parsed as JSON, never as YAML: PyYAML reads YAML 1.1, where the JSON number
+    ``1e-05`` (no dot in the mantissa) is a string, so a YAML loader would not give back what
+    :func:`write_resolved` wrote.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, when it cannot be read or parsed.
+    """
+    name = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            if Path(name).suffix.lower() == ".json":
+                return json.load(f)
+            return yaml.safe_load(f)
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {name!r}: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {name!r} is not UTF-8 text: {exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"config file {name!r} is not valid JSON: {exc}") from exc
+    except (yaml.YAMLError, RecursionError) as exc:
+        raise ConfigError(f"config file {name!r} is not valid YAML: {exc}") from exc
+
+
 def load(*paths: str | os.PathLike[str]) -> dict[str, Any]:
     """Load and merge YAML/JSON config files (later files override), then validate.
+
+    Files ending in ``.json`` (the resolved ``results/config.json``) are read as JSON, the
+    others as YAML (:func:`read`).
 
     Raises
     ------
@@ -60,13 +91,7 @@ def load(*paths: str | os.PathLike[str]) -> dict[str, Any]:
     """
     cfg: dict[str, Any] = {}
     for p in paths:
-        try:
-            with open(p) as f:
-                part = yaml.safe_load(f)
-        except OSError as exc:
-            raise ConfigError(f"cannot read config file {os.fspath(p)!r}: {exc}") from exc
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"config file {os.fspath(p)!r} is not valid YAML: {exc}") from exc
+        part = read(p)
         if not isinstance(part, dict):
             raise ConfigError(f"config file {os.fspath(p)!r} must hold a mapping, got {part!r}")
         cfg = merge(cfg, part)
