@@ -178,3 +178,8 @@ campaign:
   fault_times: [100.0, 300.0, 500.0, 750.0]
   runs: 100
   shard_size: 50              # runs per Snakemake job
+
+tables:
+  # The lecture's tables 21–28 and 21a–24a (and the headline tables beside them) need the
+  # detectors thruster and gyro and the lecture's values in tuning.fixed; false leaves them out.
+  lecture: true

@@ -35,7 +35,7 @@ definitions:
       setpoint_period_s: {$ref: "#/definitions/positive"}
 properties:
   seed: {type: integer, minimum: 0, description: root seed of every random number}
-  ts: {$ref: "#/definitions/positive", description: sample time and control cycle, s}
+  ts: {$ref: "#/definitions/positive", description: "sample time and control cycle, s; the sampled attitude loop (controller.bandwidth_rad_s, controller.damping) must be stable at it, and ts / spacecraft.integrator.substeps must keep RK4 stable on the fastest flexible mode"}
   n_samples: {type: integer, minimum: 10, description: samples per run}
   spacecraft:
     type: object
@@ -205,7 +205,7 @@ properties:
           additionalProperties: false
           required: [name, method, inputs, outputs]
           properties:
-            name: {type: string, pattern: "^[A-Za-z0-9_-]+$"}
+            name: {type: string, pattern: "^[A-Za-z0-9_-]+$", maxLength: 64, description: "model set name; it becomes file names (results/models/<name>.npz): letters, digits, _ and -, at most 64 characters"}
             method: {enum: [arx, eiv, n4sid, pem]}
             inputs: {type: array, items: {type: string}, minItems: 1}
             outputs: {type: array, items: {type: string}, minItems: 1}
@@ -221,7 +221,7 @@ properties:
       onset_s: {$ref: "#/definitions/nonneg"}
       runs: {type: integer, minimum: 1}
       min_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
-      window_s: {$ref: "#/definitions/positive"}
+      window_s: {$ref: "#/definitions/positive", description: "symptom memory or vote window, s; from one sample (ts) to the run (n_samples × ts)"}
       isolation: {enum: [signature, voting]}
       detectors:
         type: array
@@ -231,10 +231,10 @@ properties:
           additionalProperties: false
           required: [name, model, scheme, faults]
           properties:
-            name: {type: string, pattern: "^[A-Za-z0-9_-]+$"}
+            name: {type: string, pattern: "^[A-Za-z0-9_-]+$", maxLength: 64, description: "detector name; it becomes file names (results/design/<name>.json, results/tables/<name>_*): letters, digits, _ and -, at most 64 characters. The lecture's tables need detectors named thruster and gyro unless tables.lecture is false"}
             model: {type: string}
             scheme: {enum: [full, dos, gos]}
-            outputs: {type: array, items: {type: string}, minItems: 1}
+            outputs: {type: array, items: {type: string}, minItems: 1, uniqueItems: true, description: "telemetry columns or groups; a full bank takes exactly its model's outputs (omit the key), a gos bank needs two or more"}
             faults: {type: array, items: {type: string}, minItems: 1, uniqueItems: true}
             redundancy:
               type: array
@@ -255,8 +255,8 @@ properties:
       validation_runs: {type: integer, minimum: 1}
       false_alarm_target: {type: number, minimum: 0, maximum: 1}
       persistence: {type: integer, minimum: 1}
-      sigma_grid: {$ref: "#/definitions/grid"}
-      th_grid: {$ref: "#/definitions/grid"}
+      sigma_grid: {$ref: "#/definitions/grid", description: "[start, stop, step], stop included: start ≤ stop, step ≥ 1e-6, at most 10000 points"}
+      th_grid: {$ref: "#/definitions/grid", description: "[start, stop, step], stop included: start ≤ stop, step ≥ 1e-6, at most 10000 points"}
       cusum:
         type: object
         additionalProperties: false
@@ -277,11 +277,12 @@ properties:
         required: [th, window_s]
         properties:
           th: {$ref: "#/definitions/nonneg"}
-          window_s: {$ref: "#/definitions/positive"}
+          window_s: {$ref: "#/definitions/positive", description: "input-activity window, s; from one sample (ts) to the run"}
       matched:
         type: object
         additionalProperties: false
         required: [window_s, margin, symptom_s, isolation_s]
+        description: "window_s, symptom_s and isolation_s (here and per detector) from one sample (ts) to the run (n_samples × ts)"
         properties:
           window_s: {$ref: "#/definitions/positive"}
           margin: {type: number, minimum: 1}
@@ -299,12 +300,25 @@ properties:
                 isolation_s: {$ref: "#/definitions/positive"}
       fixed:
         type: object
+        description: "further σ and th settings per detector (a name of design.detectors); while tables.lecture is true it must hold the lecture's values (thruster σ 3, 2.316 and th 0.1, 0.254; gyro σ 3, 2.237 and th 0.1, 0.3)"
         additionalProperties:
           type: object
           additionalProperties: false
           properties:
             sigma: {type: array, items: {type: number, exclusiveMinimum: 0}}
             th: {type: array, items: {type: number, minimum: 0}}
+  tables:
+    type: object
+    additionalProperties: false
+    description: tables the tables stage writes (optional section)
+    properties:
+      lecture:
+        type: boolean
+        description: >
+          the lecture's tables 21-28 and 21a-24a, and the headline tables beside them
+          (default true). While true, the config must have detectors named thruster and gyro and
+          the lecture's sigma and th values in tuning.fixed; false leaves those tables out and
+          lifts those rules.
   campaign:
     type: object
     additionalProperties: false
@@ -316,9 +330,11 @@ properties:
         minItems: 1
         uniqueItems: true
         items: {type: string}
+        description: "every one in some detector's faults, and every detector with one of them"
       fault_times:
         type: array
         minItems: 1
         uniqueItems: true
         items: {type: number, minimum: 0}
+        description: "s, inside the horizon; distinct in six significant digits (the shard ids) and on distinct samples"
       runs: {type: integer, minimum: 1}

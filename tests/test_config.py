@@ -5,15 +5,19 @@ from __future__ import annotations
 
 import copy
 import functools
+import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
 from mexfdi import cli, config
+from mexfdi.campaign import shards
 from mexfdi.config import ConfigError
+from mexfdi.datasets import simulate_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = (ROOT / "config" / "config.yaml", ROOT / "config" / "test.yaml")
@@ -86,3 +90,257 @@ def test_a_json_config_that_is_not_json_names_the_file(tmp_path: Path) -> None:
     bad.write_text('{"ts": 0.1,')
     with pytest.raises(ConfigError, match=r"config\.json.*not valid JSON"):
         config.load(bad)
+
+
+# --------------------------------------------------------------------------------------------
+# 2. Cross-key rules
+# --------------------------------------------------------------------------------------------
+
+
+def set_key(cfg: dict[str, Any], key: str, value: Any) -> None:
+    """Set the leaf named by a dotted key (list positions as numbers)."""
+    *path, last = (int(p) if p.isdigit() else p for p in key.split("."))
+    node: Any = cfg
+    for p in path:
+        node = node[p]
+    node[last] = value
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("design.window_s", 0.04),
+        ("tuning.adaptive.window_s", 0.04),
+        ("tuning.matched.window_s", 0.01),
+        ("tuning.matched.symptom_s", 1e-05),
+        ("tuning.matched.isolation_s", 0.04),
+        ("tuning.matched.detectors.gyro.symptom_s", 0.04),
+        ("design.detectors.1.redundancy_windows_s", [0.01]),
+    ],
+)
+def test_a_window_shorter_than_a_sample_is_rejected(key: str, value: Any) -> None:
+    rejects(lambda c: set_key(c, key, value), repr(key), "ts")
+
+
+def test_a_window_longer_than_the_run_is_rejected() -> None:
+    rejects(lambda c: set_key(c, "design.window_s", 1e9), "'design.window_s'", "1000000000.0")
+
+
+def test_a_window_of_one_sample_is_accepted() -> None:
+    def one_sample(c: dict[str, Any]) -> None:
+        c["design"]["window_s"] = c["ts"]
+        c["tuning"]["adaptive"]["window_s"] = c["ts"]
+
+    config.validate(cfg_with(one_sample))
+
+
+def test_burn_in_past_the_horizon_is_rejected() -> None:
+    rejects(lambda c: c["design"].__setitem__("burn_in_s", 1e6), "'design.burn_in_s'", "horizon")
+
+
+@pytest.mark.parametrize("key", ["sigma_grid", "th_grid"])
+@pytest.mark.parametrize(
+    ("grid", "words"),
+    [
+        ([6.0, 1.0, 0.1], ("start", "stop")),
+        ([1.0, 6.0, 0.0], ("step",)),
+        ([0.0, 1e9, 1.0], ("points",)),
+    ],
+)
+def test_a_bad_grid_is_rejected(key: str, grid: list[float], words: tuple[str, ...]) -> None:
+    msg = rejects(lambda c: c["tuning"].__setitem__(key, grid), f"'tuning.{key}'", *words)
+    assert str(grid) in msg
+
+
+def test_a_grid_of_one_point_is_accepted() -> None:
+    config.validate(cfg_with(lambda c: c["tuning"].__setitem__("sigma_grid", [3.0, 3.0, 0.5])))
+
+
+def test_a_long_detector_name_is_rejected() -> None:
+    def rename(c: dict[str, Any]) -> None:
+        c["design"]["detectors"][0]["name"] = "t" * 300
+        c["tables"] = {"lecture": False}
+
+    rejects(rename, "'design.detectors.0.name'", "t" * 20)
+
+
+@pytest.mark.parametrize("name", ["gyro/x", "../gyro", "gyro x", ""])
+def test_a_detector_name_that_is_not_a_file_name_is_rejected(name: str) -> None:
+    rejects(lambda c: c["design"]["detectors"][1].__setitem__("name", name),
+            "'design.detectors.1.name'")  # fmt: skip
+
+
+def test_a_long_model_name_is_rejected() -> None:
+    def rename(c: dict[str, Any]) -> None:
+        old = c["ident"]["models"][0]["name"]
+        c["ident"]["models"][0]["name"] = "m" * 300
+        for d in c["design"]["detectors"]:
+            if d["model"] == old:
+                d["model"] = "m" * 300
+
+    rejects(rename, "'ident.models.0.name'")
+
+
+def test_full_scheme_with_other_outputs_is_rejected() -> None:
+    # The thruster detector's model outputs the six gyro channels: a full bank cannot pick
+    # three of them (design.build_bank raised a ValueError the CLI did not catch).
+    def outputs(c: dict[str, Any]) -> None:
+        c["design"]["detectors"][0]["outputs"] = ["gyro.g1", "gyro.g2", "gyro.g3"]
+
+    rejects(outputs, "'design.detectors.0.outputs'", "full", "gyro.g1")
+
+
+@pytest.mark.parametrize(
+    "outputs", [["gyro"], ["gyro.g1", "gyro.g2", "gyro.g3", "gyro.g4", "gyro.g5", "gyro.g6"]]
+)
+def test_full_scheme_with_the_models_outputs_is_accepted(outputs: list[str]) -> None:
+    config.validate(cfg_with(lambda c: c["design"]["detectors"][0].__setitem__("outputs", outputs)))
+
+
+def test_detector_outputs_that_are_no_telemetry_column_are_rejected() -> None:
+    rejects(lambda c: c["design"]["detectors"][1].__setitem__("outputs", ["gyro.g9"]),
+            "'design.detectors.1.outputs'", "gyro.g9")  # fmt: skip
+
+
+def test_gos_with_one_output_is_rejected() -> None:
+    def gos(c: dict[str, Any]) -> None:
+        c["design"]["detectors"][1]["scheme"] = "gos"
+        c["design"]["detectors"][1]["outputs"] = ["gyro.g1"]
+
+    rejects(gos, "'design.detectors.1.outputs'", "gos")
+
+
+def test_fault_times_sharing_a_shard_id_are_rejected() -> None:
+    def times(c: dict[str, Any]) -> None:
+        c["campaign"]["fault_times"] = [50.0, 50.0000001, 100.0]
+
+    msg = rejects(times, "'campaign.fault_times'", "50.0000001")
+    # The reason the rule exists: those two would be one shard.
+    ids = [s.id for s in shards(cfg_with(times))]
+    assert len(set(ids)) < len(ids), msg
+
+
+def test_fault_times_on_one_sample_are_rejected() -> None:
+    rejects(lambda c: c["campaign"].__setitem__("fault_times", [50.01, 50.02]),
+            "'campaign.fault_times'", "sample")  # fmt: skip
+
+
+def test_shard_ids_of_the_shipped_configs_are_distinct() -> None:
+    for cfg in (config.load(FILES[0]), _base()):
+        ids = [s.id for s in shards(cfg)]
+        assert len(set(ids)) == len(ids)
+
+
+def test_fixed_settings_without_the_lectures_values_are_rejected() -> None:
+    msg = rejects(lambda c: c["tuning"]["fixed"]["thruster"].__setitem__("sigma", [3.0]),
+                  "'tuning.fixed.thruster.sigma'", "2.316")  # fmt: skip
+    assert "tables.lecture" in msg
+
+
+def test_fixed_settings_missing_a_detector_are_rejected() -> None:
+    rejects(lambda c: c["tuning"]["fixed"].pop("gyro"), "'tuning.fixed.gyro'", "tables.lecture")
+
+
+def test_a_renamed_detector_is_rejected_while_the_lecture_tables_are_on() -> None:
+    def rename(c: dict[str, Any]) -> None:
+        c["design"]["detectors"][0]["name"] = "valves"
+        c["tuning"]["fixed"]["valves"] = c["tuning"]["fixed"].pop("thruster")
+
+    rejects(rename, "'design.detectors'", "'thruster'", "tables.lecture")
+
+
+def test_the_lecture_tables_switched_off_lift_those_rules() -> None:
+    def rename(c: dict[str, Any]) -> None:
+        c["design"]["detectors"][0]["name"] = "valves"
+        c["tuning"]["fixed"] = {}
+        c["tables"] = {"lecture": False}
+
+    config.validate(cfg_with(rename))
+
+
+def test_fixed_values_equal_in_their_setting_name_are_rejected() -> None:
+    rejects(lambda c: c["tuning"]["fixed"]["gyro"].__setitem__("th", [0.1, 0.3, 0.30000001]),
+            "'tuning.fixed.gyro.th'", "th0.3")  # fmt: skip
+
+
+def test_a_campaign_fault_no_detector_covers_is_rejected() -> None:
+    def omit(c: dict[str, Any]) -> None:
+        c["design"]["detectors"][1]["faults"] = ["Gyro1Drift", "Gyro1Const"]
+
+    rejects(omit, "'campaign.faults'", "Gyro1Null")
+
+
+def test_a_detector_covering_no_campaign_fault_is_rejected() -> None:
+    # Every campaign fault covered, but the gyro detector's tables would have no row.
+    def only_thrusters(c: dict[str, Any]) -> None:
+        c["campaign"]["faults"] = ["Thruster2Open"]
+
+    rejects(only_thrusters, "'design.detectors.1.faults'", "gyro")
+
+
+@pytest.mark.parametrize("ts", [1000.0, 1.0, 0.5])
+def test_a_sample_time_the_loop_cannot_run_at_is_rejected(ts: float) -> None:
+    def slow(c: dict[str, Any]) -> None:
+        c["ts"] = ts
+        c["n_samples"] = 10_000
+
+    rejects(slow, "'ts'", f"{ts}")
+
+
+def test_the_integrator_bound_names_the_substeps() -> None:
+    # With the loop stable (bandwidths low), one RK4 step per 0.25 s cannot follow the
+    # flexible modes.
+    def coarse(c: dict[str, Any]) -> None:
+        c["ts"] = 0.25
+        c["controller"]["bandwidth_rad_s"] = [0.3, 0.3, 0.3]
+        c["spacecraft"]["integrator"]["substeps"] = 1
+
+    rejects(coarse, "'ts'", "spacecraft.integrator.substeps")
+
+
+def test_the_default_sample_time_keeps_a_margin() -> None:
+    # The bound is not so tight that the study's own settings sit on it: twice the sample
+    # time is still accepted.
+    config.validate(cfg_with(lambda c: c.__setitem__("ts", 0.2)))
+
+
+def test_a_diverging_simulation_names_the_keys() -> None:
+    # Defence behind the load-time bound: a simulation that diverges anyway says which
+    # keys drive it. validate() is bypassed here on purpose.
+    cfg = cfg_with(lambda c: c.update(ts=5.0, n_samples=40))
+    with pytest.raises(ConfigError) as info:
+        simulate_scenario(cfg, "ident")
+    assert "'ts'" in str(info.value) and "diverged" in str(info.value)
+
+
+def test_the_bound_matches_the_simulator() -> None:
+    # Just inside the bound: the fault-free runs are finite and meet no failure criterion.
+    ts = 0.2
+    cfg = cfg_with(lambda c: c.update(ts=ts, n_samples=round(150 / ts)))
+    config.validate(cfg)
+    tel = simulate_scenario(cfg, "tune")
+    assert np.isfinite(tel.data).all()
+    assert tel.metadata["criterion"] == "None,None"
+
+
+def test_tables_key_must_be_boolean() -> None:
+    rejects(lambda c: c.__setitem__("tables", {"lecture": "no"}), "'tables.lecture'")
+
+
+def test_errors_are_one_line_from_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    cfg = cfg_with(lambda c: c["tuning"].__setitem__("sigma_grid", [1.0, 6.0, 0.0]))
+    src = tmp_path / "bad.json"
+    src.write_text(json.dumps(cfg))
+    assert cli.main(["config", "--config", str(src), "--out", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'tuning.sigma_grid'" in err[0], err
+
+
+def test_a_yaml_float_without_a_dot_gets_a_hint(tmp_path: Path) -> None:
+    # YAML 1.1 (PyYAML, and Snakemake's loader) reads 1e-05 as a string.
+    src = tmp_path / "tiny.yaml"
+    src.write_text("sensors:\n  disturbance_estimate:\n    noise_nm: 1e-05\n")
+    with pytest.raises(ConfigError) as info:
+        config.load(*FILES, src)
+    msg = str(info.value)
+    assert "'sensors.disturbance_estimate.noise_nm'" in msg and "1.0e-05" in msg, msg

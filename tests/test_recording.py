@@ -30,6 +30,11 @@ def _cfg() -> dict:
     cfg["n_samples"] = N_SAMPLES
     cfg["campaign"]["faults"] = ["Thruster2Open"]
     cfg["campaign"]["fault_times"] = [50.0]
+    # The thruster detector alone (a detector with no campaign fault would have empty tables).
+    cfg["design"]["detectors"] = [d for d in cfg["design"]["detectors"] if d["name"] == "thruster"]
+    cfg["tuning"]["matched"].pop("detectors", None)
+    cfg["tables"] = {"lecture": False}
+    config.validate(cfg)
     return cfg
 
 

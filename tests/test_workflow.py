@@ -190,6 +190,39 @@ def test_tables_have_the_lectures_ids_columns_and_row_order(study: Path) -> None
                 assert int(r[rows[0].index("monte_carlo_runs")]) == cfg["campaign"]["runs"]
 
 
+def test_tables_without_the_lectures(study: Path, tmp_path: Path) -> None:
+    # tables.lecture: false, the detectors renamed: the tables stage writes ours only, from
+    # the study's outcomes, and the dry run expects exactly those files.
+    from mexfdi import cli
+
+    cfg = config.load(study / "results" / "config.json")
+    cfg["tables"] = {"lecture": False}
+    src = tmp_path / "config.json"
+    src.write_text(json.dumps(cfg))
+    out = tmp_path / "tables"
+    outcomes = sorted(str(p) for p in (study / "results" / "campaign").glob("*.parquet"))
+    status = cli.main(["tables", "--config", str(src), "--outcomes", *outcomes, "--thresholds",
+                       str(study / "results" / "tuning" / "thresholds.json"),
+                       "--out-dir", str(out)])  # fmt: skip
+    assert status == 0
+    written = {p.name for p in out.iterdir()}
+    assert not any(f"{spec.id}.tsv" in written for spec in tb.manifest())
+    assert not any(name.endswith("_vs_lecture.md") for name in written)
+    ours = {f"{d['name']}_{s}.tsv" for d in cfg["design"]["detectors"] for s in tb.OUR_SETTINGS}
+    assert ours | {"failures.tsv"} <= written
+    for d in cfg["design"]["detectors"]:
+        assert (out / f"{d['name']}_headline.md").read_text() == (
+            study / "results" / "tables" / f"{d['name']}_headline.md"
+        ).read_text()
+    off = tmp_path / "off.yaml"
+    off.write_text("tables: {lecture: false}\n")
+    proc = _snakemake(tmp_path, "-n", "--configfile", str(ROOT / "config" / "test.yaml"),
+                      str(off))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    text = proc.stdout + proc.stderr
+    assert "_vs_lecture.md" not in text and "thruster_headline.md" in text
+
+
 def test_tables_reproducible_across_cores_and_shard_sizes(study: Path, tmp_path: Path) -> None:
     other = tmp_path / "shards.yaml"
     other.write_text("campaign: {shard_size: 2}\n")

@@ -325,7 +325,8 @@ def cmd_tables(args: argparse.Namespace) -> None:
     out = Path(args.out_dir)
     detectors = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
     times = [float(t) for t in cfg["campaign"]["fault_times"]]
-    for spec in tb.manifest() + tb.our_table_specs(detectors):
+    lecture = tb.manifest() if cfgmod.lecture_tables(cfg) else []
+    for spec in lecture + tb.our_table_specs(detectors):
         setting = spec.setting
         if spec.detector not in detectors:
             raise cfgmod.ConfigError(
@@ -375,7 +376,8 @@ def _write_headline(rows: Sequence[dict], cfg: dict, thresholds: dict, detector:
     notes = [_wall_note(wall, cells), thresholds[detector]["settings"][setting]["text"],
              "Headline: the detector's best setting on the held-out tuning runs (false alarm, "
              "then missed, then wrong isolation, then detection time)."]  # fmt: skip
-    family = [s for s in tb.manifest() if s.kind == "monte_carlo" and s.detector == detector]
+    lecture = tb.manifest() if cfgmod.lecture_tables(cfg) else []
+    family = [s for s in lecture if s.kind == "monte_carlo" and s.detector == detector]
     _write_table(out, spec.id, body, cols, cols, title, notes, family, tb.MC_COLUMNS)
 
 

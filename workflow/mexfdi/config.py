@@ -1,15 +1,20 @@
 """Loading and validating the study configuration.
 
 The schema (``config/schema.yaml``) fixes the shape and the ranges; :func:`validate` adds the
-checks a schema cannot state (a positive-definite inertia, a fault time inside the horizon, a
-thruster layout that can produce every torque). Every error is a :class:`ConfigError` whose
-message names the key and the offending value.
+checks a schema cannot state, once, at load: a positive-definite inertia, a thruster layout that
+can produce every torque, a sample time the attitude loop and the integrator can run at, fault
+times inside the horizon and distinct at the precision of the shard ids, windows of at least
+one sample, bounded grids, detectors that cover the campaign's faults, and the settings the
+lecture's tables need (unless ``tables.lecture`` is false). Every error is a
+:class:`ConfigError` whose message names the key and the offending value.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
+import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -26,6 +31,13 @@ from mexfdi.spacecraft.thrusters import allocation_table, torque_per_newton
 #: The schema shipped with the workflow.
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "config" / "schema.yaml"
 
+#: Most candidate values of a tuning grid (``tuning.sigma_grid``, ``tuning.th_grid``).
+MAX_GRID_POINTS = 10_000
+#: Finest step of a tuning grid: :func:`mexfdi.tuning.grid` rounds the values to 6 decimals.
+MIN_GRID_STEP = 1e-6
+#: RK4's stability limit on the imaginary axis, |h·λ| ≤ 2√2.
+RK4_LIMIT = 2.0 * np.sqrt(2.0)
+
 
 class ConfigError(ValueError):
     """A configuration value that the study cannot run with."""
@@ -39,6 +51,12 @@ def load_schema(path: str | os.PathLike[str] = SCHEMA_PATH) -> dict[str, Any]:
     """The JSON schema of the configuration, as a dictionary."""
     with open(path) as f:
         return yaml.safe_load(f)
+
+
+@functools.cache
+def _validator(path: str) -> jsonschema.Draft202012Validator:
+    # Parsing the schema's YAML dominates a validation: once per process.
+    return jsonschema.Draft202012Validator(load_schema(path))
 
 
 def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
@@ -107,7 +125,7 @@ def validate(cfg: Mapping[str, Any]) -> None:
     ConfigError
         Naming the key and the value.
     """
-    validator = jsonschema.Draft202012Validator(load_schema())
+    validator = _validator(os.fspath(SCHEMA_PATH))
     errors = sorted(validator.iter_errors(cfg), key=lambda e: (len(e.path), list(map(str, e.path))))
     if errors:
         e = errors[0]
@@ -116,16 +134,42 @@ def validate(cfg: Mapping[str, Any]) -> None:
             raise ConfigError(f"config key {_key([*e.path, missing])!r} is missing")
         if e.validator == "additionalProperties":
             raise ConfigError(f"config key {_key(e.path) or '<root>'!r}: {e.message}")
+        hint = ""
+        if e.validator == "type" and isinstance(e.instance, str) and _is_number(e.instance):
+            hint = (f" (YAML 1.1 reads {e.instance} as a string: write it with a dot in the "
+                    f"mantissa, e.g. {float(e.instance):.1e})")  # fmt: skip
         raise ConfigError(
-            f"config key {_key(e.path)!r}: value {e.instance!r} is invalid: {e.message}"
+            f"config key {_key(e.path)!r}: value {e.instance!r} is invalid: {e.message}{hint}"
         )
 
     _check_finite(cfg, [])
+    # Huge values overflow in the checks below: each check then rejects its keys itself.
+    with np.errstate(all="ignore"):
+        _check_physics(cfg)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _eigvalsh(M: np.ndarray) -> np.ndarray:
+    """Eigenvalues of a symmetric matrix; NaN where they cannot be computed (overflow)."""
+    try:
+        return np.linalg.eigvalsh(M)
+    except ValueError:  # LinAlgError included: non-finite entries after an overflow
+        return np.full(M.shape[0], np.nan)
+
+
+def _check_physics(cfg: Mapping[str, Any]) -> None:
     J = np.asarray(cfg["spacecraft"]["inertia"], dtype=float)
     if not np.allclose(J, J.T):
         raise ConfigError(f"config key 'spacecraft.inertia': value {J.tolist()} is not symmetric")
-    eig = np.linalg.eigvalsh(J)
-    if eig.min() <= 0.0:
+    eig = _eigvalsh(J)
+    if not eig.min() > 0.0:
         raise ConfigError(
             f"config key 'spacecraft.inertia': value {J.tolist()} is not positive definite "
             f"(eigenvalues {np.round(eig, 3).tolist()} kg·m²)"
@@ -139,7 +183,7 @@ def validate(cfg: Mapping[str, Any]) -> None:
     flex = cfg["spacecraft"]["flexible"]
     if flex["enabled"] and flex["modes"]:
         delta = np.array([m["coupling"] for m in flex["modes"]], dtype=float).T
-        if np.linalg.eigvalsh(J - delta @ delta.T).min() <= 0.0:
+        if not _eigvalsh(J - delta @ delta.T).min() > 0.0:
             raise ConfigError(
                 "config key 'spacecraft.flexible.modes': the couplings exceed the inertia "
                 "(J − ΔΔᵀ is not positive definite)"
@@ -163,9 +207,14 @@ def validate(cfg: Mapping[str, Any]) -> None:
             float(th["force_n"]),
         )
     except ValueError as exc:
-        raise ConfigError(f"config key 'spacecraft.thrusters.units': {exc}") from exc
+        raise ConfigError(
+            f"config key 'spacecraft.thrusters.units' (with spacecraft.thrusters.force_n "
+            f"{th['force_n']!r} and spacecraft.center_of_mass "
+            f"{cfg['spacecraft']['center_of_mass']!r}): {exc}"
+        ) from exc
     ts, n = float(cfg["ts"]), int(cfg["n_samples"])
     horizon = ts * n
+    _check_sample_time(cfg)
     for name in cfg["campaign"]["faults"]:
         try:
             Fault(name, 0.0)
@@ -179,13 +228,262 @@ def validate(cfg: Mapping[str, Any]) -> None:
                 f"config key 'campaign.fault_times': value {t} is past the horizon {horizon:g} s "
                 f"(n_samples × ts)"
             ) from exc
+    _check_fault_times(cfg)
+    _check_windows(cfg)
+    for key in ("sigma_grid", "th_grid"):
+        _check_grid(f"tuning.{key}", cfg["tuning"][key])
     _check_ident(cfg["ident"])
     _check_design(cfg)
+    _check_coverage(cfg)
+    _check_fixed(cfg)
+    if lecture_tables(cfg):
+        _check_lecture_tables(cfg)
     for name, sc in cfg["scenarios"].items():
         b0, b1 = sc["burn"]
         if b1 < b0:
             raise ConfigError(
                 f"config key 'scenarios.{name}.burn': value {sc['burn']} ends before it starts"
+            )
+
+
+def lecture_tables(cfg: Mapping[str, Any]) -> bool:
+    """Whether the workflow writes the lecture's tables (``tables.lecture``, default true)."""
+    return bool((cfg.get("tables") or {}).get("lecture", True))
+
+
+def loop_spectral_radius(bandwidth: float, damping: float, integral_time: float,
+                         ts: float) -> float:  # fmt: skip
+    """Spectral radius of one axis of the attitude loop sampled at ``ts``.
+
+    The model of the flight software's loop on a rigid axis: the torque demand held over the
+    control cycle, the attitude sampled at the cycle start, the rate from the gyro's angle
+    increment over the last cycle (the integrating gyro), a PID with ``ω_n``, ``ζ`` and the
+    integral time as in :meth:`mexfdi.spacecraft.Spacecraft.from_config` (gains per unit
+    inertia). Below 1 the sampled loop is stable; at 1 or above every run diverges.
+    """
+    w, z, T = float(bandwidth), float(damping), float(ts)
+    kp, kd, ki = w * w, 2.0 * z * w, w * w / float(integral_time)
+    # State [θ_k, ω_k, θ_{k−1}, ∫θ]; u_k = −kp θ_k − kd (θ_k − θ_{k−1})/T − ki ∫θ.
+    A = np.array([[1.0, T, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0],
+                  [T, 0.0, 0.0, 1.0]])  # fmt: skip
+    B = np.array([[T * T / 2.0], [T], [0.0], [0.0]])
+    K = np.array([[kp + kd / T, 0.0, -kd / T, ki]])
+    with np.errstate(all="ignore"):
+        M = A - B @ K
+    if not np.isfinite(M).all():
+        return math.inf
+    try:
+        return float(np.max(np.abs(np.linalg.eigvals(M))))
+    except np.linalg.LinAlgError:
+        return math.inf
+
+
+def fastest_mode_rad_s(cfg: Mapping[str, Any]) -> float:
+    """Highest natural frequency of the free spacecraft with its flexible arrays, rad/s.
+
+    The clamped modes stiffen when the body is free to counter-rotate: the frequencies are
+    those of ``K v = ω² M v`` with ``M = [[J, Δ], [Δᵀ, I]]``, ``K = diag(0, Ω²)``. Zero for a
+    rigid body.
+    """
+    flex = cfg["spacecraft"]["flexible"]
+    if not flex["enabled"] or not flex["modes"]:
+        return 0.0
+    from scipy.linalg import eigh
+
+    J = np.asarray(cfg["spacecraft"]["inertia"], dtype=float)
+    delta = np.array([m["coupling"] for m in flex["modes"]], dtype=float).T
+    omega = 2.0 * np.pi * np.array([m["frequency_hz"] for m in flex["modes"]], dtype=float)
+    k = omega.size
+    M = np.block([[J, delta], [delta.T, np.eye(k)]])
+    Kmat = np.zeros((3 + k, 3 + k))
+    Kmat[3:, 3:] = np.diag(omega**2)
+    try:
+        with np.errstate(all="ignore"):
+            lam = eigh(Kmat, M, eigvals_only=True)
+    except (ValueError, np.linalg.LinAlgError):  # overflow to non-finite entries
+        return math.inf
+    top = float(lam.max())
+    return math.inf if math.isnan(top) else math.sqrt(max(top, 0.0))
+
+
+def _check_sample_time(cfg: Mapping[str, Any]) -> None:
+    """The attitude loop and the integrator must be stable at ``ts`` (else the simulation
+    fails every run or yields NaN)."""
+    ts = float(cfg["ts"])
+    co = cfg["controller"]
+    for axis, w in zip("xyz", co["bandwidth_rad_s"], strict=True):
+        rho = loop_spectral_radius(w, co["damping"], co["integral_time_s"], ts)
+        if not rho < 1.0:
+            raise ConfigError(
+                f"config key 'ts': value {ts!r} is too long a control cycle for the {axis} "
+                f"axis (controller.bandwidth_rad_s {w!r}, controller.damping "
+                f"{co['damping']!r}, controller.integral_time_s {co['integral_time_s']!r}): "
+                f"the sampled attitude loop is unstable (spectral radius {rho:.3g} ≥ 1, "
+                f"ω_n·ts = {w * ts:.3g}); shorten ts or lower the bandwidth"
+            )
+    substeps = int(cfg["spacecraft"]["integrator"]["substeps"])
+    w_max = fastest_mode_rad_s(cfg)
+    h = ts / substeps
+    if not h * w_max <= RK4_LIMIT:
+        modes = cfg["spacecraft"]["flexible"]["modes"]
+        i = int(np.argmax([m["frequency_hz"] for m in modes]))
+        raise ConfigError(
+            f"config key 'ts': value {ts!r} with spacecraft.integrator.substeps {substeps} "
+            f"gives RK4 steps of {h:.3g} s, too long for the fastest flexible mode "
+            f"({w_max:.3g} rad/s free, spacecraft.flexible.modes.{i}.frequency_hz "
+            f"{modes[i]['frequency_hz']!r} clamped, with spacecraft.flexible.modes' couplings "
+            f"and spacecraft.inertia): h·ω = {h * w_max:.3g} > 2√2 and the integration diverges; "
+            f"raise spacecraft.integrator.substeps to at least "
+            f"{math.ceil(ts * w_max / RK4_LIMIT) if math.isfinite(w_max) else 'more'} or "
+            "shorten ts"
+        )
+
+
+def _check_fault_times(cfg: Mapping[str, Any]) -> None:
+    """Fault times are distinct in the shard ids (``{t:g}``) and on the sample grid."""
+    ts = float(cfg["ts"])
+    seen_id: dict[str, float] = {}
+    seen_k: dict[int, float] = {}
+    for t in cfg["campaign"]["fault_times"]:
+        tid = f"{float(t):g}"
+        if tid in seen_id:
+            raise ConfigError(
+                f"config key 'campaign.fault_times': values {seen_id[tid]!r} and {t!r} share "
+                f"the shard id time {tid!r} (fault times must differ in their first six "
+                "significant digits)"
+            )
+        seen_id[tid] = t
+        k = Fault("Gyro1Null", float(t)).onset_sample(ts)
+        if k in seen_k:
+            raise ConfigError(
+                f"config key 'campaign.fault_times': values {seen_k[k]!r} and {t!r} fall on "
+                f"the same sample {k} (ts = {ts!r} s): they are one experiment"
+            )
+        seen_k[k] = t
+
+
+def _window(key: str, value: Any, ts: float, horizon: float) -> None:
+    v = float(value)
+    if v < ts * (1.0 - 1e-9):
+        raise ConfigError(
+            f"config key {key!r}: value {value!r} is shorter than one sample (ts = {ts!r} s)"
+        )
+    if v > horizon * (1.0 + 1e-9):
+        raise ConfigError(
+            f"config key {key!r}: value {value!r} is longer than the run (n_samples × ts = "
+            f"{horizon:g} s)"
+        )
+
+
+def _check_windows(cfg: Mapping[str, Any]) -> None:
+    """Windows and durations in seconds that become sample counts: one sample up to the run."""
+    ts = float(cfg["ts"])
+    horizon = ts * int(cfg["n_samples"])
+    _window("design.window_s", cfg["design"]["window_s"], ts, horizon)
+    burn_in = float(cfg["design"]["burn_in_s"])
+    if round(burn_in / ts) >= int(cfg["n_samples"]):
+        raise ConfigError(
+            f"config key 'design.burn_in_s': value {cfg['design']['burn_in_s']!r} leaves no "
+            f"sample of the run (horizon {horizon:g} s, n_samples × ts)"
+        )
+    _window("tuning.adaptive.window_s", cfg["tuning"]["adaptive"]["window_s"], ts, horizon)
+    matched = cfg["tuning"]["matched"]
+    for k in ("window_s", "symptom_s", "isolation_s"):
+        _window(f"tuning.matched.{k}", matched[k], ts, horizon)
+    for name, over in (matched.get("detectors") or {}).items():
+        for k in ("window_s", "symptom_s", "isolation_s"):
+            if k in over:
+                _window(f"tuning.matched.detectors.{name}.{k}", over[k], ts, horizon)
+    for i, d in enumerate(cfg["design"]["detectors"]):
+        for w in d.get("redundancy_windows_s", []):
+            _window(f"design.detectors.{i}.redundancy_windows_s", w, ts, horizon)
+
+
+def _check_grid(key: str, spec: Any) -> None:
+    """A ``[start, stop, step]`` grid: ordered, a positive step, at most
+    :data:`MAX_GRID_POINTS` values."""
+    start, stop, step = (float(x) for x in spec)
+    if start > stop:
+        raise ConfigError(
+            f"config key {key!r}: value {list(spec)} has start {start:g} after stop {stop:g} "
+            "(expected [start, stop, step] with start ≤ stop)"
+        )
+    if not step >= MIN_GRID_STEP:
+        raise ConfigError(
+            f"config key {key!r}: value {list(spec)} has step {step:g}; the step must be at "
+            f"least {MIN_GRID_STEP:g} (the grid's values are rounded to 6 decimals)"
+        )
+    points = int(np.floor((stop - start) / step + 0.5)) + 1
+    if points > MAX_GRID_POINTS:
+        raise ConfigError(
+            f"config key {key!r}: value {list(spec)} has {points} points, more than "
+            f"{MAX_GRID_POINTS}"
+        )
+
+
+def _check_coverage(cfg: Mapping[str, Any]) -> None:
+    """Every campaign fault is judged by a detector, and every detector judges some campaign
+    fault (else its tables have no row)."""
+    dets = cfg["design"]["detectors"]
+    campaign = list(cfg["campaign"]["faults"])
+    for f in campaign:
+        if not any(f in d["faults"] for d in dets):
+            have = "; ".join(f"{d['name']}: {', '.join(d['faults'])}" for d in dets)
+            raise ConfigError(
+                f"config key 'campaign.faults': value {f!r} is in no detector's faults "
+                f"(design.detectors.*.faults: {have}); no table would report it"
+            )
+    for i, d in enumerate(dets):
+        if not any(f in campaign for f in d["faults"]):
+            raise ConfigError(
+                f"config key 'design.detectors.{i}.faults': value {list(d['faults'])} of "
+                f"detector {d['name']!r} holds none of campaign.faults ({', '.join(campaign)}): "
+                "its tables would have no row"
+            )
+
+
+def _check_fixed(cfg: Mapping[str, Any]) -> None:
+    """``tuning.fixed``: values distinct in their setting names. Entries of names that are no
+    detector are ignored (an override file cannot remove the base file's entries)."""
+    for det, entry in cfg["tuning"]["fixed"].items():
+        for kind, values in entry.items():
+            seen: dict[str, Any] = {}
+            for v in values:
+                setting = f"{kind}{float(v):g}"
+                if setting in seen:
+                    raise ConfigError(
+                        f"config key 'tuning.fixed.{det}.{kind}': values {seen[setting]!r} and "
+                        f"{v!r} are one setting {setting!r} (they must differ in their first "
+                        "six significant digits)"
+                    )
+                seen[setting] = v
+
+
+def _check_lecture_tables(cfg: Mapping[str, Any]) -> None:
+    """The detectors and ``tuning.fixed`` settings the lecture's tables are computed with."""
+    from mexfdi import tables
+
+    names = [d["name"] for d in cfg["design"]["detectors"]]
+    fixed = cfg["tuning"]["fixed"]
+    off = "or set tables.lecture: false to leave the lecture's tables out"
+    for spec in tables.manifest():
+        if spec.detector not in names:
+            have = ", ".join(f"design.detectors.{i}.name {n!r}" for i, n in enumerate(names))
+            raise ConfigError(
+                f"config key 'design.detectors': the lecture's table {spec.id} needs a "
+                f"detector named {spec.detector!r} (have: {have}); rename it back {off}"
+            )
+        if spec.detector not in fixed:
+            raise ConfigError(
+                f"config key 'tuning.fixed.{spec.detector}' is missing: the lecture's table "
+                f"{spec.id} needs its {spec.evaluation} {spec.parameter:g} setting; add it {off}"
+            )
+        values = fixed[spec.detector].get(spec.evaluation, [])
+        if f"{spec.parameter:g}" not in {f"{float(v):g}" for v in values}:
+            raise ConfigError(
+                f"config key 'tuning.fixed.{spec.detector}.{spec.evaluation}': value "
+                f"{list(values)} lacks {spec.parameter:g}, which the lecture's table {spec.id} "
+                f"needs; add it {off}"
             )
 
 
@@ -212,6 +510,7 @@ def _check_design(cfg: Mapping[str, Any]) -> None:
     from mexfdi import telemetry
 
     models = {m["name"] for m in cfg["ident"]["models"]}
+    model_outputs = {m["name"]: _columns(m["outputs"]) for m in cfg["ident"]["models"]}
     names = [d["name"] for d in cfg["design"]["detectors"]]
     for i, d in enumerate(cfg["design"]["detectors"]):
         if names.count(d["name"]) > 1:
@@ -228,6 +527,7 @@ def _check_design(cfg: Mapping[str, Any]) -> None:
                 Fault(f, 0.0)
             except FaultError as exc:
                 raise ConfigError(f"config key 'design.detectors.{i}.faults': {exc}") from exc
+        _check_outputs(i, d, model_outputs.get(d["model"], []))
         for j, pair in enumerate(d.get("redundancy", [])):
             for col in pair:
                 if col not in telemetry.COLUMNS:
@@ -251,6 +551,45 @@ def _check_design(cfg: Mapping[str, Any]) -> None:
         raise ConfigError(f"config key 'design.onset_s': value {t} is past the horizon")
 
 
+def _columns(names: Any) -> list[str]:
+    """Group names expanded to their columns (as the identification does)."""
+    from mexfdi import telemetry
+
+    names = [names] if isinstance(names, str) else list(names)
+    out: list[str] = []
+    for n in names:
+        out.extend(telemetry.GROUPS[n] if n in telemetry.GROUPS else [n])
+    return out
+
+
+def _check_outputs(i: int, d: Mapping[str, Any], model_outputs: list[str]) -> None:
+    """A detector's ``outputs``: telemetry columns or groups, none twice; a ``full`` bank
+    takes exactly its model's outputs, a ``gos`` bank needs two or more."""
+    from mexfdi import telemetry
+
+    key = f"design.detectors.{i}.outputs"
+    given = d.get("outputs")
+    for o in given or []:
+        if o not in telemetry.GROUPS and o not in telemetry.COLUMNS:
+            raise ConfigError(
+                f"config key {key!r}: value {o!r} is neither a telemetry group "
+                f"({', '.join(telemetry.GROUPS)}) nor a column"
+            )
+    outs = _columns(given) if given else model_outputs
+    if given and len(set(outs)) != len(outs):
+        raise ConfigError(f"config key {key!r}: value {list(given)} names a column twice")
+    if d["scheme"] == "full" and given and outs != model_outputs:
+        raise ConfigError(
+            f"config key {key!r}: value {list(given)}: a 'full' bank uses its model's outputs "
+            f"{model_outputs} (model {d['model']!r}); drop outputs or use scheme dos or gos"
+        )
+    if d["scheme"] == "gos" and len(outs) < 2:
+        raise ConfigError(
+            f"config key {key!r}: value {outs}: a 'gos' bank (observer i reads every output "
+            "but i) needs two or more outputs"
+        )
+
+
 def _check_finite(node: Any, path: list[Any]) -> None:
     # YAML's .nan/.inf are numbers to the schema; no key of the study accepts them.
     if isinstance(node, Mapping):
@@ -261,6 +600,45 @@ def _check_finite(node: Any, path: list[Any]) -> None:
             _check_finite(v, [*path, i])
     elif isinstance(node, float) and not np.isfinite(node):
         raise ConfigError(f"config key {_key(path)!r}: value {node!r} is not a finite number")
+
+
+def check_simulation(cfg: Mapping[str, Any], data: np.ndarray, n_valid: np.ndarray,
+                     what: str) -> None:  # fmt: skip
+    """Stop with the config keys that drive a simulation when its valid part is not finite.
+
+    A defence behind :func:`validate`'s bound on ``ts``: whatever slips past it diverges with
+    a message naming ``ts`` and the keys of the loop and the integrator, not a telemetry
+    column.
+
+    Parameters
+    ----------
+    cfg : mapping
+        The configuration simulated.
+    data : ndarray, shape (runs, samples, signals)
+        Simulated telemetry (NaN after a run stops).
+    n_valid : ndarray of int, shape (runs,)
+    what : str
+        What was simulated, for the message (e.g. ``"scenario 'ident'"``).
+
+    Raises
+    ------
+    ConfigError
+    """
+    from mexfdi import telemetry
+
+    valid = np.arange(data.shape[1])[None, :] < np.asarray(n_valid)[:, None]
+    bad = np.argwhere(valid[..., None] & ~np.isfinite(data))
+    if bad.size == 0:
+        return
+    r, k, j = (int(v) for v in bad[0])
+    co = cfg["controller"]
+    raise ConfigError(
+        f"{what}: the simulation diverged ({telemetry.COLUMNS[j]} = {data[r, k, j]} at run {r}, "
+        f"sample {k}); the config keys that drive it: 'ts' (value {cfg['ts']!r}), "
+        f"'spacecraft.integrator.substeps' ({cfg['spacecraft']['integrator']['substeps']!r}), "
+        f"'controller.bandwidth_rad_s' ({co['bandwidth_rad_s']!r}), 'controller.damping' "
+        f"({co['damping']!r}), 'spacecraft.flexible.modes'"
+    )
 
 
 def config_hash(cfg: Mapping[str, Any]) -> str:
@@ -276,4 +654,4 @@ def canonical(cfg: Mapping[str, Any]) -> str:
 def write_resolved(cfg: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
     """Validate and write the merged config as JSON, atomically."""
     validate(cfg)
-    write_text(path, json.dumps(cfg, indent=1, sort_keys=True))
+    write_text(path, json.dumps(cfg, indent=1, sort_keys=True, allow_nan=False))

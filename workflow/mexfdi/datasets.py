@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from mexfdi import telemetry
-from mexfdi.config import config_hash
+from mexfdi.config import check_simulation, config_hash
 from mexfdi.spacecraft import Fault, Scenario, Spacecraft, simulate
 
 
@@ -42,6 +42,7 @@ def simulate_scenario(
         runs = range(int(cfg["scenarios"][scenario].get("runs", 1)))
     runs = list(runs)
     result = simulate(sc, scen, int(cfg["seed"]), runs, fault)
+    check_simulation(cfg, result.data, result.n_valid, f"scenario {scenario!r}")
     meta = {
         "config_hash": config_hash(cfg),
         "seed": str(cfg["seed"]),

@@ -29,6 +29,7 @@ from mexfdi import telemetry
 from mexfdi.datasets import simulate_scenario
 from mexfdi.detector import Detector, directional, directional_band, directional_labels
 from mexfdi.ident import StateSpaceModel, arx, n4sid, pem
+from mexfdi.ident.study import columns
 from mexfdi.residuals import (
     Observer,
     ResidualBank,
@@ -61,7 +62,8 @@ def build_bank(
 ) -> ResidualBank:
     """The residual bank of one detector (see the module docstring for the schemes)."""
     ins = tuple(model.meta["inputs"])
-    outs = tuple(spec.get("outputs") or model.meta["outputs"])
+    # Groups ("gyro") expand to their columns, as in the model's own outputs.
+    outs = tuple(columns(spec.get("outputs") or model.meta["outputs"]))
     scheme = spec["scheme"]
     if scheme == "full":
         if outs != tuple(model.meta["outputs"]):

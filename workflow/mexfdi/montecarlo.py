@@ -17,6 +17,7 @@ import numpy as np
 
 from mexfdi import evaluation as ev
 from mexfdi import telemetry
+from mexfdi.config import check_simulation
 from mexfdi.detector import Detector, Outcome, Setting, judge
 from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
 
@@ -56,6 +57,8 @@ def simulate_cell(
     sc = Spacecraft.from_config(dict(cfg))
     f = Fault(fault, float(fault_time)) if fault is not None else None
     sim = simulate(sc, scen, int(cfg["seed"]), list(runs), f)
+    check_simulation(cfg, sim.data, sim.n_valid,
+                     f"scenario {scen.name!r}, fault {fault} at {fault_time} s")  # fmt: skip
     return Cell(fault, fault_time, tuple(int(r) for r in runs), sim)
 
 

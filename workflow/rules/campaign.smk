@@ -2,8 +2,11 @@
 from mexfdi.campaign import shards as campaign_shards
 
 SHARDS = [s.id for s in campaign_shards(config)]
+# The lecture's tables unless tables.lecture is false (mexfdi.config.lecture_tables).
+LECTURE = mexfdi_config.lecture_tables(config)
 TABLE_IDS = [r["table"] for r in __import__("csv").DictReader(
-    open(Path(workflow.basedir) / "workflow" / "lecture" / "manifest.tsv"), delimiter="\t")]
+    open(Path(workflow.basedir) / "workflow" / "lecture" / "manifest.tsv"), delimiter="\t")
+] if LECTURE else []
 
 
 rule campaign_shard:
@@ -15,7 +18,7 @@ rule campaign_shard:
     output:
         "results/campaign/{shard}.parquet",
     wildcard_constraints:
-        shard="|".join(SHARDS),
+        shard="|".join(__import__("re").escape(s) for s in SHARDS),
     log:
         "results/logs/campaign/{shard}.log",
     benchmark:
@@ -62,7 +65,8 @@ rule tables:
         expand("results/tables/{detector}_headline.{ext}", detector=DETECTORS,
                ext=["tsv", "tex"]),
         report(
-            expand("results/tables/{detector}_headline_vs_lecture.md", detector=DETECTORS),
+            expand("results/tables/{detector}_headline_vs_lecture.md",
+                   detector=DETECTORS if LECTURE else []),
             caption="../report/headline.rst",
             category="Tables",
             subcategory="Headline",

@@ -1,12 +1,13 @@
-# Config is validated once, when the workflow loads: first against config/schema.yaml with
-# Snakemake's validator, then the physical checks of mexfdi.config (positive-definite inertia,
-# fault times inside the horizon, ...), which name the offending key and value.
+# Config is validated once, when the workflow loads: mexfdi.config checks the schema
+# (config/schema.yaml) and the rules across keys (positive-definite inertia, a stable loop at
+# ts, fault times inside the horizon, ...) with one-line messages naming the key and value;
+# Snakemake's validator then checks the same schema.
 import json
 
 from mexfdi import config as mexfdi_config
 
-validate(config, str(Path(workflow.basedir) / "config" / "schema.yaml"))
 mexfdi_config.validate(config)
+validate(config, str(Path(workflow.basedir) / "config" / "schema.yaml"))
 
 RESOLVED = "results/config.json"
 MEXFDI = "python -m mexfdi"
