@@ -344,3 +344,19 @@ def test_a_yaml_float_without_a_dot_gets_a_hint(tmp_path: Path) -> None:
         config.load(*FILES, src)
     msg = str(info.value)
     assert "'sensors.disturbance_estimate.noise_nm'" in msg and "1.0e-05" in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [(("tuning", "fault_free_runs"), 10**12), (("campaign", "shard_size"), 10**6),
+     (("design", "runs"), 10**9), (("campaign", "runs"), 10**12)],
+)  # fmt: skip
+def test_a_run_count_no_machine_can_hold_is_rejected(key: tuple[str, str], value: int) -> None:
+    # 10¹² campaign runs once built a list of 10¹⁰ shards before anything failed (the fuzz
+    # test ran the machine out of memory); a batch of 10¹² fault-free runs is petabytes.
+    def mutate(cfg: dict[str, Any]) -> None:
+        cfg[key[0]][key[1]] = value
+        if key == ("campaign", "shard_size"):
+            cfg["campaign"]["runs"] = value
+
+    rejects(mutate, ".".join(key))

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -90,7 +91,8 @@ def _edit_json(path: Path, edit) -> None:
         (lambda p: _edit_json(p, lambda d: d["gyro"]["settings"]["chi2"].pop("threshold")),
          "field 'threshold' is missing"),
         (lambda p: _edit_json(p, lambda d: d["gyro"]["settings"]["sigma3"]["upper"].pop()),
-         "field 'upper' has shape (11,), expected (12,)"),
+         # One component short of the bank's, whatever the bank's size.
+         re.compile(r"field 'upper' has shape \((\d+),\), expected \((\d+),\)")),
     ],
     ids=["garbage", "empty", "truncated", "no-detector", "no-setting", "string-number",
          "no-field", "short-list"],
@@ -99,7 +101,12 @@ def test_damaged_thresholds_stop_tables_with_file_and_field(res, capsys, damage,
     path = res / "tuning" / "thresholds.json"
     damage(path)
     line = _tables(capsys, res)
-    assert str(path) in line and expected in line
+    assert str(path) in line
+    if isinstance(expected, re.Pattern):
+        m = expected.search(line)
+        assert m and int(m.group(1)) + 1 == int(m.group(2)), line
+    else:
+        assert expected in line
 
 
 def test_thresholds_lists_must_match_the_bank(res: Path) -> None:
@@ -155,7 +162,12 @@ def test_damaged_campaign_shard_stops_tables_naming_the_shard(res, capsys, damag
     path = res / "campaign" / SHARD
     damage(path)
     line = _tables(capsys, res)
-    assert str(path) in line and expected in line
+    assert str(path) in line
+    if isinstance(expected, re.Pattern):
+        m = expected.search(line)
+        assert m and int(m.group(1)) + 1 == int(m.group(2)), line
+    else:
+        assert expected in line
 
 
 def test_missing_or_repeated_shard_file_is_rejected(res: Path, capsys) -> None:

@@ -101,7 +101,8 @@ def settings(entry: Mapping[str, Any]) -> dict[str, Setting]:
 
 #: Fields of each setting kind of ``thresholds.json``: "num" a number, "int" an integer,
 #: "str" a string, "vec" numbers per residual component (k,), "mat" a (k, k) matrix, "strs"
-#: strings, "bools" booleans, "fvec" numbers per fault, "fmat" a (faults, k) matrix.
+#: strings, "bools" booleans, "fvec" numbers per fault, "fmat" a (faults, k) matrix, "optnum"
+#: a positive number or null, "obj" an object (checked by the evaluator that reads it).
 _SETTING_FIELDS: dict[str, dict[str, str]] = {
     "band": {"parameter": "num", "lower": "vec", "upper": "vec", "text": "str"},
     "cusum": {"mean": "vec", "std": "vec", "h": "num", "k": "num", "arl": "num", "text": "str"},
@@ -110,8 +111,9 @@ _SETTING_FIELDS: dict[str, dict[str, str]] = {
     "adaptive": {"centre": "vec", "c": "vec", "alpha": "vec", "th": "num", "window": "int",
                  "text": "str"},
     "matched": {"faults": "strs", "mean": "vec", "W": "mat", "directions": "fmat",
-                "two_sided": "bools", "window": "num", "h": "fvec", "margin": "num",
-                "isolation": "int", "text": "str"},
+                "two_sided": "bools", "window": "num", "clip": "optnum",
+                "iso_directions": "fmat", "iso_two_sided": "bools", "schedule": "obj",
+                "margin": "num", "isolation": "int", "text": "str"},
 }  # fmt: skip
 _BAND_KINDS = ("sigma", "th", "custom")
 
@@ -141,6 +143,10 @@ def _check_setting(where: str, s: Any, k: int | None) -> int:
             raise ThresholdsError(f"{at} is {v!r}, expected an integer >= 1")
         if kind_ == "str" and not isinstance(v, str):
             raise ThresholdsError(f"{at} is {v!r}, expected a string")
+        if kind_ == "optnum" and v is not None and not (_is_num(v) and v > 0):
+            raise ThresholdsError(f"{at} is {v!r}, expected a positive number or null")
+        if kind_ == "obj" and not isinstance(v, dict):
+            raise ThresholdsError(f"{at} is {str(v)[:60]!r}, expected an object")
         if kind_ in ("strs", "bools"):
             want = str if kind_ == "strs" else bool
             if not (isinstance(v, list) and v and all(isinstance(x, want) for x in v)):
@@ -166,9 +172,10 @@ def _check_setting(where: str, s: Any, k: int | None) -> int:
             if shape != expected:
                 raise ThresholdsError(f"{at} has shape {shape}, expected {expected} "
                                       "(residual components, faults)")  # fmt: skip
-    if group == "matched" and len(s["two_sided"]) != n_faults:
-        raise ThresholdsError(f"{where}: field 'two_sided' has {len(s['two_sided'])} entries, "
-                              f"expected {n_faults} (one per fault)")  # fmt: skip
+    for name in ("two_sided", "iso_two_sided") if group == "matched" else ():
+        if len(s[name]) != n_faults:
+            raise ThresholdsError(f"{where}: field {name!r} has {len(s[name])} entries, "
+                                  f"expected {n_faults} (one per fault)")  # fmt: skip
     assert k is not None
     return k
 

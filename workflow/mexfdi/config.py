@@ -229,6 +229,7 @@ def _check_physics(cfg: Mapping[str, Any]) -> None:
                 f"(n_samples × ts)"
             ) from exc
     _check_fault_times(cfg)
+    _check_batches(cfg)
     _check_windows(cfg)
     for key in ("sigma_grid", "th_grid"):
         _check_grid(f"tuning.{key}", cfg["tuning"][key])
@@ -485,6 +486,41 @@ def _check_lecture_tables(cfg: Mapping[str, Any]) -> None:
                 f"{list(values)} lacks {spec.parameter:g}, which the lecture's table {spec.id} "
                 f"needs; add it {off}"
             )
+
+
+#: Telemetry one simulated batch (a cell, a shard) may hold, GiB: a stage holds a batch's
+#: telemetry and its residuals at once, and a few times this fits a workstation's memory.
+MAX_BATCH_GIB = 4.0
+#: Campaign shards: each is a Snakemake job and a file; beyond this the DAG alone takes
+#: minutes and gigabytes to build.
+MAX_SHARDS = 100_000
+
+
+def _check_batches(cfg: Mapping[str, Any]) -> None:
+    from mexfdi import telemetry
+
+    n = int(cfg["n_samples"])
+    per_run = n * len(telemetry.COLUMNS) * 8 / 2**30
+    c, t = cfg["campaign"], cfg["tuning"]
+    for key, runs in (("campaign.shard_size", min(int(c["shard_size"]), int(c["runs"]))),
+                      ("tuning.runs", int(t["runs"])),
+                      ("tuning.fault_free_runs", int(t["fault_free_runs"])),
+                      ("tuning.validation_runs", int(t["validation_runs"])),
+                      ("design.runs", int(cfg["design"]["runs"]))):  # fmt: skip
+        if runs * per_run > MAX_BATCH_GIB:
+            raise ConfigError(
+                f"config key {key!r}: value {runs} runs of n_samples {n} is "
+                f"{runs * per_run:.1f} GiB of telemetry in one batch (at most "
+                f"{MAX_BATCH_GIB:g} GiB; fewer runs, or for the campaign a smaller shard_size)"
+            )
+    chunks = -(-int(c["runs"]) // int(c["shard_size"]))
+    count = chunks * (1 + len(c["faults"]) * len(c["fault_times"]))
+    if count > MAX_SHARDS:
+        raise ConfigError(
+            f"config key 'campaign.runs': value {c['runs']} in shards of campaign.shard_size "
+            f"{c['shard_size']} makes {count} shards (at most {MAX_SHARDS}; a larger "
+            "shard_size)"
+        )
 
 
 def _check_ident(ident: Mapping[str, Any]) -> None:
