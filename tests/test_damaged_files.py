@@ -91,7 +91,6 @@ def _edit_json(path: Path, edit) -> None:
         (lambda p: _edit_json(p, lambda d: d["gyro"]["settings"]["chi2"].pop("threshold")),
          "field 'threshold' is missing"),
         (lambda p: _edit_json(p, lambda d: d["gyro"]["settings"]["sigma3"]["upper"].pop()),
-         # One component short of the bank's, whatever the bank's size.
          re.compile(r"field 'upper' has shape \((\d+),\), expected \((\d+),\)")),
     ],
     ids=["garbage", "empty", "truncated", "no-detector", "no-setting", "string-number",
@@ -102,7 +101,7 @@ def test_damaged_thresholds_stop_tables_with_file_and_field(res, capsys, damage,
     damage(path)
     line = _tables(capsys, res)
     assert str(path) in line
-    if isinstance(expected, re.Pattern):
+    if isinstance(expected, re.Pattern):  # one component short of the bank's, whatever its size
         m = expected.search(line)
         assert m and int(m.group(1)) + 1 == int(m.group(2)), line
     else:
@@ -162,12 +161,7 @@ def test_damaged_campaign_shard_stops_tables_naming_the_shard(res, capsys, damag
     path = res / "campaign" / SHARD
     damage(path)
     line = _tables(capsys, res)
-    assert str(path) in line
-    if isinstance(expected, re.Pattern):
-        m = expected.search(line)
-        assert m and int(m.group(1)) + 1 == int(m.group(2)), line
-    else:
-        assert expected in line
+    assert str(path) in line and expected in line
 
 
 def test_missing_or_repeated_shard_file_is_rejected(res: Path, capsys) -> None:

@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 from mexfdi import evaluation as ev
 from mexfdi import telemetry
 from mexfdi.detector import Detector, Setting
-from mexfdi.fileio import atomic_path
+from mexfdi.fileio import atomic_path, reading
 from mexfdi.montecarlo import OUTCOME_COLUMNS, judge_cell, outcome_rows, scenario, simulate_cell
 
 FAULT_FREE = "None"
@@ -338,16 +338,8 @@ def expected_runs(
 
 
 def _read_shard(p: Path) -> pa.Table:
-    try:
+    with reading(p, OutcomeError, "campaign outcome"):
         t = pq.read_table(p, page_checksum_verification=True)
-    except FileNotFoundError as exc:
-        raise OutcomeError(f"{p}: no such campaign outcome file") from exc
-    except Exception as exc:
-        # pyarrow raises many types for a damaged file (ArrowInvalid, OSError from thrift,
-        # checksum mismatches, ...): one typed error naming the file.
-        raise OutcomeError(
-            f"{p}: not a readable campaign outcome file ({type(exc).__name__}: {exc})"
-        ) from exc
     want = _schema()
     for f in want:
         if f.name not in t.column_names:

@@ -140,3 +140,24 @@ def read_npz(path: str | os.PathLike[str], file_format: str, error: type[Excepti
     if fmt is None or str(fmt) != file_format:
         raise error(f"{p}: field 'format' is {fmt!r}, expected {file_format!r}")
     return data
+
+
+@contextlib.contextmanager
+def reading(path: str | os.PathLike[str], error: type[Exception], what: str) -> Iterator[Path]:
+    """Turn any failure while reading ``path`` into ``error`` naming the file.
+
+    Readers of binary formats (pyarrow, mcap) raise many types for damaged input
+    (ArrowInvalid, OSError from thrift, checksum mismatches, McapError, struct.error, zstd
+    errors, EOFError, ...); callers need one type, with the file's name and what it should
+    have been (``what``: "Parquet telemetry", "campaign outcome").
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise error(f"{p}: no such {what} file")
+    try:
+        yield p
+    except error as exc:
+        raise error(f"{p}: {exc}") from exc
+    except Exception as exc:
+        raise error(f"{p}: not a readable {what} file ({type(exc).__name__}: {exc})") from exc
+

@@ -23,12 +23,11 @@ defects with the same messages.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import difflib
 import json
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -39,7 +38,7 @@ import pyarrow.parquet as pq
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from mexfdi.fileio import atomic_open
+from mexfdi.fileio import atomic_open, reading
 
 __all__ = [
     "COLUMNS",
@@ -548,23 +547,6 @@ def _from_long(
     return Telemetry(grid.copy(), data, n_valid.astype(np.int64), metadata)
 
 
-@contextlib.contextmanager
-def _reading(path: Path, fmt: str) -> Iterator[None]:
-    """Turn any failure while reading ``path`` into a TelemetryError naming the file."""
-    if not path.is_file():
-        raise TelemetryError(f"{path}: no such {fmt} file")
-    try:
-        yield
-    except TelemetryError as e:
-        raise TelemetryError(f"{path}: {e}") from e
-    except Exception as e:
-        # pyarrow and mcap raise many types for corrupt input (ArrowInvalid, McapError,
-        # struct.error, zstd errors, EOFError, ...); callers need one type naming the file.
-        raise TelemetryError(
-            f"{path}: not a readable {fmt} telemetry file ({type(e).__name__}: {e})"
-        ) from e
-
-
 # --------------------------------------------------------------------------------------------
 # Parquet
 # --------------------------------------------------------------------------------------------
@@ -645,7 +627,7 @@ def read_parquet(path: str | os.PathLike[str]) -> Telemetry:
         unreadable file; the message names the file and the field.
     """
     path = Path(path)
-    with _reading(path, "Parquet"):
+    with reading(path, TelemetryError, "Parquet telemetry"):
         pf = pq.ParquetFile(path, page_checksum_verification=True)
         names = set(pf.schema_arrow.names)
         for col in ("run", "time", *COLUMNS):
@@ -791,7 +773,7 @@ def read_mcap(path: str | os.PathLike[str]) -> Telemetry:
         :func:`read_parquet` rejects; the message names the file and the field.
     """
     path = Path(path)
-    with _reading(path, "MCAP"), open(path, "rb") as f:
+    with reading(path, TelemetryError, "MCAP telemetry"), open(path, "rb") as f:
         reader = make_reader(f, validate_crcs=True)
         # Our writer always writes a summary; without one the file is truncated, and the
         # library's fallback would silently return whatever chunks survived.
