@@ -18,11 +18,15 @@ def test_indicators_on_hand_made_readings() -> None:
         indicators.column("gyro.g1", "stuck")
 
 
-def test_extend_appends_only_the_indicators_asked_for() -> None:
+def test_extend_holds_exactly_the_columns_asked_for() -> None:
     arr = np.arange(12.0).reshape(1, 4, 3)
-    out, index = indicators.extend(arr, {"a": 0, "b": 1, "c": 2}, ["a", "b~zero", "z~zero"])
-    assert out.shape == (1, 4, 4) and index["b~zero"] == 3 and "z~zero" not in index
-    np.testing.assert_array_equal(out[..., 3], indicators.indicator(arr[..., 1], "zero"))
+    index = {"a": 0, "b": 1, "c": 2}
+    out, idx = indicators.extend(arr, index, ["a", "b~zero", "z~zero"])
+    assert out.shape == (1, 4, 2) and idx == {"a": 0, "b~zero": 1}
+    np.testing.assert_array_equal(out[..., 0], arr[..., 0])
+    np.testing.assert_array_equal(out[..., 1], indicators.indicator(arr[..., 1], "zero"))
+    same, idx = indicators.extend(arr, index, ["a", "c"])
+    assert same is arr and idx == index
 
 
 def test_indicator_redundancy_residual_is_the_weighted_share_of_frozen_samples() -> None:

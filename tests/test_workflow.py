@@ -15,7 +15,7 @@ import yaml
 from conftest import _env
 from conftest import snakemake as _snakemake
 
-from mexfdi import config, telemetry
+from mexfdi import cli, config, telemetry
 from mexfdi import tables as tb
 from mexfdi.datasets import simulate_scenario
 from mexfdi.detector import Detector
@@ -105,6 +105,21 @@ def test_design_detectors_and_signatures(study: Path) -> None:
         assert det.bank.observers
     text = (res / "isolability.md").read_text()
     assert all(f"`{d['name']}`" in text for d in cfg["design"]["detectors"])
+
+
+def test_thresholds_is_the_merge_of_one_part_per_detector(study: Path, tmp_path: Path) -> None:
+    res = study / "results" / "tuning"
+    doc = json.loads((res / "thresholds.json").read_text())
+    parts = sorted(res.glob("*_thresholds.json"))
+    assert {p.name for p in parts} == {f"{d}_thresholds.json" for d in doc}
+    for p in parts:
+        (det, entry), = json.loads(p.read_text()).items()
+        assert doc[det] == entry
+    # A detector in two parts is an error naming it, and nothing is written.
+    out = tmp_path / "thresholds.json"
+    assert cli.main(["merge-thresholds", "--parts", str(parts[0]), str(parts[0]),
+                     "--out", str(out)]) == 2  # fmt: skip
+    assert not out.exists()
 
 
 def test_thresholds_tuned_on_held_out_runs(study: Path) -> None:

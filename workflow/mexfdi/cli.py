@@ -180,7 +180,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     from mexfdi.campaign import settings
     from mexfdi.evaluation import Chi2, Cusum, fit_adaptive
     from mexfdi.ident.study import tsv
-    from mexfdi.montecarlo import scenario, simulate_cell
+    from mexfdi.montecarlo import cell_residuals, scenario, simulate_cell
     from mexfdi.residuals import residuals
     from mexfdi.tuning import TRADEOFF_COLUMNS, band, choose_setting, grid, score_bands, tune
 
@@ -211,8 +211,12 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
         det = _detector(cfg, path)
         r_ff = residuals(det.bank, tune_tel)[:, det.burn_in :]
         t0 = time.perf_counter()
-        held = cells(tune_scen, free, range(first, first + n), det.faults)
-        check = cells(val_scen, free_val, val_runs, det.faults)
+        # Each cell's residuals once: every grid point and every setting judges them.
+        windows = [round(float(tc["adaptive"]["window_s"]) / ts)]
+        held = [cell_residuals(det, c, windows)
+                for c in cells(tune_scen, free, range(first, first + n), det.faults)]
+        check = [cell_residuals(det, c, windows)
+                 for c in cells(val_scen, free_val, val_runs, det.faults)]  # fmt: skip
         entry: dict = {"tuned": {}, "settings": {}}
         for kind, spec in (("sigma", tc["sigma_grid"]), ("th", tc["th_grid"])):
             res = tune(det, kind, grid(spec), r_ff, held, check, ts,
@@ -267,7 +271,24 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
         log.info("%s tuned in %.1f s", det.name, time.perf_counter() - t0)
     import json
 
-    write_text(out / "thresholds.json", json.dumps(doc, indent=1, allow_nan=True) + "\n")
+    write_text(args.out or out / "thresholds.json",
+               json.dumps(doc, indent=1, allow_nan=True) + "\n")  # fmt: skip
+
+
+def cmd_merge_thresholds(args: argparse.Namespace) -> None:
+    """One thresholds.json from per-detector ones (the thresholds stage runs a job per
+    detector)."""
+    import json
+
+    from mexfdi.campaign import ThresholdsError, read_thresholds
+
+    doc: dict = {}
+    for path in args.parts:
+        for det, entry in read_thresholds(path).items():
+            if det in doc:
+                raise ThresholdsError(f"{path}: detector {det!r} is in another part too")
+            doc[det] = entry
+    write_text(args.out, json.dumps(doc, indent=1, allow_nan=True) + "\n")
 
 
 def _fit_matched(det, cells, spec: dict, ts: float):
@@ -280,11 +301,10 @@ def _fit_matched(det, cells, spec: dict, ts: float):
     k = det.bank.n_components
     free = mode = None
     faulty: dict[str, list] = {f: [] for f in det.faults}
-    for cell in cells:
-        tel = cell.sim.to_telemetry({})
-        r = det.channels(tel)[..., :k]
+    for res in cells:
+        r, cell = res.channels[..., :k], res.cell
         if cell.fault is None:
-            free, mode = r, tel.flight_mode()
+            free, mode = r, res.mode
         elif cell.fault in faulty:
             k0 = Fault(cell.fault, float(cell.fault_time)).onset_sample(ts)
             faulty[cell.fault].append(r[:, k0 + 1 :])
@@ -584,7 +604,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("thresholds", cmd_thresholds, "tune th and σ on held-out tuning runs")
     sp.add_argument("--tune", required=True, help="fault-free tuning telemetry (the bands)")
     sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
-    sp.add_argument("--out-dir", required=True, help="results/tuning")
+    sp.add_argument("--out-dir", required=True, help="results/tuning (trade-off tables, plots)")
+    sp.add_argument("--out", help="thresholds JSON (default OUT_DIR/thresholds.json)")
+    sp = sub.add_parser("merge-thresholds", help="one thresholds.json from per-detector ones",
+                        description=cmd_merge_thresholds.__doc__)  # fmt: skip
+    sp.set_defaults(func=cmd_merge_thresholds)
+    sp.add_argument("--parts", nargs="+", required=True, help="per-detector thresholds JSON")
+    sp.add_argument("--out", required=True, help="tuning/thresholds.json")
     sp = add("campaign-shard", cmd_campaign_shard, "one Monte-Carlo shard")
     sp.add_argument("--shard", required=True, help="shard id, e.g. Thruster2Open_100_0")
     sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")

@@ -60,17 +60,24 @@ def indicator(x: NDArray[np.float64], kind: str) -> NDArray[np.float64]:
 def extend(
     arr: NDArray[np.float64], index: Mapping[str, int], names: Iterable[str]
 ) -> tuple[NDArray[np.float64], dict[str, int]]:
-    """``arr`` (runs, samples, signals) with the indicator columns among ``names`` that it
-    lacks appended, and the column index that includes them. Other names are left to the
-    caller to report."""
-    index = dict(index)
-    extra = []
-    for name in names:
-        p = parse(name)
-        if name in index or p is None or p[0] not in index:
-            continue
-        index[name] = arr.shape[2] + len(extra)
-        extra.append(indicator(arr[:, :, index[p[0]]], p[1]))
-    if not extra:
-        return arr, index
-    return np.concatenate([arr, np.stack(extra, axis=2)], axis=2), index
+    """The columns ``names`` of ``arr`` (runs, samples, signals), indicator columns computed.
+
+    Without an indicator among ``names``, ``arr`` and ``index`` as they are; with one, a new
+    array holding exactly the names that resolve (a column of ``arr``, or an indicator of
+    one), in order, and their index: a copy of the few columns a bank reads, not of all.
+    Names that do not resolve are left out, for the caller to report.
+    """
+
+    def resolves(n: str) -> bool:
+        p = parse(n)
+        return n in index or (p is not None and p[0] in index)
+
+    names = [n for n in dict.fromkeys(names) if resolves(n)]
+    if all(n in index for n in names):
+        return arr, dict(index)
+    out = np.empty((*arr.shape[:2], len(names)))
+    for j, n in enumerate(names):
+        p = parse(n)
+        out[:, :, j] = (arr[:, :, index[n]] if n in index
+                        else indicator(arr[:, :, index[p[0]]], p[1]))  # type: ignore[index]
+    return out, {n: j for j, n in enumerate(names)}

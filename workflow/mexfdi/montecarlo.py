@@ -79,9 +79,43 @@ def dormant(cell: Cell, ts: float) -> np.ndarray:
     return ~(np.nan_to_num(drive) > 0.0).any(axis=1)
 
 
+@dataclass(frozen=True)
+class CellResiduals:
+    """One detector's residuals of a cell, generated once to judge many settings (the tuning
+    judges every grid point and every setting on the same cells).
+
+    Attributes
+    ----------
+    cell : Cell
+    channels : ndarray, shape (runs, samples, 2·components)
+        The directional residuals (:meth:`mexfdi.detector.Detector.channels`).
+    mode : ndarray of int64, shape (runs, samples)
+        The flight mode (:meth:`mexfdi.telemetry.Telemetry.flight_mode`).
+    activity : mapping of int to ndarray, shape (runs, samples)
+        Input activity per window (samples), for adaptive bands.
+    """
+
+    cell: Cell
+    channels: np.ndarray
+    mode: np.ndarray
+    activity: Mapping[int, np.ndarray]
+
+    @property
+    def fault(self) -> str | None:
+        return self.cell.fault
+
+
+def cell_residuals(det: Detector, cell: Cell, windows: Sequence[int] = ()) -> CellResiduals:
+    """The residuals of a cell for ``det``, with the input activity over ``windows``."""
+    tel = cell.sim.to_telemetry({})
+    return CellResiduals(cell, det.channels(tel), tel.flight_mode(),
+                         {int(w): det.activity(tel, int(w)) for w in windows})  # fmt: skip
+
+
 def judge_cell(
-    det: Detector, cell: Cell, bands: Mapping[str, Setting], ts: float, persistence: int = 1
-) -> tuple[dict[str, Outcome], np.ndarray, float]:
+    det: Detector, cell: Cell | CellResiduals, bands: Mapping[str, Setting], ts: float,
+    persistence: int = 1,
+) -> tuple[dict[str, Outcome], np.ndarray, float]:  # fmt: skip
     """Residuals of a cell judged under every band.
 
     Returns
@@ -90,23 +124,26 @@ def judge_cell(
     channels : ndarray (runs, samples, 2·components)
         The directional residuals (for callers that need them, e.g. trade-off curves).
     cpu_per_run : float
-        Process time of residual generation and judging per run and setting, s.
+        Process time of residual generation (unless ``cell`` brings its residuals) and
+        judging per run and setting, s.
     """
-    tel = cell.sim.to_telemetry({})
     t0 = time.process_time()
-    ch = det.channels(tel)
-    onset = Fault(cell.fault, float(cell.fault_time)).onset_sample(ts) if cell.fault else None
-    truth = det.faults.index(cell.fault) if cell.fault in det.faults else None
-    windows = {b.window for b in bands.values() if isinstance(b, ev.AdaptiveBand)}
-    act = {w: det.activity(tel, w) for w in windows}
-    mode = tel.flight_mode()
+    windows = sorted({b.window for b in bands.values() if isinstance(b, ev.AdaptiveBand)})
+    res = cell if isinstance(cell, CellResiduals) else cell_residuals(det, cell, windows)
+    missing = [w for w in windows if w not in res.activity]
+    if missing:
+        raise ev.EvaluationError(f"adaptive band: no input activity over {missing[0]} samples")
+    c = res.cell
+    onset = Fault(c.fault, float(c.fault_time)).onset_sample(ts) if c.fault else None
+    truth = det.faults.index(c.fault) if c.fault in det.faults else None
     out = {
-        name: judge(det, ch, b, onset, truth, ts, persistence,
-                    act.get(b.window) if isinstance(b, ev.AdaptiveBand) else None, mode)
+        name: judge(det, res.channels, b, onset, truth, ts, persistence,
+                    res.activity.get(b.window) if isinstance(b, ev.AdaptiveBand) else None,
+                    res.mode)
         for name, b in bands.items()
     }  # fmt: skip
-    cpu = (time.process_time() - t0) / (len(cell.runs) * max(1, len(bands)))
-    return out, ch, cpu
+    cpu = (time.process_time() - t0) / (len(c.runs) * max(1, len(bands)))
+    return out, res.channels, cpu
 
 
 def outcome_rows(

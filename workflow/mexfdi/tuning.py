@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from mexfdi import evaluation as ev
-from mexfdi.detector import Detector
-from mexfdi.montecarlo import Cell, Rates, judge_cell, rates
+from mexfdi.detector import Detector, Setting
+from mexfdi.montecarlo import Cell, CellResiduals, Rates, judge_cell, rates
 
 #: Columns of a trade-off table.
 TRADEOFF_COLUMNS = (
@@ -48,7 +48,8 @@ def grid(spec: Sequence[float]) -> np.ndarray:
 
 
 def score_bands(
-    det: Detector, cells: Sequence[Cell], bands: Mapping[str, ev.Band], ts: float,
+    det: Detector, cells: Sequence[Cell | CellResiduals], bands: Mapping[str, Setting],
+    ts: float,
     persistence: int = 1, pre_onset: bool = True,
 ) -> dict[str, Rates]:  # fmt: skip
     """Rates of every band over the cells (fault-free cells have ``fault is None``)."""
@@ -104,8 +105,9 @@ def choose_setting(scores: Mapping[str, Rates], fa_target: float) -> str:
 
 
 def tune(
-    det: Detector, kind: str, values: np.ndarray, r_ff: np.ndarray, cells: Sequence[Cell],
-    check: Sequence[Cell], ts: float, fa_target: float, persistence: int = 1,
+    det: Detector, kind: str, values: np.ndarray, r_ff: np.ndarray,
+    cells: Sequence[Cell | CellResiduals], check: Sequence[Cell | CellResiduals], ts: float,
+    fa_target: float, persistence: int = 1,
 ) -> Tuned:  # fmt: skip
     """Score every candidate on ``cells``, choose, and validate the choice on ``check``."""
     bands = {f"{p:g}": band(kind, r_ff, float(p)) for p in values}

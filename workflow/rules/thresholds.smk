@@ -1,29 +1,46 @@
-# Stage 4: th and σ tuned on held-out tuning runs, validated on a second held-out set.
+# Stage 4: th and σ tuned on held-out tuning runs, validated on a second held-out set; one
+# job per detector (they share nothing but the fault-free plants, which each simulates), then
+# one thresholds.json.
 
 
-rule thresholds:
+rule thresholds_detector:
     input:
         cfg=RESOLVED,
         tune="results/data/tune.parquet",
-        detectors=rules.design.output.detectors,
-        banks=rules.design.output.banks,
+        detector="results/design/{detector}.json",
+        bank="results/design/{detector}_bank.npz",
     output:
-        thresholds="results/tuning/thresholds.json",
+        part="results/tuning/{detector}_thresholds.json",
         tradeoffs=expand(
-            "results/tuning/{detector}_{kind}_tradeoff.tsv", detector=DETECTORS, kind=["sigma", "th"]
+            "results/tuning/{{detector}}_{kind}_tradeoff.tsv", kind=["sigma", "th"]
         ),
         plots=report(
-            expand("results/tuning/{detector}_{kind}.png", detector=DETECTORS, kind=["sigma", "th"]),
+            expand("results/tuning/{{detector}}_{kind}.png", kind=["sigma", "th"]),
             caption="../report/tradeoff.rst",
             category="Tuning",
         ),
+    wildcard_constraints:
+        detector="|".join(DETECTORS),
     log:
-        "results/logs/thresholds.log",
+        "results/logs/thresholds_{detector}.log",
     benchmark:
-        "results/benchmarks/thresholds.tsv"
+        "results/benchmarks/thresholds_{detector}.tsv"
     resources:
         mem_mb=6000,
         runtime=30,
     shell:
         "{MEXFDI} thresholds --config {input.cfg} --tune {input.tune}"
-        " --detectors {input.detectors} --out-dir results/tuning 2> {log}"
+        " --detectors {input.detector} --out-dir results/tuning --out {output.part} 2> {log}"
+
+
+rule thresholds:
+    input:
+        parts=expand("results/tuning/{detector}_thresholds.json", detector=DETECTORS),
+    output:
+        thresholds="results/tuning/thresholds.json",
+    log:
+        "results/logs/thresholds.log",
+    benchmark:
+        "results/benchmarks/thresholds.tsv"
+    shell:
+        "{MEXFDI} merge-thresholds --parts {input.parts} --out {output.thresholds} 2> {log}"
