@@ -233,3 +233,17 @@ def test_matched_clipped_isolation_is_not_led_by_one_diverging_component() -> No
         out = judge(det, directional(r), test, onset=onset, truth=0, ts=0.1)
         assert out.detected.all()
         np.testing.assert_array_equal(out.decided, decided)
+
+
+def test_weighted_mean_is_the_recursion_bit_for_bit() -> None:
+    # m(t) = λ m(t−1) + (1 − λ) z(t) from m = 0, NaN counting as 0: the filter form gives the
+    # very bits of the loop (the same two products, summed), so no decision can move.
+    rng = np.random.default_rng(8)
+    z = rng.standard_normal((3, 500, 4))
+    z[1, 200:] = np.nan
+    lam = float(np.exp(-0.1))
+    m, ref = np.zeros((3, 4)), np.empty(z.shape)
+    for t in range(500):
+        m = lam * m + (1.0 - lam) * np.nan_to_num(z[:, t])
+        ref[:, t] = m
+    np.testing.assert_array_equal(ev.weighted_mean(z, lam), ref)

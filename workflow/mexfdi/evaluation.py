@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import optimize, stats
+from scipy import optimize, signal, stats
 
 from mexfdi.residuals import whitening
 from mexfdi.schedule import ModeSchedule
@@ -410,12 +410,11 @@ def weighted_mean(z: ArrayLike, lam: float) -> Arr:
     ndarray, shape (runs, samples, k)
     """
     z = np.nan_to_num(np.asarray(z, dtype=np.float64))
-    out = np.empty(z.shape)
-    m = np.zeros((z.shape[0], z.shape[2]))
-    for t in range(z.shape[1]):
-        m = lam * m + (1.0 - lam) * z[:, t]  # m = λ m + (1 − λ) z
-        out[:, t] = m
-    return out
+    # m(t) = (1 − λ) z(t) + λ m(t−1): the one-pole filter b = [1 − λ], a = [1, −λ], run
+    # along time as the contiguous axis (the same two products summed: the same bits as the
+    # loop over samples).
+    zt = np.ascontiguousarray(z.transpose(0, 2, 1))
+    return signal.lfilter([1.0 - lam], [1.0, -lam], zt, axis=-1).transpose(0, 2, 1)
 
 
 @dataclass(frozen=True)
