@@ -317,6 +317,18 @@ def test_implausible_telemetry_is_rejected(res, capsys, name, damage, expected) 
     assert str(path) in str(e.value) and expected in str(e.value)
 
 
+def test_telemetry_with_the_end_of_every_run_cut_is_rejected(res: Path) -> None:
+    # Every run shortened by the same 10 samples is a valid time grid, only a shorter one
+    # than the study's: only n_samples tells.
+    path = res / "data" / "ident.parquet"
+    t = pq.read_table(path)
+    cut = pc.less(t["time"], pc.subtract(pc.max(t["time"]), pa.scalar(0.95)))
+    pq.write_table(t.filter(cut).replace_schema_metadata(t.schema.metadata), path)
+    tm.read(path, ts=TS)
+    with pytest.raises(tm.TelemetryError, match="n_samples is 1500"):
+        tm.read(path, ts=TS, n_samples=1500)
+
+
 def test_telemetry_with_another_sample_time_stops_the_models_stage(res: Path, capsys) -> None:
     other = res.parent / "ts.yaml"
     other.write_text("ts: 0.2\nn_samples: 750\n")

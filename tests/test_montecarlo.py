@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 
@@ -30,3 +31,18 @@ def test_dormant_runs_are_exactly_the_runs_the_fault_never_touched() -> None:
         seen |= set(asleep.tolist())
     assert seen == {True, False}  # both kinds of run occur
     assert not dormant(free, ts).any()
+
+
+def test_an_unknown_shard_is_a_config_error_from_the_cli(tmp_path, capsys) -> None:
+    # It was a plain ValueError: a traceback from `mexfdi campaign-shard --shard typo`.
+    from mexfdi import cli, config
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = config.load(root / "config" / "config.yaml", root / "config" / "test.yaml")
+    config.write_resolved(cfg, tmp_path / "config.json")
+    status = cli.main(["campaign-shard", "--config", str(tmp_path / "config.json"), "--shard",
+                       "Thruster9Open_100_0", "--thresholds", str(tmp_path / "t.json"),
+                       "--detectors", str(tmp_path / "d.json"), "--out",
+                       str(tmp_path / "o.parquet")])  # fmt: skip
+    assert status == 2
+    assert "shard 'Thruster9Open_100_0' is not part" in capsys.readouterr().err

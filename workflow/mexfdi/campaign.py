@@ -24,6 +24,7 @@ import pyarrow.parquet as pq
 
 from mexfdi import evaluation as ev
 from mexfdi import telemetry
+from mexfdi.config import ConfigError
 from mexfdi.detector import Detector, Setting
 from mexfdi.fileio import atomic_path, reading
 from mexfdi.montecarlo import OUTCOME_COLUMNS, judge_cell, outcome_rows, scenario, simulate_cell
@@ -73,7 +74,10 @@ def find_shard(cfg: Mapping[str, Any], shard_id: str) -> Shard:
     for s in shards(cfg):
         if s.id == shard_id:
             return s
-    raise ValueError(f"shard {shard_id!r} is not part of the configured campaign")
+    raise ConfigError(
+        f"shard {shard_id!r} is not part of the configured campaign (campaign.faults, "
+        "campaign.fault_times, campaign.runs, campaign.shard_size)"
+    )
 
 
 def settings(entry: Mapping[str, Any]) -> dict[str, Setting]:

@@ -100,8 +100,8 @@ def cmd_models(args: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     res = sweep(
         spec,
-        telemetry.read(args.ident, ts=float(cfg["ts"])),
-        telemetry.read(args.valid, ts=float(cfg["ts"])),
+        telemetry.read(args.ident, ts=float(cfg["ts"]), n_samples=int(cfg["n_samples"])),
+        telemetry.read(args.valid, ts=float(cfg["ts"]), n_samples=int(cfg["n_samples"])),
         list(orders),
         ts=float(cfg["ts"]),
         block_rows=int(ic["block_rows"]),
@@ -144,7 +144,9 @@ def cmd_design(args: argparse.Namespace) -> None:
 
     cfg = _config(args)
     ts = float(cfg["ts"])
-    ident, tune = telemetry.read(args.ident, ts=ts), telemetry.read(args.tune, ts=ts)
+    n = int(cfg["n_samples"])
+    ident = telemetry.read(args.ident, ts=ts, n_samples=n)
+    tune = telemetry.read(args.tune, ts=ts, n_samples=n)
     models = {Path(p).stem: p for p in args.models}
     out = Path(args.out_dir)
     designs = []
@@ -187,7 +189,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     cfg = _config(args)
     tc = cfg["tuning"]
     ts = float(cfg["ts"])
-    tune_tel = telemetry.read(args.tune, ts=ts)
+    tune_tel = telemetry.read(args.tune, ts=ts, n_samples=int(cfg["n_samples"]))
     out = Path(args.out_dir)
     doc: dict = {}
     first, n, n_free = int(tc["first_run"]), int(tc["runs"]), int(tc["fault_free_runs"])

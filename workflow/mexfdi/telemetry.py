@@ -901,7 +901,9 @@ _FLAG_COLUMNS = (
 _QUATERNION_NORM_TOL = 1.0e-6
 
 
-def check_pipeline(telemetry: Telemetry, ts: float, where: str = "telemetry") -> None:
+def check_pipeline(
+    telemetry: Telemetry, ts: float, where: str = "telemetry", n_samples: int | None = None
+) -> None:
     """Check telemetry as the pipeline's: the config's sample time, no gaps, plausible values.
 
     Parameters
@@ -912,13 +914,17 @@ def check_pipeline(telemetry: Telemetry, ts: float, where: str = "telemetry") ->
         The config's sample time, s.
     where : str
         Prefix of the messages (the file name).
+    n_samples : int, optional
+        The config's samples per run: the time grid must hold exactly as many.
 
     Raises
     ------
     TelemetryError
         A time step other than ``ts`` (another sample time, or rows deleted: a gap of
-        ``2 ts``); a flag not 0 or 1; a thruster on-time outside ``[0, ts]`` or a pulse delay
-        outside ``[0, ts/2]`` (the propulsion electronics centre the pulses in the cycle); a
+        ``2 ts``); a time grid of another length than ``n_samples`` (the end of every run
+        cut, or another study's file); a flag not 0 or 1; a thruster on-time outside
+        ``[0, ts]`` or a pulse delay outside ``[0, ts/2]`` (the propulsion electronics
+        centre the pulses in the cycle); a
         torque, rate or angle beyond :data:`PHYSICAL_BOUNDS`; a quaternion whose norm is not
         1; a run shorter than the grid whose last sample meets no failure criterion. The
         message names the column, the run, the sample and the value.
@@ -932,6 +938,11 @@ def check_pipeline(telemetry: Telemetry, ts: float, where: str = "telemetry") ->
             f"{where}: field 'time': step {float(step[k - 1]):.6g} s from sample {k - 1} "
             f"({float(t.time[k - 1])!r} s) to {k} ({float(t.time[k])!r} s) differs from the "
             f"config's ts = {ts!r} s (another sample time, or rows deleted)"
+        )
+    if n_samples is not None and t.samples != n_samples:
+        raise TelemetryError(
+            f"{where}: field 'time': {t.samples} samples per run, the config's n_samples is "
+            f"{n_samples} (the end of every run cut, or another study's file)"
         )
     valid = np.arange(t.samples)[None, :] < t.n_valid[:, None]  # (runs, samples)
 
@@ -996,7 +1007,9 @@ def _suffix(path: str | os.PathLike[str]) -> str:
     return suffix
 
 
-def read(path: str | os.PathLike[str], ts: float | None = None) -> Telemetry:
+def read(
+    path: str | os.PathLike[str], ts: float | None = None, n_samples: int | None = None
+) -> Telemetry:
     """Read a ``.parquet`` or ``.mcap`` file (:func:`read_parquet`, :func:`read_mcap`).
 
     Parameters
@@ -1005,10 +1018,12 @@ def read(path: str | os.PathLike[str], ts: float | None = None) -> Telemetry:
     ts : float, optional
         The config's sample time, s. Given (every pipeline stage gives it), the data are also
         checked as the pipeline's telemetry by :func:`check_pipeline`.
+    n_samples : int, optional
+        The config's samples per run, checked with ``ts``.
     """
     tel = _READERS[_suffix(path)](path)
     if ts is not None:
-        check_pipeline(tel, float(ts), str(path))
+        check_pipeline(tel, float(ts), str(path), n_samples)
     return tel
 
 
