@@ -15,6 +15,7 @@ from mexfdi.detector import (
     judge,
     symptom_memory,
 )
+from mexfdi.schedule import ModeSchedule
 
 
 def _detector(signature: list[list[int]], selected: tuple[int, ...], window: int = 1) -> Detector:
@@ -136,7 +137,10 @@ def test_matched_statistics_against_the_recursion() -> None:
     rng = np.random.default_rng(11)
     z = rng.standard_normal((2, 60, 2))
     v = np.array([[0.6, 0.8], [1.0, 0.0]])
-    g = ev.matched_statistics(z, v, np.array([False, True]), lam=0.8)
+    one = ModeSchedule.constant(np.ones(2))
+    test = ev.Matched(("a", "b"), np.zeros(2), np.eye(2), v, np.array([False, True]),
+                      -1.0 / np.log(0.8), np.inf, v, np.array([False, True]), one, 1.0)  # fmt: skip
+    g = test.statistics(z)
     for r in range(2):
         m = np.zeros(2)
         for t in range(60):
@@ -174,7 +178,7 @@ def test_matched_fit_recovers_directions_sides_and_thresholds() -> None:
     ) > 0.99
     np.testing.assert_array_equal(test.two_sided, [False, False, True])
     back = ev.Matched.from_dict(test.to_dict())
-    np.testing.assert_array_equal(back.h, test.h)
+    assert back.schedule.to_dict() == test.schedule.to_dict()
     assert back.faults == test.faults
 
 

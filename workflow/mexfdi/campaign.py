@@ -26,7 +26,7 @@ from mexfdi import evaluation as ev
 from mexfdi import telemetry
 from mexfdi.config import ConfigError
 from mexfdi.detector import Detector, Setting
-from mexfdi.fileio import atomic_path, reading
+from mexfdi.fileio import atomic_path, reading, write_text
 from mexfdi.montecarlo import OUTCOME_COLUMNS, judge_cell, outcome_rows, scenario, simulate_cell
 
 FAULT_FREE = "None"
@@ -182,6 +182,12 @@ def _check_setting(where: str, s: Any, k: int | None) -> int:
                                   f"expected {n_faults} (one per fault)")  # fmt: skip
     assert k is not None
     return k
+
+
+def write_thresholds(path: str | os.PathLike[str], doc: Mapping[str, Any]) -> None:
+    """Write ``thresholds.json`` (detector → its settings; the form :func:`read_thresholds`
+    reads), atomically."""
+    write_text(path, json.dumps(doc, indent=1, allow_nan=True) + "\n")
 
 
 def read_thresholds(

@@ -179,7 +179,7 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from mexfdi import plots, telemetry
-    from mexfdi.campaign import settings
+    from mexfdi.campaign import settings, write_thresholds
     from mexfdi.evaluation import Chi2, Cusum, fit_adaptive
     from mexfdi.ident.study import tsv
     from mexfdi.montecarlo import cell_residuals, scenario, simulate_cell
@@ -271,18 +271,13 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
         log.info("%s: headline setting %s", det.name, name)
         doc[det.name] = entry
         log.info("%s tuned in %.1f s", det.name, time.perf_counter() - t0)
-    import json
-
-    write_text(args.out or out / "thresholds.json",
-               json.dumps(doc, indent=1, allow_nan=True) + "\n")  # fmt: skip
+    write_thresholds(args.out or out / "thresholds.json", doc)
 
 
 def cmd_merge_thresholds(args: argparse.Namespace) -> None:
     """One thresholds.json from per-detector ones (the thresholds stage runs a job per
     detector)."""
-    import json
-
-    from mexfdi.campaign import ThresholdsError, read_thresholds
+    from mexfdi.campaign import read_thresholds, write_thresholds
 
     doc: dict = {}
     for path in args.parts:
@@ -290,7 +285,7 @@ def cmd_merge_thresholds(args: argparse.Namespace) -> None:
             if det in doc:
                 raise ThresholdsError(f"{path}: detector {det!r} is in another part too")
             doc[det] = entry
-    write_text(args.out, json.dumps(doc, indent=1, allow_nan=True) + "\n")
+    write_thresholds(args.out, doc)
 
 
 def _fit_matched(det, cells, spec: dict, ts: float):
@@ -402,12 +397,7 @@ def _write_headline(rows: Sequence[dict], cfg: dict, thresholds: dict, detector:
     setting (chosen on the tuning runs) beside the lecture's tables of its fault family."""
     from mexfdi import tables as tb
 
-    try:
-        setting = thresholds[detector]["headline"]["setting"]
-    except KeyError as exc:
-        raise cfgmod.ConfigError(
-            f"thresholds file: detector {detector!r} has no headline setting ({exc})"
-        ) from exc
+    setting = thresholds[detector]["headline"]["setting"]  # checked by read_thresholds
     spec = tb.TableSpec(f"{detector}_headline", "monte_carlo", detector, "headline",
                         math.nan, "", math.nan, setting_key=setting)  # fmt: skip
     cells = [(f, float(t)) for f in cfg["campaign"]["faults"] if f in faults

@@ -360,36 +360,6 @@ class Cusum:
 # -- signature-matched test -------------------------------------------------------------------
 
 
-def matched_statistics(
-    z: ArrayLike, directions: ArrayLike, two_sided: ArrayLike, lam: float
-) -> Arr:
-    """Exponentially weighted mean of the whitened residual projected on each fault's
-    direction.
-
-    ``s_f(t) = v_fᵀ z(t)``, ``m_f(t) = λ m_f(t−1) + (1 − λ) s_f(t)``; the statistic is
-    ``m_f`` for a fault that pushes the residual one way (a stuck-open valve) and ``|m_f|``
-    for one that pushes it either way (a frozen sensor). The weighting accumulates a fault's
-    evidence over ``≈ Ts/(1 − λ)`` like a CUSUM, but forgets: the residuals of an identified
-    model on a scattered plant carry a per-run bias that a CUSUM would integrate without
-    bound, while here it shifts the statistic by at most the bias.
-
-    Parameters
-    ----------
-    z : array_like, shape (runs, samples, k)
-        Whitened residuals (NaN after a stop: no evidence there).
-    directions : array_like, shape (faults, k)
-        Unit vectors in the whitened residual space.
-    two_sided : array_like of bool, shape (faults,)
-    lam : float
-        Forgetting factor in [0, 1).
-
-    Returns
-    -------
-    ndarray, shape (runs, samples, faults)
-    """
-    return _project(weighted_mean(z, lam), directions, two_sided)
-
-
 def _project(m: Arr, directions: ArrayLike, two_sided: ArrayLike) -> Arr:
     # vᵀm is the weighted mean of vᵀz; its magnitude for a fault that pushes either way.
     s = m @ np.asarray(directions, float).T
@@ -420,7 +390,7 @@ def weighted_mean(z: ArrayLike, lam: float) -> Arr:
 @dataclass(frozen=True)
 class Matched:
     """Signature-matched test: one statistic per fault along the direction that fault gives
-    the whitened residual vector (:func:`matched_statistics`). Any statistic beyond its
+    the whitened residual vector (:meth:`test`). Any statistic beyond its
     threshold is an alarm; the decision is the alarming fault whose direction is nearest to
     the weighted residual vector (largest cosine: the directional-residual isolation of
     Gertler 1998, §7), so thresholds of different size do not bias it.
@@ -472,11 +442,6 @@ class Matched:
         """Forgetting factor ``exp(−1/window)``."""
         return float(np.exp(-1.0 / self.window))
 
-    @property
-    def h(self) -> Arr:
-        """The largest threshold of each fault over every mode, shape (faults,)."""
-        return self.schedule.peak
-
     def thresholds(self, mode: ArrayLike | None, shape: tuple[int, int]) -> Arr:
         """Thresholds along runs of flight modes ``mode`` (runs, samples) → (runs, samples,
         faults); without modes, a test fitted on one mode only."""
@@ -497,6 +462,14 @@ class Matched:
         """Statistics ``g_f`` and the cosine between the weighted, clipped residual vector and
         each fault's isolation direction (its absolute value for a two-sided fault), both
         (runs, samples, faults).
+
+        With ``z = W (r − mean)``, ``s_f(t) = v_fᵀ z(t)`` and ``m_f(t) = λ m_f(t−1) +
+        (1 − λ) s_f(t)``, the statistic is ``m_f`` for a fault that pushes the residual one
+        way (a stuck-open valve) and ``|m_f|`` for one that pushes it either way (a frozen
+        sensor). The weighting accumulates a fault's evidence over ``≈ Ts/(1 − λ)`` like a
+        CUSUM, but forgets: the residuals of an identified model on a scattered plant carry a
+        per-run bias that a CUSUM would integrate without bound, while here it shifts the
+        statistic by at most the bias. NaN residuals (after a stop) count as no evidence.
 
         The isolation bounds each whitened component to ``±clip`` before the weighting (a
         bounded-influence estimate, Huber 1981, ch. 1): a fault whose closed loop diverges
