@@ -10,6 +10,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
 import pytest
 import yaml
 from conftest import _env
@@ -206,6 +209,23 @@ def test_tables_without_the_lectures(study: Path, tmp_path: Path) -> None:
         assert (out / f"{d['name']}_headline.md").read_text() == (
             study / "results" / "tables" / f"{d['name']}_headline.md"
         ).read_text()
+    # Without the lecture's tables, their fixed settings need not be in the thresholds file.
+    doc = json.loads((study / "results" / "tuning" / "thresholds.json").read_text())
+    ours = {"tuned_sigma", "tuned_th", *tb.OUR_SETTINGS, doc["thruster"]["headline"]["setting"],
+            doc["gyro"]["headline"]["setting"]}  # fmt: skip
+    for entry in doc.values():
+        entry["settings"] = {k: v for k, v in entry["settings"].items() if k in ours}
+    lean = tmp_path / "thresholds.json"
+    lean.write_text(json.dumps(doc))
+    shards = tmp_path / "campaign"
+    shards.mkdir()
+    for p in outcomes:  # the campaign such a thresholds file gives: ours only
+        t = pq.read_table(p)
+        keep = pc.is_in(t["setting"], value_set=pa.array(sorted(ours)))
+        pq.write_table(t.filter(keep), shards / Path(p).name, write_page_checksum=True)
+    assert cli.main(["tables", "--config", str(src), "--outcomes",
+                     *sorted(str(p) for p in shards.iterdir()), "--thresholds", str(lean),
+                     "--out-dir", str(tmp_path / "lean")]) == 0  # fmt: skip
     off = tmp_path / "off.yaml"
     off.write_text("tables: {lecture: false}\n")
     proc = _snakemake(tmp_path, "-n", "--configfile", str(ROOT / "config" / "test.yaml"),

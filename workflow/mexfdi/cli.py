@@ -354,16 +354,18 @@ def cmd_tables(args: argparse.Namespace) -> None:
 
     cfg = _config(args)
     detectors = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
+    specs = (tb.manifest() if cfgmod.lecture_tables(cfg) else []) + tb.our_table_specs(detectors)
+    # The settings of the tables written here (a table of an unknown detector: ConfigError
+    # below); the detection-time plots read tuned_sigma.
     need: dict[str, list[str]] = {d: ["tuned_sigma"] for d in detectors}
-    for spec in tb.manifest() + tb.our_table_specs(detectors):
-        if spec.detector in need:  # a table of an unknown detector: ConfigError below
+    for spec in specs:
+        if spec.detector in need:
             need[spec.detector].append(spec.setting)
     thresholds = read_thresholds(args.thresholds, need)
     rows, wall = read_outcomes(args.outcomes, cfg, thresholds)
     out = Path(args.out_dir)
     times = [float(t) for t in cfg["campaign"]["fault_times"]]
-    lecture = tb.manifest() if cfgmod.lecture_tables(cfg) else []
-    for spec in lecture + tb.our_table_specs(detectors):
+    for spec in specs:
         setting = spec.setting
         if spec.detector not in detectors:
             raise cfgmod.ConfigError(
