@@ -19,12 +19,12 @@ rule thresholds_detector:
             caption="../report/tradeoff.rst",
             category="Tuning",
         ),
-    wildcard_constraints:
-        detector="|".join(DETECTORS),
     log:
         "results/logs/thresholds_{detector}.log",
     benchmark:
         "results/benchmarks/thresholds_{detector}.tsv"
+    wildcard_constraints:
+        detector="|".join(DETECTORS),
     resources:
         mem_mb=6000,
         runtime=30,
