@@ -61,7 +61,7 @@ controller:
   star_tracker_gain: 0.3        # attitude-estimate correction at each star-tracker update
   rate_gyros: A                 # rate-damping loop reads triad A, B or their mean (A | B | mean)
   estimator_gyros: B            # attitude estimator's propagation (A | B | mean)
-  saturation: clip              # a demand over the cycle clips each thruster (clip | scale)
+  saturation: least_squares     # a demand over the cycle: the closest torque that fits (least_squares | clip | scale)
 
 sensors:
   gyro:
@@ -93,8 +93,8 @@ failure:                        # safe-mode triggers (lecture's criteria; docs/s
   rate_deg_s: 0.04              # body rate in inertial hold (no burn, no commanded slew)
   burn_rate_deg_s: 1.0          # body rate during the burn and commanded slews
   rate_persistence_s: 3.0       # rate above its limit for longer than this
-  torque_duty: 0.8              # busiest thruster's demanded on-time fraction …
-  torque_saturation_s: 30.0     # … above the duty limit for longer than this
+  torque_duty: 0.6              # busiest thruster's demanded on-time fraction (capped at 1) …
+  torque_window_s: 50.0         # … averaged over this window, above the duty limit (calibrated)
 
 faults:
   gyro_drift_deg_s_per_s: 0.001 # ramp rate of the Gyro1Drift bias

@@ -117,7 +117,7 @@ properties:
       star_tracker_gain: {type: number, minimum: 0, maximum: 1}
       rate_gyros: {enum: [A, mean, B]}
       estimator_gyros: {enum: [A, mean, B]}
-      saturation: {enum: [scale, clip]}
+      saturation: {enum: [scale, clip, least_squares]}
   sensors:
     type: object
     additionalProperties: false
@@ -163,14 +163,14 @@ properties:
   failure:
     type: object
     additionalProperties: false
-    required: [attitude_deg, rate_deg_s, burn_rate_deg_s, rate_persistence_s, torque_duty, torque_saturation_s]
+    required: [attitude_deg, rate_deg_s, burn_rate_deg_s, rate_persistence_s, torque_duty, torque_window_s]
     properties:
       attitude_deg: {$ref: "#/definitions/positive"}
       rate_deg_s: {$ref: "#/definitions/positive"}
       burn_rate_deg_s: {$ref: "#/definitions/positive"}
       rate_persistence_s: {$ref: "#/definitions/nonneg"}
       torque_duty: {type: number, exclusiveMinimum: 0, maximum: 1}
-      torque_saturation_s: {$ref: "#/definitions/positive"}
+      torque_window_s: {$ref: "#/definitions/positive"}
   faults:
     type: object
     additionalProperties: false

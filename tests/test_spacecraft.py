@@ -440,6 +440,44 @@ def test_single_axis_free_free_frequency() -> None:
 # --------------------------------------------------------------------------------------------
 
 
+def test_least_squares_allocation_meets_the_bounded_optimum(base_sc: Spacecraft) -> None:
+    """Saturated demands: the coordinate-descent allocation against scipy's bounded least
+    squares (an independent active-set solver), the compiled loop against the numpy form,
+    and the case it exists for, a stuck-open thruster 2 during the burn."""
+    from scipy.optimize import lsq_linear
+
+    from mexfdi.spacecraft.kernel import _bounded_lsq
+
+    tau = thr.torque_per_newton(base_sc.thrusters.positions, base_sc.thrusters.directions,
+                                base_sc.center_of_mass) * base_sc.thrusters.force_n
+    table = thr.allocation_table(tau / base_sc.thrusters.force_n, base_sc.thrusters.force_n)
+    rng = np.random.default_rng(5)
+    demand = rng.standard_normal((300, 3)) * np.array([8.0, 15.0, 12.0])
+    f, sat = thr.allocate(table, demand, "least_squares")
+    assert sat.sum() > 50 and (~sat).sum() > 50
+    assert np.all((f >= 0.0) & (f <= 1.0))
+    # Where the demand fits, the table's pure-axis split, untouched.
+    np.testing.assert_array_equal(f[~sat], thr.allocate(table, demand[~sat])[0])
+    err = np.linalg.norm(f @ tau - demand, axis=1)
+    for i in np.flatnonzero(sat):
+        best = lsq_linear(tau.T, demand[i], bounds=(0.0, 1.0), tol=1e-12)
+        assert err[i] <= np.linalg.norm(tau.T @ best.x - demand[i]) + 1e-3
+    frac, resid = np.empty(8), np.empty(3)
+    for i in np.flatnonzero(sat)[:20]:
+        frac[:] = (np.maximum(demand[i], 0.0) @ table.positive
+                   + np.maximum(-demand[i], 0.0) @ table.negative)
+        _bounded_lsq(tau, demand[i], frac, resid)
+        np.testing.assert_allclose(frac, f[i], rtol=0, atol=1e-12)
+    # Thruster 2 stuck open with 1 N·m of engine torque about x and y: the table needs
+    # thruster 5 beyond the whole cycle; the eight thrusters together still hold it exactly
+    # (4 of them, two at full cycle; found by linprog during the design).
+    need = -tau[1] - np.array([1.0, 1.0, 0.0])
+    clip, sat1 = thr.allocate(table, need[None], "clip")
+    assert sat1[0] and np.linalg.norm(clip[0] @ tau - need) > 0.5  # clipped: 0.9 N·m short
+    held, _ = thr.allocate(table, need[None], "least_squares")
+    assert np.linalg.norm(held[0] @ tau - need) < 1e-3
+
+
 def test_thruster_torque_geometry() -> None:
     sc_cfg = _base()["spacecraft"]
     c = np.asarray(sc_cfg["center_of_mass"], dtype=float)
@@ -582,7 +620,7 @@ def test_kernel_modulation_matches_thrusters_module() -> None:
     tau_nom = thr.torque_per_newton(sc.thrusters.positions, sc.thrusters.directions,
                                     sc.center_of_mass) * sc.thrusters.force_n
     table = thr.allocation_table(tau_nom / sc.thrusters.force_n, sc.thrusters.force_n)
-    f, _ = thr.allocate(table, group(data, "torque")[:, :3], clip=sc.controller.clip)
+    f, _ = thr.allocate(table, group(data, "torque")[:, :3], cfg["controller"]["saturation"])
     cmd = np.stack([col(data, f"cpse.duration{k}") for k in range(1, 9)], 1)
     flags = np.stack([col(data, f"cpse.flag{k}") for k in range(1, 9)], 1)
     valves = group(data, "thruster")
@@ -843,19 +881,21 @@ def test_stuck_open_thruster_stops_run(campaign_short: dict[str, Any]) -> None:
         # Mode-dependent rate limit, met when exceeded for longer than the persistence.
         over = rate > np.where(burning, fa["burn_rate_deg_s"], fa["rate_deg_s"])
         rate_met = _held(over) * sc.ts > fa["rate_persistence_s"] + 1e-9
-        # The busiest thruster's on-time is at least its demanded fraction of the cycle (the
-        # accumulator only adds), so a Torque stop needs the whole window at or above the
-        # duty limit in telemetry; the demand itself is not telemetered, so the converse
-        # (no Torque before the stop) is not checkable here.
-        cmd = np.stack([col(res.data[r, : k_f + 1], f"cpse.duration{k}") for k in range(1, 9)])
-        busy = cmd.max(axis=0) >= fa["torque_duty"] * sc.ts * (1 - 1e-12)
-        window = round(fa["torque_saturation_s"] / sc.ts) + 1
-        met = np.stack((att_met, rate_met))
+        # Torque: the busiest thruster's duty under the nominal allocation table, from the
+        # telemetered demand, capped at 1 and averaged over the window (zeros before t = 0).
+        table = thr.allocation_table(
+            thr.torque_per_newton(sc.thrusters.positions, sc.thrusters.directions,
+                                  sc.center_of_mass), sc.thrusters.force_n)
+        demand = group(res.data[r, : k_f + 1], "torque")[:, :3]
+        peak = (np.maximum(demand, 0.0) @ table.positive
+                + np.maximum(-demand, 0.0) @ table.negative).max(axis=1)
+        window = round(fa["torque_window_s"] / sc.ts)
+        mean = np.convolve(np.minimum(peak, 1.0), np.ones(window))[: k_f + 1] / window
+        # A running sum against a convolution: compared with 1e-9 of slack either way.
+        met = np.stack((att_met, mean > fa["torque_duty"] + 1e-9, rate_met))
         assert not met[:, :k_f].any()  # nothing met before the stop
-        if crit == "Torque":
-            assert busy[k_f + 1 - window :].all() and not met[:, k_f].any()
-        else:
-            assert ("Attitude", "Rate")[int(np.flatnonzero(met[:, k_f])[0])] == crit
+        at_stop = (att_met[k_f], mean[k_f] > fa["torque_duty"] - 1e-9, rate_met[k_f])
+        assert ("Attitude", "Torque", "Rate")[at_stop.index(True)] == crit
     assert stopped >= 2  # the open thruster during the burn is a failure case
 
 
@@ -900,14 +940,15 @@ def test_stuck_open_thruster_torque_monitor_against_allocation(duty: float, fail
     busiest thruster's steady duty, which decides the Torque monitor.
 
     Nominal plant, no burn, rate monitor out of the way: thruster 4 stuck open needs
-    −τ₄ from the nominal allocation, whose busiest thruster runs at 0.92 of the cycle (hand
-    computed below from the table). Above the 0.8 duty limit the run stops by Torque once the
-    window has elapsed after the transient; with a 0.97 limit it is held for good.
+    −τ₄ from the nominal allocation, whose busiest thruster runs at p = 0.92 of the cycle
+    (hand computed below from the table), against ≈ 0 before the onset. The window's mean
+    duty then climbs as p·t/W and crosses a limit d < p at t = W·d/p after the onset (26 s
+    for d = 0.8, W = 30 s); with a 0.97 limit it never does and the run is held for good.
     """
 
     def hold(c: dict[str, Any]) -> None:
         short(c)
-        c["failure"].update(torque_duty=duty, torque_saturation_s=30.0, rate_deg_s=10.0,
+        c["failure"].update(torque_duty=duty, torque_window_s=30.0, rate_deg_s=10.0,
                             burn_rate_deg_s=10.0)
 
     cfg = make_config(hold)
@@ -923,8 +964,9 @@ def test_stuck_open_thruster_torque_monitor_against_allocation(duty: float, fail
     res = simulate(sc, scen, cfg["seed"], [0], Fault("Thruster4Open", ONSET_S))
     if fails:
         assert res.criterion == ("Torque",)
-        # 30 s window after the integrator has settled onto −τ₄ (a few 1/ωn = 0.7 s).
-        assert 30.0 < res.failure_time[0] - ONSET_S < 35.0
+        # W·d/p, within the transient of the integrator settling onto −τ₄ (1/ωn ≈ 0.7 s)
+        # and the pre-onset dither of the duty (a few hundredths of the cycle).
+        assert res.failure_time[0] - ONSET_S == pytest.approx(30.0 * duty / peak, abs=1.5)
     else:
         assert res.criterion == ("None",)
 

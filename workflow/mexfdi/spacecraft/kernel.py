@@ -17,12 +17,44 @@ import math
 import numpy as np
 from numba import njit
 
+from mexfdi.spacecraft.thrusters import LSQ_PROPELLANT, LSQ_SWEEPS
+
 # Failure criterion codes (index into simulate.CRITERIA; -1 = none).
 _ATTITUDE, _TORQUE, _RATE = 0, 1, 2
 # Fault encoding.
 NO_FAULT, THRUSTER_FAULT, GYRO_FAULT = 0, 1, 2
 OPEN, CLOSED = 0, 1
 NULL, DRIFT, CONST = 0, 1, 2
+# Saturation modes (params.SATURATION_MODES).
+SCALE, CLIP, LEAST_SQUARES = 0, 1, 2
+
+
+@njit(cache=True)
+def _bounded_lsq(tau, demand, frac, resid):  # pragma: no cover - compiled
+    """Overwrite ``frac`` (8,) with the on-times minimising ½|Bf − τ_d|² + μ Σf, 0 ≤ f ≤ 1.
+
+    ``tau`` (8, 3): full-cycle torque of each thruster, N·m; ``demand`` (3,): τ_d, N·m;
+    ``frac`` (8,) holds the start (clipped into [0, 1] here); ``resid`` (3,) is scratch.
+    Cyclic coordinate descent, :data:`LSQ_SWEEPS` sweeps of the exact one-variable minimum.
+    """
+    for j in range(8):
+        frac[j] = min(max(frac[j], 0.0), 1.0)
+    for c in range(3):
+        # r = B f − τ_d
+        resid[c] = -demand[c]
+        for j in range(8):
+            resid[c] += tau[j, c] * frac[j]
+    for _ in range(LSQ_SWEEPS):
+        for j in range(8):
+            g = LSQ_PROPELLANT  # ∂/∂f_j = b_jᵀ r + μ
+            q = 0.0  # ∂²/∂f_j² = b_jᵀ b_j
+            for c in range(3):
+                g += tau[j, c] * resid[c]
+                q += tau[j, c] * tau[j, c]
+            new = min(max(frac[j] - g / q, 0.0), 1.0)  # f_j ← Π[0,1](f_j − g/q)
+            for c in range(3):
+                resid[c] += tau[j, c] * (new - frac[j])  # r ← r + b_j Δf_j
+            frac[j] = new
 
 
 @njit(cache=True)
@@ -172,7 +204,7 @@ def run_batch(
     st_gain,
     rate_src,
     est_src,
-    clip,
+    saturation,
     arw,
     bias_step,
     quantum,
@@ -196,7 +228,7 @@ def run_batch(
     fail_rate_burn,
     fail_rate_persist,
     fail_duty,
-    fail_sat,
+    fail_window,
     f_comp,
     f_idx,
     f_mode,
@@ -222,6 +254,8 @@ def run_batch(
     offsets in the telemetry row. Outputs: ``data`` (R, N, 51), ``q_hist`` (R, N, 4),
     ``w_hist`` (R, N, 3), and per run ``n_valid``, ``crit``, ``fail_t``, ``max_dep``,
     ``max_rate``. SI units throughout except the telemetry row (deg, deg/s as catalogued).
+    ``saturation`` is a code of ``params.SATURATION_MODES``; ``fail_window`` the Torque
+    monitor's window in samples.
     """
     R, N = noise.shape[0], noise.shape[1]
     m = c1.size
@@ -264,7 +298,9 @@ def run_batch(
         sub = np.zeros((8, substeps))
         Tsub = np.zeros((substeps, 3))
         frozen = 0.0
-        sat_count = 0
+        duty_hist = np.zeros(fail_window)  # the torque monitor's window, ring buffer
+        duty_sum = 0.0
+        resid = np.zeros(3)
         rate_count = 0
         T_eng = np.zeros(3)
         crit[r] = -1
@@ -357,13 +393,17 @@ def run_batch(
                 frac[j] = f
                 peak = max(peak, f)
             saturated = peak > 1.0
+            if saturated and saturation == LEAST_SQUARES:
+                # The most torque the thrusters can give toward the demand: the table's
+                # pure-axis split wastes authority when one thruster must run flat out.
+                _bounded_lsq(tau_nom, demand, frac, resid)
             longest = 0.0
             for j in range(8):
                 # Saturation: scale every fraction (keeps the torque direction) or clip each
                 # thruster at the whole cycle (keeps the others' share: more torque, skewed).
-                if not saturated:
+                if not saturated or saturation == LEAST_SQUARES:
                     want = ts * frac[j]
-                elif clip:
+                elif saturation == CLIP:
                     want = ts * min(frac[j], 1.0)
                 else:
                     want = ts * frac[j] / peak
@@ -397,15 +437,19 @@ def run_batch(
             # -- failure criteria on the true state at t_k ----------------------------------
             dep = _qerr(qr, s[0:4], vec)
             rate = math.sqrt(s[4] ** 2 + s[5] ** 2 + s[6] ** 2)
-            # Torque monitor: the busiest thruster demanded above the duty limit (≥ 1: the
-            # demand no longer fits in the cycle), continuously.
-            sat_count = sat_count + 1 if peak > fail_duty else 0
+            # Torque monitor: the busiest thruster's demanded duty (1: the demand no longer
+            # fits in the cycle), averaged over the window. An average, not a run of cycles in
+            # a row: a growing oscillation loads alternate thrusters, each only part-time.
+            slot = k % fail_window
+            duty = min(peak, 1.0)
+            duty_sum += duty - duty_hist[slot]
+            duty_hist[slot] = duty
             # Mode-dependent rate monitor: the burn tolerates the rates of fighting the engine
             # torque, the hold after it does not; both with a persistence count.
             over = rate > (fail_rate_burn if burning else fail_rate)
             rate_count = rate_count + 1 if over else 0
             fa = dep > fail_att
-            ft = sat_count > fail_sat
+            ft = duty_sum > fail_duty * fail_window
             fr = rate_count > fail_rate_persist
             max_dep[r] = max(max_dep[r], dep)
             max_rate[r] = max(max_rate[r], rate)

@@ -20,6 +20,8 @@ DEG = np.pi / 180.0
 #: Where a control function reads the body rates: triad A, the mean of the two co-aligned
 #: triads, or triad B (codes of the compiled kernel).
 GYRO_SOURCES = {"A": 0, "mean": 1, "B": 2}
+# How a torque demand that does not fit in the cycle is cut (kernel codes).
+SATURATION_MODES = {"scale": 0, "clip": 1, "least_squares": 2}
 
 
 @dataclass(frozen=True)
@@ -154,8 +156,8 @@ class Controller:
 
     ``rate_source`` / ``estimator_source``: the gyro rates of the rate-damping loop / of the
     attitude estimator's propagation, a code of :data:`GYRO_SOURCES`.
-    ``clip``: a demand that does not fit in the cycle clips each thruster at the whole cycle
-    (else all fractions are scaled down together)."""
+    ``saturation``: how a demand that does not fit in the cycle is cut, a code of
+    :data:`SATURATION_MODES` (see :func:`~mexfdi.spacecraft.thrusters.allocate`)."""
 
     kp: Array
     kd: Array
@@ -164,7 +166,7 @@ class Controller:
     star_tracker_gain: float
     rate_source: int
     estimator_source: int
-    clip: bool
+    saturation: int
 
     @classmethod
     def from_config(cls, co: Mapping[str, Any], J: Array) -> Controller:
@@ -183,7 +185,7 @@ class Controller:
             star_tracker_gain=float(co["star_tracker_gain"]),
             rate_source=GYRO_SOURCES[co["rate_gyros"]],
             estimator_source=GYRO_SOURCES[co["estimator_gyros"]],
-            clip=co["saturation"] == "clip",
+            saturation=SATURATION_MODES[co["saturation"]],
         )
 
 
@@ -214,16 +216,16 @@ class Uncertainty:
 class Failure:
     """Safe-mode triggers: depointing (rad); body rate (rad/s) in inertial hold (``rate``) and
     during the burn or commanded manoeuvres (``burn_rate``), held for longer than
-    ``rate_persistence_s``; the busiest thruster's demanded on-time fraction above
-    ``torque_duty`` (1: the demand does not fit in the cycle) for longer than
-    ``torque_saturation_s``."""
+    ``rate_persistence_s``; the busiest thruster's demanded on-time fraction (capped at 1:
+    the demand does not fit in the cycle), averaged over the last ``torque_window_s``, above
+    ``torque_duty``."""
 
     attitude: float
     rate: float
     burn_rate: float
     rate_persistence_s: float
     torque_duty: float
-    torque_saturation_s: float
+    torque_window_s: float
 
     @classmethod
     def from_config(cls, fa: Mapping[str, Any]) -> Failure:
@@ -234,7 +236,7 @@ class Failure:
             burn_rate=float(fa["burn_rate_deg_s"]) * DEG,
             rate_persistence_s=float(fa["rate_persistence_s"]),
             torque_duty=float(fa["torque_duty"]),
-            torque_saturation_s=float(fa["torque_saturation_s"]),
+            torque_window_s=float(fa["torque_window_s"]),
         )
 
 

@@ -5,8 +5,10 @@ once from the nominal geometry: for each signed body axis, the cheapest non-nega
 on-time fractions that produces a unit pure torque (a linear programme, minimising total
 on-time, i.e. propellant). A demand is the non-negative combination of the six axis
 solutions; if any thruster would need more than the whole cycle, the cycle is flagged
-saturated and either all fractions are scaled down together (the torque direction is kept)
-or each is clipped at the whole cycle (``controller.saturation``).
+saturated and either all fractions are scaled down together (the torque direction is kept),
+each is clipped at the whole cycle, or the on-times are re-solved as a bounded least-squares
+problem over all eight thrusters, the most torque toward the demand that fits in the cycle
+(``controller.saturation``; [2]_).
 
 On-times shorter than the minimum impulse bit are accumulated over cycles rather than
 dropped (:func:`modulate`). Pulses are placed inside the control cycle by the propulsion
@@ -18,6 +20,9 @@ References
 ----------
 .. [1] M. J. Sidi, *Spacecraft Dynamics and Control*, Cambridge 1997, §7.7 (thruster
        selection and pulse modulation).
+.. [2] O. Härkegård, "Efficient active set algorithms for solving constrained least squares
+       problems in aircraft control allocation", Proc. 41st IEEE CDC, 2002 (constrained
+       least-squares allocation).
 """
 
 from __future__ import annotations
@@ -29,6 +34,15 @@ from numpy.typing import NDArray
 from scipy.optimize import linprog
 
 Array = NDArray[np.float64]
+
+# Coordinate-descent sweeps of the bounded least-squares allocation and its propellant weight
+# μ (N²·m² per unit on-time fraction). Cyclic descent converges slowly along the null space
+# of B (8 thrusters, 3 torques): 60 sweeps leave up to 0.02 N·m above scipy's lsq_linear
+# optimum on random saturated demands, 200 sweeps 8e-4 N·m, most of it μ's own price (μ/|b_j|
+# per active thruster), and more sweeps gain nothing (tests/test_spacecraft.py checks 1e-3).
+# μ picks the cheaper of equal-torque solutions without costing torque.
+LSQ_SWEEPS = 200
+LSQ_PROPELLANT = 1e-3
 
 
 def torque_per_newton(positions: Array, directions: Array, center_of_mass: Array) -> Array:
@@ -61,11 +75,15 @@ class Allocation:
         axis ``i`` as a cycle average, fraction per N·m.
     capacity : ndarray, shape (3, 2)
         Largest pure torque about each axis (+, −) that fits in one cycle, N·m.
+    torque : ndarray, shape (8, 3)
+        Torque of each thruster firing the whole cycle, N·m (the least-squares allocation's
+        ``B`` ᵀ).
     """
 
     positive: Array
     negative: Array
     capacity: Array
+    torque: Array
 
 
 def allocation_table(torque_per_n: Array, force_n: float) -> Allocation:
@@ -103,10 +121,10 @@ def allocation_table(torque_per_n: Array, force_n: float) -> Allocation:
             table[axis] = res.x
     pos, neg = rows[1.0], rows[-1.0]
     capacity = np.stack((1.0 / pos.max(axis=1), 1.0 / neg.max(axis=1)), axis=1)
-    return Allocation(positive=pos, negative=neg, capacity=capacity)
+    return Allocation(positive=pos, negative=neg, capacity=capacity, torque=tau)
 
 
-def allocate(table: Allocation, demand: Array, clip: bool = False) -> tuple[Array, Array]:
+def allocate(table: Allocation, demand: Array, saturation: str = "scale") -> tuple[Array, Array]:
     """On-time fractions for a torque demand.
 
     Parameters
@@ -114,24 +132,59 @@ def allocate(table: Allocation, demand: Array, clip: bool = False) -> tuple[Arra
     table : Allocation
     demand : ndarray, shape (runs, 3)
         Torque demand, body frame, N·m.
-    clip : bool
+    saturation : {"scale", "clip", "least_squares"}
         How a demand that does not fit in the cycle is cut: every fraction scaled down by the
-        busiest one (False: the torque keeps its direction) or each thruster clipped at the
-        whole cycle (True: the others keep their share, so more torque, skewed toward them).
+        busiest one (the torque keeps its direction); each thruster clipped at the whole
+        cycle (the others keep their share, so more torque, skewed toward them); or the
+        on-times minimising ``½|B f − τ| ² + μ Σf`` over ``0 ≤ f ≤ 1`` (the closest torque
+        the eight thrusters can give; :func:`bounded_lsq`).
 
     Returns
     -------
     fractions : ndarray, shape (runs, 8)
         Fraction of the cycle each thruster is on, in [0, 1].
     saturated : ndarray of bool, shape (runs,)
-        True where the demand did not fit in the cycle and was scaled down.
+        True where the demand did not fit in the cycle.
     """
     f = np.maximum(demand, 0.0) @ table.positive + np.maximum(-demand, 0.0) @ table.negative
     peak = f.max(axis=1)
     saturated = peak > 1.0
-    if clip:
+    if saturation == "clip":
         return np.minimum(f, 1.0), saturated
+    if saturation == "least_squares":
+        f = f.copy()
+        f[saturated] = bounded_lsq(table.torque, demand[saturated], f[saturated])
+        return f, saturated
     return f / np.where(saturated, peak, 1.0)[:, None], saturated
+
+
+def bounded_lsq(torque: Array, demand: Array, start: Array) -> Array:
+    """On-times minimising ``½|B f − τ|² + μ Σf`` subject to ``0 ≤ f ≤ 1``, by cyclic
+    coordinate descent (the numpy form of the simulator's compiled loop, same sweeps).
+
+    Parameters
+    ----------
+    torque : ndarray, shape (8, 3)
+        Torque of each thruster firing the whole cycle, N·m (``Bᵀ``).
+    demand : ndarray, shape (runs, 3)
+        τ, N·m.
+    start : ndarray, shape (runs, 8)
+        Starting on-times (clipped into [0, 1]).
+
+    Returns
+    -------
+    ndarray, shape (runs, 8)
+    """
+    f = np.clip(start, 0.0, 1.0)
+    resid = f @ torque - demand  # r = B f − τ
+    q = np.einsum("jc,jc->j", torque, torque)  # b_jᵀ b_j
+    for _ in range(LSQ_SWEEPS):
+        for j in range(torque.shape[0]):
+            g = resid @ torque[j] + LSQ_PROPELLANT  # ∂/∂f_j = b_jᵀ r + μ
+            new = np.clip(f[:, j] - g / q[j], 0.0, 1.0)  # f_j ← Π[0,1](f_j − g/q)
+            resid += np.outer(new - f[:, j], torque[j])  # r ← r + b_j Δf_j
+            f[:, j] = new
+    return f
 
 
 @dataclass(frozen=True)
