@@ -116,6 +116,7 @@ def set_key(cfg: dict[str, Any], key: str, value: Any) -> None:
         ("tuning.matched.isolation_s", 0.04),
         ("tuning.matched.detectors.gyro.symptom_s", 0.04),
         ("design.detectors.1.redundancy_windows_s", [0.01]),
+        ("failure.torque_window_s", 0.04),
     ],
 )
 def test_a_window_shorter_than_a_sample_is_rejected(key: str, value: Any) -> None:

@@ -463,10 +463,10 @@ def test_least_squares_allocation_meets_the_bounded_optimum(base_sc: Spacecraft)
         best = lsq_linear(tau.T, demand[i], bounds=(0.0, 1.0), tol=1e-12)
         assert err[i] <= np.linalg.norm(tau.T @ best.x - demand[i]) + 1e-3
     frac, resid = np.empty(8), np.empty(3)
+    tau_sq = np.einsum("jc,jc->j", tau, tau)
     for i in np.flatnonzero(sat)[:20]:
-        frac[:] = (np.maximum(demand[i], 0.0) @ table.positive
-                   + np.maximum(-demand[i], 0.0) @ table.negative)
-        _bounded_lsq(tau, demand[i], frac, resid)
+        frac[:] = thr.split(table, demand[i])
+        _bounded_lsq(tau, tau_sq, demand[i], frac, resid)
         np.testing.assert_allclose(frac, f[i], rtol=0, atol=1e-12)
     # Thruster 2 stuck open with 1 N·m of engine torque about x and y: the table needs
     # thruster 5 beyond the whole cycle; the eight thrusters together still hold it exactly
@@ -854,6 +854,10 @@ def test_determinism_and_batch_invariance(fault: str | None) -> None:
 def test_stuck_open_thruster_stops_run(campaign_short: dict[str, Any]) -> None:
     res, sc, d = campaign_short["Thruster2Open"], campaign_short["sc"], campaign_short["draws"]
     fa = campaign_short["cfg"]["failure"]
+    table = thr.allocation_table(
+        thr.torque_per_newton(sc.thrusters.positions, sc.thrusters.directions,
+                              sc.center_of_mass), sc.thrusters.force_n)
+    window = round(fa["torque_window_s"] / sc.ts)
     stopped = 0
     for r in range(len(RUNS)):
         crit = res.criterion[r]
@@ -883,13 +887,7 @@ def test_stuck_open_thruster_stops_run(campaign_short: dict[str, Any]) -> None:
         rate_met = _held(over) * sc.ts > fa["rate_persistence_s"] + 1e-9
         # Torque: the busiest thruster's duty under the nominal allocation table, from the
         # telemetered demand, capped at 1 and averaged over the window (zeros before t = 0).
-        table = thr.allocation_table(
-            thr.torque_per_newton(sc.thrusters.positions, sc.thrusters.directions,
-                                  sc.center_of_mass), sc.thrusters.force_n)
-        demand = group(res.data[r, : k_f + 1], "torque")[:, :3]
-        peak = (np.maximum(demand, 0.0) @ table.positive
-                + np.maximum(-demand, 0.0) @ table.negative).max(axis=1)
-        window = round(fa["torque_window_s"] / sc.ts)
+        peak = thr.split(table, group(res.data[r, : k_f + 1], "torque")[:, :3]).max(axis=1)
         mean = np.convolve(np.minimum(peak, 1.0), np.ones(window))[: k_f + 1] / window
         # A running sum against a convolution: compared with 1e-9 of slack either way.
         met = np.stack((att_met, mean > fa["torque_duty"] + 1e-9, rate_met))
@@ -957,7 +955,7 @@ def test_stuck_open_thruster_torque_monitor_against_allocation(duty: float, fail
                                 sc.center_of_mass) * sc.thrusters.force_n
     table = thr.allocation_table(tau / sc.thrusters.force_n, sc.thrusters.force_n)
     need = -tau[3]
-    peak = (np.maximum(need, 0.0) @ table.positive + np.maximum(-need, 0.0) @ table.negative).max()
+    peak = thr.split(table, need).max()
     assert 0.8 < peak < 0.97  # the layout's authority over a stuck thruster 4
     scen = dataclasses.replace(Scenario.from_config("ident", cfg), burn=(0.0, 0.0),
                                prbs_torque_nm=0.0, setpoint_deg=0.0)

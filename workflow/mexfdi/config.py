@@ -400,6 +400,7 @@ def _check_windows(cfg: Mapping[str, Any]) -> None:
             f"config key 'design.burn_in_s': value {cfg['design']['burn_in_s']!r} leaves no "
             f"sample of the run (horizon {horizon:g} s, n_samples × ts)"
         )
+    _window("failure.torque_window_s", cfg["failure"]["torque_window_s"], ts, horizon)
     _window("tuning.adaptive.window_s", cfg["tuning"]["adaptive"]["window_s"], ts, horizon)
     matched = cfg["tuning"]["matched"]
     for k in ("window_s", "symptom_s", "isolation_s"):

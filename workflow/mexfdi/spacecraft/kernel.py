@@ -30,11 +30,12 @@ SCALE, CLIP, LEAST_SQUARES = 0, 1, 2
 
 
 @njit(cache=True)
-def _bounded_lsq(tau, demand, frac, resid):  # pragma: no cover - compiled
+def _bounded_lsq(tau, tau_sq, demand, frac, resid):  # pragma: no cover - compiled
     """Overwrite ``frac`` (8,) with the on-times minimising ½|Bf − τ_d|² + μ Σf, 0 ≤ f ≤ 1.
 
-    ``tau`` (8, 3): full-cycle torque of each thruster, N·m; ``demand`` (3,): τ_d, N·m;
-    ``frac`` (8,) holds the start (clipped into [0, 1] here); ``resid`` (3,) is scratch.
+    ``tau`` (8, 3): full-cycle torque of each thruster, N·m; ``tau_sq`` (8,): its squared
+    norms b_jᵀ b_j (the curvature along f_j); ``demand`` (3,): τ_d, N·m; ``frac`` (8,) holds
+    the start (clipped into [0, 1] here); ``resid`` (3,) is scratch.
     Cyclic coordinate descent, :data:`LSQ_SWEEPS` sweeps of the exact one-variable minimum.
     """
     for j in range(8):
@@ -47,11 +48,9 @@ def _bounded_lsq(tau, demand, frac, resid):  # pragma: no cover - compiled
     for _ in range(LSQ_SWEEPS):
         for j in range(8):
             g = LSQ_PROPELLANT  # ∂/∂f_j = b_jᵀ r + μ
-            q = 0.0  # ∂²/∂f_j² = b_jᵀ b_j
             for c in range(3):
                 g += tau[j, c] * resid[c]
-                q += tau[j, c] * tau[j, c]
-            new = min(max(frac[j] - g / q, 0.0), 1.0)  # f_j ← Π[0,1](f_j − g/q)
+            new = min(max(frac[j] - g / tau_sq[j], 0.0), 1.0)  # f_j ← Π[0,1](f_j − g/b_jᵀb_j)
             for c in range(3):
                 resid[c] += tau[j, c] * (new - frac[j])  # r ← r + b_j Δf_j
             frac[j] = new
@@ -259,6 +258,10 @@ def run_batch(
     """
     R, N = noise.shape[0], noise.shape[1]
     m = c1.size
+    tau_sq = np.zeros(8)  # b_jᵀ b_j of the least-squares allocation
+    for j in range(8):
+        for c in range(3):
+            tau_sq[j] += tau_nom[j, c] * tau_nom[j, c]
     n = 7 + 2 * m
     h = ts / substeps
     rad2deg = 180.0 / math.pi
@@ -396,7 +399,7 @@ def run_batch(
             if saturated and saturation == LEAST_SQUARES:
                 # The most torque the thrusters can give toward the demand: the table's
                 # pure-axis split wastes authority when one thruster must run flat out.
-                _bounded_lsq(tau_nom, demand, frac, resid)
+                _bounded_lsq(tau_nom, tau_sq, demand, frac, resid)
             longest = 0.0
             for j in range(8):
                 # Saturation: scale every fraction (keeps the torque direction) or clip each

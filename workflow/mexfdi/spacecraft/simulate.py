@@ -159,7 +159,7 @@ def simulate(
         de.noise, de.bias_walk, d.engine_torque, d.engine_growth, burn0, burn1,
         d.noise, d.prbs, d.setpoint,
         fa.attitude, fa.burn_rate if scenario.manoeuvres else fa.rate, fa.burn_rate,
-        round(fa.rate_persistence_s / ts), fa.torque_duty, max(1, round(fa.torque_window_s / ts)),
+        round(fa.rate_persistence_s / ts), fa.torque_duty, round(fa.torque_window_s / ts),
         comp, idx, mode, k_fault, sc.gyro_drift_rate,
         _OFFSETS, out.data, out.q_hist, out.w_hist, out.n_valid, out.crit, out.fail_t,
         out.max_dep, out.max_rate,

@@ -124,6 +124,24 @@ def allocation_table(torque_per_n: Array, force_n: float) -> Allocation:
     return Allocation(positive=pos, negative=neg, capacity=capacity, torque=tau)
 
 
+def split(table: Allocation, demand: Array) -> Array:
+    """The table's on-time fractions for a demand, before any saturation: the non-negative
+    combination of the six signed-axis solutions.
+
+    Parameters
+    ----------
+    table : Allocation
+    demand : ndarray, shape (..., 3)
+        Torque demand, body frame, N·m.
+
+    Returns
+    -------
+    ndarray, shape (..., 8)
+        Fractions of the cycle; above 1 where the demand does not fit.
+    """
+    return np.maximum(demand, 0.0) @ table.positive + np.maximum(-demand, 0.0) @ table.negative
+
+
 def allocate(table: Allocation, demand: Array, saturation: str = "scale") -> tuple[Array, Array]:
     """On-time fractions for a torque demand.
 
@@ -146,13 +164,12 @@ def allocate(table: Allocation, demand: Array, saturation: str = "scale") -> tup
     saturated : ndarray of bool, shape (runs,)
         True where the demand did not fit in the cycle.
     """
-    f = np.maximum(demand, 0.0) @ table.positive + np.maximum(-demand, 0.0) @ table.negative
+    f = split(table, demand)
     peak = f.max(axis=1)
     saturated = peak > 1.0
     if saturation == "clip":
         return np.minimum(f, 1.0), saturated
     if saturation == "least_squares":
-        f = f.copy()
         f[saturated] = bounded_lsq(table.torque, demand[saturated], f[saturated])
         return f, saturated
     return f / np.where(saturated, peak, 1.0)[:, None], saturated
