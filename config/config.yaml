@@ -173,6 +173,13 @@ tuning:
   # the triad difference far beyond the components that tell the faults apart).
   matched: {window_s: 1.0, margin: 1.25, symptom_s: 1.0, isolation_s: 1.0,
             detectors: {gyro: {symptom_s: 10.0, isolation_s: 10.0, clip: 3.0}}}
+  # Actuator-fault CUSUM (detectors of thruster faults): each fault's residual signature
+  # predicted from the commanded on-times, the log-likelihood ratio of the full fault on
+  # residuals whitened by flight mode and time in it (bins ending at bins_s), a per-run bias
+  # removed over bias_window_s; thresholds margin × the fault-free envelope by mode and time in
+  # it (timing tolerance lag_s), never below ln(arl_samples); decision over isolation_s.
+  fault_cusum: {bias_window_s: 8.0, bins_s: [5.0, 10.0, 20.0, 40.0, 80.0, 160.0], margin: 1.25,
+                arl_samples: 100000, lag_s: 1.0, isolation_s: 1.0}
   fixed:                      # further settings the campaign evaluates (the lecture's)
     thruster: {sigma: [3.0, 2.316], th: [0.1, 0.254]}
     gyro: {sigma: [3.0, 2.237], th: [0.1, 0.3]}

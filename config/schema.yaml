@@ -254,7 +254,7 @@ properties:
   tuning:
     type: object
     additionalProperties: false
-    required: [first_run, runs, fault_free_runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, chi2, adaptive, matched, fixed]
+    required: [first_run, runs, fault_free_runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, chi2, adaptive, matched, fault_cusum, fixed]
     properties:
       first_run: {type: integer, minimum: 0}
       runs: {type: integer, minimum: 1}
@@ -311,6 +311,26 @@ properties:
                 clip: {$ref: "#/definitions/positive"}
                 symptom_s: {$ref: "#/definitions/positive"}
                 isolation_s: {$ref: "#/definitions/positive"}
+      fault_cusum:
+        type: object
+        additionalProperties: false
+        required: [bias_window_s, bins_s, margin, arl_samples, lag_s, isolation_s]
+        description: >-
+          The actuator-fault CUSUM of a detector of thruster faults (mexfdi.fault_cusum):
+          bias_window_s and isolation_s from one sample (ts) to the run, lag_s at most the run;
+          bins_s the ends of the whitening bins in time in flight mode, ascending from one
+          sample, at least one sample apart.
+        properties:
+          bias_window_s: {$ref: "#/definitions/positive", description: "time constant of the per-run bias removal, s"}
+          bins_s:
+            type: array
+            minItems: 1
+            items: {$ref: "#/definitions/positive"}
+            description: "ends of the whitening bins in time in flight mode, s (the last bin runs to the end of the mode)"
+          margin: {type: number, minimum: 1, description: "thresholds are margin × the fault-free envelope"}
+          arl_samples: {type: number, exclusiveMinimum: 1, description: "thresholds at least ln(arl_samples)"}
+          lag_s: {$ref: "#/definitions/nonneg", description: "timing tolerance of the threshold schedule, s"}
+          isolation_s: {$ref: "#/definitions/positive", description: "decision window after the first alarm, s"}
       fixed:
         type: object
         description: "further σ and th settings per detector (a name of design.detectors); while tables.lecture is true it must hold the lecture's values (thruster σ 3, 2.316 and th 0.1, 0.254; gyro σ 3, 2.237 and th 0.1, 0.3)"

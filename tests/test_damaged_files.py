@@ -149,7 +149,7 @@ SHARD = "Thruster2Open_50_0.parquet"
         (lambda p: _rewrite(p, lambda t: t.slice(0, 0)), "rows of shard Thruster2Open_50_0 "
                                                          "are missing"),
         (lambda p: _rewrite(p, lambda t: pa.concat_tables([t, t.slice(0, 1)])), "duplicates row"),
-        (lambda p: _rewrite(p, lambda t: t.slice(1)), "1 of the 10 rows"),
+        (lambda p: _rewrite(p, lambda t: t.slice(1)), "1 of the {rows} rows"),
         (lambda p: _rewrite(p, lambda t: t.set_column(
             t.schema.get_field_index("detection_time"), "detection_time",
             pc.multiply(t["detection_time"], 1e6))), "field 'detection_time' is"),
@@ -159,9 +159,10 @@ SHARD = "Thruster2Open_50_0.parquet"
 )
 def test_damaged_campaign_shard_stops_tables_naming_the_shard(res, capsys, damage, expected):
     path = res / "campaign" / SHARD
+    rows = pq.read_table(path).num_rows  # a shard holds one row per (setting, run)
     damage(path)
     line = _tables(capsys, res)
-    assert str(path) in line and expected in line
+    assert str(path) in line and expected.format(rows=rows) in line
 
 
 def test_missing_or_repeated_shard_file_is_rejected(res: Path, capsys) -> None:

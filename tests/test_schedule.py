@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from mexfdi.detector import Detector, directional, judge
-from mexfdi.evaluation import EvaluationError
 from mexfdi.matched import Matched
 from mexfdi.schedule import ModeSchedule, ScheduleError, mode_clock
 
@@ -95,5 +94,5 @@ def test_scheduled_matched_test_sees_a_fault_in_the_quiet_mode() -> None:
     assert np.all(out.detection_time < 2.0)
     assert not judge(det, directional(faulty), flat, onset, 0, 0.1).detected.any()
     assert not judge(det, directional(free), sched, None, None, 0.1, mode=mode).false_alarm.any()
-    with pytest.raises(EvaluationError, match="flight mode"):
+    with pytest.raises(ScheduleError, match=r"matched test: .*flight mode"):
         judge(det, directional(faulty), sched, onset, 0, 0.1)

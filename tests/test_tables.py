@@ -119,12 +119,16 @@ def test_our_tables_read_their_setting_whatever_the_detector_name() -> None:
     specs = lecture.manifest()
     assert all(s.lecture for s in specs)
     assert specs[0].setting == "sigma2.316"
-    ours = {s.id: s for s in lecture.our_table_specs(["gyro_1", "thruster"])}
-    assert len(ours) == 2 * len(lecture.OUR_SETTINGS)
-    for setting, kind in lecture.OUR_SETTINGS.items():
-        spec = ours[f"gyro_1_{setting}"]
-        assert (spec.setting, spec.detector, spec.evaluation) == (setting, "gyro_1", kind)
-        assert spec.kind == "monte_carlo" and not spec.lecture
+    ours = {s.id: s for s in lecture.our_table_specs(
+        {"gyro_1": ["Gyro1Null"], "thruster_a": ["Thruster2Open", "Thruster4Closed"]})}
+    # A detector of thruster faults has the actuator-fault CUSUM's table besides.
+    assert len(ours) == 2 * len(lecture.OUR_SETTINGS) + len(lecture.ACTUATOR_SETTINGS)
+    for det, settings in (("gyro_1", lecture.OUR_SETTINGS),
+                          ("thruster_a", {**lecture.OUR_SETTINGS, **lecture.ACTUATOR_SETTINGS})):
+        for setting, kind in settings.items():
+            spec = ours[f"{det}_{setting}"]
+            assert (spec.setting, spec.detector, spec.evaluation) == (setting, det, kind)
+            assert spec.kind == "monte_carlo" and not spec.lecture
 
 
 def test_vs_lecture_puts_every_lecture_table_beside_ours() -> None:

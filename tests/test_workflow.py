@@ -199,7 +199,7 @@ def test_tables_without_the_lectures(
     assert not any(f"{spec.id}.tsv" in written for spec in lecture.manifest())
     assert not any(name.endswith("_vs_lecture.md") for name in written)
     ours = {f"{d['name']}_{s}.tsv" for d in cfg["design"]["detectors"]
-            for s in lecture.OUR_SETTINGS}
+            for s in lecture.our_settings(d["faults"])}
     assert ours | {"failures.tsv"} <= written
     for d in cfg["design"]["detectors"]:
         assert (out / f"{d['name']}_headline.md").read_text() == (
@@ -207,7 +207,7 @@ def test_tables_without_the_lectures(
         ).read_text()
     # Without the lecture's tables, their fixed settings need not be in the thresholds file.
     doc = json.loads((study / "results" / "tuning" / "thresholds.json").read_text())
-    ours = {"tuned_sigma", "tuned_th", *lecture.OUR_SETTINGS,
+    ours = {"tuned_sigma", "tuned_th", *lecture.OUR_SETTINGS, *lecture.ACTUATOR_SETTINGS,
             doc["thruster"]["headline"]["setting"], doc["gyro"]["headline"]["setting"]}
     for entry in doc.values():
         entry["settings"] = {k: v for k, v in entry["settings"].items() if k in ours}

@@ -29,6 +29,7 @@ from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.cells import OUTCOME_COLUMNS, judge_cell, outcome_rows, scenario, simulate_cell
 from mexfdi.config import ConfigError
 from mexfdi.detector import Detector, Setting, load_configured
+from mexfdi.fault_cusum import FaultCusum
 from mexfdi.fileio import atomic_path, reading, write_text
 from mexfdi.matched import Matched
 from mexfdi.setting_fields import SettingFieldError, check_fields
@@ -93,7 +94,7 @@ def find_shard(cfg: Mapping[str, Any], shard_id: str) -> Shard:
 #: The setting kinds of ``thresholds.json`` (its field ``kind``) and the class that reads each.
 SETTING_KINDS: dict[str, type[Setting]] = {
     "sigma": ev.Band, "th": ev.Band, "custom": ev.Band, "cusum": Cusum, "chi2": Chi2,
-    "adaptive": AdaptiveThreshold, "matched": Matched,
+    "adaptive": AdaptiveThreshold, "matched": Matched, "fault_cusum": FaultCusum,
 }
 
 

@@ -109,12 +109,15 @@ class CellResiduals:
         The flight mode (:meth:`mexfdi.telemetry.Telemetry.flight_mode`).
     activity : mapping of int to ndarray, shape (runs, samples)
         Input activity per window (samples), for adaptive thresholds.
+    data : ndarray, shape (runs, samples, signals)
+        The telemetry (catalogue order), for the actuator-fault CUSUM's signatures.
     """
 
     cell: Cell
     channels: np.ndarray
     mode: np.ndarray
     activity: Mapping[int, np.ndarray]
+    data: np.ndarray
 
     @property
     def fault(self) -> str | None:
@@ -125,7 +128,7 @@ def cell_residuals(det: Detector, cell: Cell, windows: Sequence[int] = ()) -> Ce
     """The residuals of a cell for ``det``, with the input activity over ``windows``."""
     tel = cell.sim.to_telemetry({})
     return CellResiduals(cell, det.channels(tel), tel.flight_mode(),
-                         {int(w): det.activity(tel, int(w)) for w in windows})
+                         {int(w): det.activity(tel, int(w)) for w in windows}, tel.data)
 
 
 def judge_cell(
@@ -155,7 +158,7 @@ def judge_cell(
     out = {
         name: judge(det, res.channels, b, onset, truth, ts, persistence,
                     res.activity.get(b.window) if isinstance(b, AdaptiveThreshold) else None,
-                    res.mode)
+                    res.mode, res.data)
         for name, b in settings.items()
     }
     cpu = (time.process_time() - t0) / (len(c.runs) * max(1, len(settings)))

@@ -22,6 +22,7 @@ from mexfdi.detector import DetectorError
 from mexfdi.evaluation import EvaluationError
 from mexfdi.ident.errors import IdentificationError, ModelFileError
 from mexfdi.residuals.observer import ResidualError
+from mexfdi.schedule import ScheduleError
 from mexfdi.signals import TelemetryError
 from mexfdi.signatures import IsolationError
 from mexfdi.spacecraft.faults import FaultError
@@ -38,6 +39,7 @@ _INPUT_ERRORS: tuple[type[Exception], ...] = (
     ResidualError,
     IsolationError,
     EvaluationError,
+    ScheduleError,
     DetectorError,
     ThresholdsError,
     OutcomeError,

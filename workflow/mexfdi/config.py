@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -409,6 +410,18 @@ def _check_windows(cfg: Mapping[str, Any]) -> None:
         for k in ("window_s", "symptom_s", "isolation_s"):
             if k in over:
                 _window(f"tuning.matched.detectors.{name}.{k}", over[k], ts, horizon)
+    fc = cfg["tuning"]["fault_cusum"]
+    for k in ("bias_window_s", "isolation_s"):
+        _window(f"tuning.fault_cusum.{k}", fc[k], ts, horizon)
+    if float(fc["lag_s"]) > horizon:
+        raise ConfigError(f"config key 'tuning.fault_cusum.lag_s': value {fc['lag_s']!r} is "
+                          f"longer than the run (horizon {horizon:g} s, n_samples × ts)")
+    ends = [round(float(b) / ts) for b in fc["bins_s"]]
+    if ends[0] < 1 or any(b <= a for a, b in itertools.pairwise(ends)):
+        # A bin beyond the run is never visited and borrows its mode's covariance: harmless.
+        raise ConfigError(f"config key 'tuning.fault_cusum.bins_s': value {fc['bins_s']!r} "
+                          f"must ascend from one sample (ts = {ts:g} s), at least one sample "
+                          "apart")
     for i, d in enumerate(cfg["design"]["detectors"]):
         for w in d.get("redundancy_windows_s", []):
             _window(f"design.detectors.{i}.redundancy_windows_s", w, ts, horizon)

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from mexfdi import evaluation as ev
 from mexfdi import isolation as iso
 from mexfdi.adaptive import AdaptiveThreshold, activity
+from mexfdi.fault_cusum import FaultCusum
 from mexfdi.fileio import write_text
 from mexfdi.matched import Matched
 from mexfdi.residuals.bankfile import load_bank
@@ -276,7 +277,7 @@ class Outcome:
     first_alarm: NDArray[np.int64]
 
 
-Setting = ev.Band | Cusum | Chi2 | AdaptiveThreshold | Matched
+Setting = ev.Band | Cusum | Chi2 | AdaptiveThreshold | Matched | FaultCusum
 
 
 def channel_alarms(
@@ -316,25 +317,34 @@ def channel_alarms(
     return ev.outside(channels[..., sel], -np.inf, upper)
 
 
-def _matched_decisions(
-    det: Detector, test: Matched, channels: Arr, persistence: int,
-    mode: NDArray[np.int64] | None,
+def _test_decisions(
+    det: Detector, test: Matched | FaultCusum, channels: Arr, persistence: int,
+    mode: NDArray[np.int64] | None, data: Arr | None, ts: float,
 ) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
-    """Per-fault alarms (runs, samples, faults) and per-sample decisions of a matched test.
+    """Per-fault alarms (runs, samples, faults) and per-sample decisions of a test with one
+    statistic per fault (the matched test, the actuator-fault CUSUM).
 
-    The tests read every residual component (their directions live in the whole residual
-    space); the decision is the alarming fault whose direction is nearest to the weighted
-    residual vector, −1 where none alarms, latched after ``test.isolation`` samples.
+    The tests read every residual component; the decision is the alarming fault of the best
+    score (the matched test's: the direction nearest to the weighted residual vector; the
+    CUSUM's: the largest log-likelihood ratio), −1 where none alarms, latched after
+    ``test.isolation`` samples.
     """
     if test.faults != det.faults:
         raise DetectorError(
-            f"matched test: faults {list(test.faults)} are not the detector's "
+            f"{test.kind} test: faults {list(test.faults)} are not the detector's "
             f"{list(det.faults)}"
         )
-    g, cos = test.test(channels[..., : channels.shape[-1] // 2])
+    r = channels[..., : channels.shape[-1] // 2]
+    if isinstance(test, Matched):
+        g, score = test.test(r)
+    else:
+        if data is None or mode is None:
+            raise DetectorError("fault cusum: the telemetry and the flight mode are needed "
+                                "(the commanded on-times drive the signatures)")
+        g = score = test.statistics(det.bank, r, data, mode, ts)
     alarms = ev.persistent(g > test.thresholds(mode, g.shape[:2]), persistence)
     alarms[:, : det.burn_in] = False
-    best = np.argmax(np.where(alarms, cos, -np.inf), axis=2)
+    best = np.argmax(np.where(alarms, score, -np.inf), axis=2)
     decisions = np.where(alarms.any(axis=2), best, -1).astype(np.int64)
     # Latch: the fault named most often in the first `isolation` samples after the first
     # alarm is the decision from then on. The closed loop reacts to a fault (the controller
@@ -342,10 +352,11 @@ def _matched_decisions(
     # the fault's own direction within seconds; the first seconds are the evidence.
     n = decisions.shape[1]
     first = ev.first_true(decisions >= 0)
-    for r in np.flatnonzero(first >= 0):
-        a, b = first[r], min(first[r] + test.isolation, n)
-        votes = np.bincount(decisions[r, a:b][decisions[r, a:b] >= 0], minlength=len(test.faults))
-        decisions[r, b:] = int(np.argmax(votes))
+    for r_ in np.flatnonzero(first >= 0):
+        a, b = first[r_], min(first[r_] + test.isolation, n)
+        votes = np.bincount(decisions[r_, a:b][decisions[r_, a:b] >= 0],
+                            minlength=len(test.faults))
+        decisions[r_, b:] = int(np.argmax(votes))
     return alarms, decisions
 
 
@@ -359,6 +370,7 @@ def judge(
     persistence: int = 1,
     activity: Arr | None = None,
     mode: NDArray[np.int64] | None = None,
+    data: Arr | None = None,
 ) -> Outcome:
     """Alarms, detection and isolation for one fault case.
 
@@ -367,10 +379,11 @@ def judge(
     det : Detector
     channels : ndarray, shape (runs, samples, 2·components)
         From :meth:`Detector.channels`.
-    setting : Band, Cusum, Chi2, AdaptiveThreshold or Matched
+    setting : Band, Cusum, Chi2, AdaptiveThreshold, Matched or FaultCusum
         The threshold setting (see :func:`channel_alarms`); its alarms are restricted to the
-        selected directional residuals, except a matched test's, which test every component
-        along each fault's direction and decide the fault themselves.
+        selected directional residuals, except a matched test's and an actuator-fault
+        CUSUM's, which test every component along each fault's signature and decide the
+        fault themselves.
     onset : int or None
         Onset sample; None for fault-free runs.
     truth : int or None
@@ -382,14 +395,18 @@ def judge(
         Input activity, for an adaptive threshold.
     mode : ndarray of int, shape (runs, samples), optional
         Flight mode (:meth:`mexfdi.telemetry.Telemetry.flight_mode`), for a matched test
-        whose thresholds are scheduled on it.
+        whose thresholds are scheduled on it, and for an actuator-fault CUSUM.
+    data : ndarray, shape (runs, samples, signals), optional
+        The telemetry (catalogue order), for an actuator-fault CUSUM: the commanded
+        on-times drive its signatures.
 
     Returns
     -------
     Outcome
     """
-    if isinstance(setting, Matched):
-        alarms, decisions = _matched_decisions(det, setting, channels, persistence, mode)
+    if isinstance(setting, Matched | FaultCusum):
+        alarms, decisions = _test_decisions(det, setting, channels, persistence, mode, data,
+                                            ts)
     else:
         sel = list(det.selected)
         r = channels[..., sel]

@@ -10,11 +10,12 @@ plan the jobs.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from mexfdi import tsv
+from mexfdi.spacecraft.faults import all_actuator
 
 #: Folder of the lecture's tables as TSV (its manifest, Monte-Carlo and single-run tables).
 LECTURE_DIR = Path(__file__).resolve().parents[1] / "lecture"
@@ -73,11 +74,19 @@ def rows(spec: TableSpec, lecture_dir: Path = LECTURE_DIR) -> list[dict[str, str
 #: Monte-Carlo ones, with the evaluation each one uses.
 OUR_SETTINGS = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "chi2": "chi2",
                 "adaptive": "adaptive", "matched": "matched"}
+#: Further settings of a detector whose every fault is a thruster fault (the actuator-fault
+#: CUSUM reads the commanded on-times a thruster fault changes: :mod:`mexfdi.fault_cusum`).
+ACTUATOR_SETTINGS = {"fault_cusum": "fault_cusum"}
 
 
-def our_table_specs(detectors: Iterable[str]) -> list[TableSpec]:
-    """One Monte-Carlo table ``{detector}_{setting}`` for every detector and setting of
-    :data:`OUR_SETTINGS`."""
+def our_settings(faults: Sequence[str]) -> dict[str, str]:
+    """Setting → kind of every table ``{detector}_{setting}`` of a detector of ``faults``."""
+    return {**OUR_SETTINGS, **(ACTUATOR_SETTINGS if all_actuator(faults) else {})}
+
+
+def our_table_specs(detectors: Mapping[str, Sequence[str]]) -> list[TableSpec]:
+    """One Monte-Carlo table ``{detector}_{setting}`` for every detector (name → its faults)
+    and setting of :func:`our_settings`."""
     return [TableSpec(f"{d}_{setting}", "monte_carlo", d, kind, float("nan"), "",
                       float("nan"), setting_key=setting)
-            for d in detectors for setting, kind in OUR_SETTINGS.items()]
+            for d, faults in detectors.items() for setting, kind in our_settings(faults).items()]

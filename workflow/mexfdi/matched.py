@@ -126,14 +126,7 @@ class Matched(JsonSetting):
     def thresholds(self, mode: ArrayLike | None, shape: tuple[int, int]) -> Arr:
         """Thresholds along runs of flight modes ``mode`` (runs, samples) → (runs, samples,
         faults); without modes, a test fitted on one mode only."""
-        if mode is None:
-            if len(self.schedule.modes) > 1:
-                raise EvaluationError(
-                    f"matched test: thresholds scheduled on modes {list(self.schedule.modes)} "
-                    "need the flight mode of the runs it judges"
-                )
-            mode = np.full(shape, self.schedule.modes[0])
-        return self.schedule.at(mode)
+        return self.schedule.along(mode, shape, "matched test")
 
     def statistics(self, r: ArrayLike) -> Arr:
         """``g_f`` for residual components ``r`` (runs, samples, k) → (runs, samples, faults)."""

@@ -162,6 +162,28 @@ class ModeSchedule:
             raise ScheduleError("schedule: no valid fault-free sample to fit thresholds on")
         return cls(tuple(modes), tuple(starts), tuple(hs))
 
+    def floored(self, floor: float) -> ModeSchedule:
+        """The same schedule with every threshold at least ``floor`` (> 0)."""
+        return ModeSchedule(self.modes, self.starts, tuple(np.maximum(h, floor) for h in self.h))
+
+    def along(self, mode: ArrayLike | None, shape: tuple[int, int], test: str) -> Arr:
+        """Thresholds along runs of flight modes ``mode`` (runs, samples) → (runs, samples,
+        k); without modes (``None``), those of a schedule fitted on one mode only.
+
+        Raises
+        ------
+        ScheduleError
+            No modes for a schedule of several (``test`` names the test in the message).
+        """
+        if mode is None:
+            if len(self.modes) > 1:
+                raise ScheduleError(
+                    f"{test}: thresholds scheduled on modes {list(self.modes)} need the flight "
+                    "mode of the runs it judges"
+                )
+            mode = np.full(shape, self.modes[0])
+        return self.at(mode)
+
     def at(self, mode: ArrayLike) -> Arr:
         """Thresholds along runs of modes ``mode`` (runs, samples) → (runs, samples, k).
 

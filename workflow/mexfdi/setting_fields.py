@@ -2,8 +2,10 @@
 ``to_dict`` / ``from_dict`` every setting kind inherits from :class:`JsonSetting`.
 
 A field spec maps each field name to its type: "num" a finite number, "int" an integer ≥ 1,
-"str" a string, "optnum" a positive number or null (∞), "schedule" the object of a
-:class:`~mexfdi.schedule.ModeSchedule` (checked when it is built), "strs" / "bools" a
+"count" an integer ≥ 0, "ints" a non-empty list of integers, "array" a rectangular nested
+list of numbers (its shape checked by the setting), "str" a string, "optnum" a positive
+number or null (∞), "schedule" the object of a :class:`~mexfdi.schedule.ModeSchedule`
+(checked when it is built), "strs" / "bools" a
 non-empty list of strings / booleans, "fbools" booleans one per entry of the setting's
 ``faults`` (their number checked after every other field), "vec" numbers per residual
 component (k,), "mat" a (k, k) matrix, "fmat" a (faults, k) matrix. Numbers in lists may be
@@ -55,6 +57,22 @@ def _check_list(at: str, v: Any, ftype: str, k: int | None, n_faults: int | None
     return k
 
 
+def _check_array(at: str, v: Any) -> None:
+    """An "array" field: a rectangular nested list of numbers, none NaN."""
+    try:
+        a = np.asarray(v, dtype=np.float64) if isinstance(v, list) and v else None
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.dtype != np.float64 or np.isnan(a).any() or not _numbers_only(v):
+        raise SettingFieldError(f"{at} is {str(v)[:60]!r}, expected a rectangular list of "
+                                "numbers (not NaN)")
+
+
+def _numbers_only(v: Any) -> bool:
+    # np.asarray would take True or "1" as numbers; the file must hold numbers.
+    return all(_numbers_only(x) for x in v) if isinstance(v, list) else _is_num(v)
+
+
 def check_fields(d: Mapping[str, Any], fields: Mapping[str, str], k: int | None = None) -> int:
     """Check the fields of one setting's object against its spec (module notes).
 
@@ -87,6 +105,13 @@ def check_fields(d: Mapping[str, Any], fields: Mapping[str, str], k: int | None 
             raise SettingFieldError(f"{at} is {v!r}, expected a finite number")
         if ftype == "int" and not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
             raise SettingFieldError(f"{at} is {v!r}, expected an integer >= 1")
+        if ftype == "count" and not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+            raise SettingFieldError(f"{at} is {v!r}, expected an integer >= 0")
+        if ftype == "ints" and not (isinstance(v, list) and v and all(
+                isinstance(x, int) and not isinstance(x, bool) for x in v)):
+            raise SettingFieldError(f"{at} is {str(v)[:60]!r}, expected a list of integers")
+        if ftype == "array":
+            _check_array(at, v)
         if ftype == "str" and not isinstance(v, str):
             raise SettingFieldError(f"{at} is {v!r}, expected a string")
         if ftype == "optnum" and v is not None and not (_is_num(v) and v > 0):
@@ -109,9 +134,9 @@ def check_fields(d: Mapping[str, Any], fields: Mapping[str, str], k: int | None 
 
 
 def _encode(v: Any, ftype: str) -> Any:
-    if ftype in ("vec", "mat", "fmat", "bools", "fbools"):
+    if ftype in ("vec", "mat", "fmat", "bools", "fbools", "array"):
         return v.tolist()
-    if ftype == "strs":
+    if ftype in ("strs", "ints"):
         return list(v)
     if ftype == "optnum":
         return v if np.isfinite(v) else None
@@ -121,8 +146,10 @@ def _encode(v: Any, ftype: str) -> Any:
 
 
 def _decode(v: Any, ftype: str) -> Any:
-    if ftype in ("vec", "mat", "fmat"):
+    if ftype in ("vec", "mat", "fmat", "array"):
         return np.asarray(v, float)
+    if ftype == "ints":
+        return tuple(int(x) for x in v)
     if ftype in ("bools", "fbools"):
         return np.asarray(v, bool)
     if ftype == "strs":
@@ -133,7 +160,7 @@ def _decode(v: Any, ftype: str) -> Any:
         return ModeSchedule.from_dict(v)
     if ftype == "num":
         return float(v)
-    if ftype == "int":
+    if ftype in ("int", "count"):
         return int(v)
     return v
 

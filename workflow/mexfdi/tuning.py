@@ -37,12 +37,14 @@ from mexfdi.cells import (
     simulate_cell,
 )
 from mexfdi.detector import Detector, Setting
+from mexfdi.fault_cusum import FaultCusum
 from mexfdi.fileio import write_text
 from mexfdi.ident.study import tsv
 from mexfdi.matched import Matched
 from mexfdi.metrics import Rates, rates
 from mexfdi.residuals.generation import residuals
-from mexfdi.spacecraft import Fault, Scenario
+from mexfdi.spacecraft import Fault, Scenario, Spacecraft, nominal_torques
+from mexfdi.spacecraft.faults import all_actuator
 from mexfdi.statistical import Chi2, Cusum
 from mexfdi.telemetry import Telemetry
 
@@ -282,7 +284,8 @@ def fitted_settings(
 ) -> dict[str, Setting]:
     """The settings not tuned on a grid: the fixed bands of ``tuning.fixed``, CUSUM, χ² and
     the adaptive threshold from the fault-free tuning residuals ``r_ff`` (runs, samples, k),
-    the matched test from the held-out cells."""
+    the matched test from the held-out cells, and for a detector of thruster faults the
+    actuator-fault CUSUM from the fault-free held-out cell."""
     tc, ts = cfg["tuning"], float(cfg["ts"])
     out: dict[str, Setting] = {}
     for kind in ("sigma", "th"):
@@ -296,7 +299,29 @@ def fitted_settings(
     out["adaptive"] = fit_adaptive(r_ff, act, float(tc["adaptive"]["th"]), window)
     mc = {**tc["matched"], **tc["matched"].get("detectors", {}).get(det.name, {})}
     out["matched"] = fit_matched(det, held, mc, ts)
+    if all_actuator(det.faults):
+        out["fault_cusum"] = fit_fault_cusum(cfg, det, held)
     return out
+
+
+def fit_fault_cusum(
+    cfg: Mapping[str, Any], det: Detector, cells: Sequence[CellResiduals]
+) -> FaultCusum:
+    """The actuator-fault CUSUM of a detector of thruster faults from the fault-free held-out
+    tuning cell (``tuning.fault_cusum``; the flight computer's nominal thruster torques from
+    the config's geometry)."""
+    spec, ts = cfg["tuning"]["fault_cusum"], float(cfg["ts"])
+    free = next(c for c in cells if c.fault is None)
+    k = det.bank.n_components
+    tau = nominal_torques(Spacecraft.from_config(dict(cfg)))
+    edges = [0, *(round(float(b) / ts) for b in spec["bins_s"])]
+    return FaultCusum.fit(
+        det.faults, tau[[Fault(f, 0.0).index for f in det.faults]], det.bank,
+        free.channels[..., :k], free.data, free.mode, ts,
+        bias_window=float(spec["bias_window_s"]) / ts, edges=edges,
+        margin=float(spec["margin"]), arl=float(spec["arl_samples"]),
+        lag=round(float(spec["lag_s"]) / ts), start=det.burn_in,
+        isolation=round(float(spec["isolation_s"]) / ts))
 
 
 def fit_matched(

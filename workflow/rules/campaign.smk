@@ -2,12 +2,18 @@
 import re
 
 from mexfdi.campaign import shards as campaign_shards
-from mexfdi.lecture import OUR_SETTINGS, manifest
+from mexfdi.lecture import manifest, our_table_specs
 
 SHARDS = [s.id for s in campaign_shards(config)]
 # The lecture's tables unless tables.lecture is false (mexfdi.config.lecture_tables).
 LECTURE = mexfdi_config.lecture_tables(config)
 TABLE_IDS = [spec.id for spec in manifest()] if LECTURE else []
+OUR_TABLE_IDS = [
+    spec.id
+    for spec in our_table_specs(
+        {d["name"]: d["faults"] for d in config["design"]["detectors"]}
+    )
+]
 
 
 rule campaign_shard:
@@ -57,10 +63,7 @@ rule tables:
             subcategory="vs lecture",
         ),
         ours=expand(
-            "results/tables/{detector}_{setting}.{ext}",
-            detector=DETECTORS,
-            setting=list(OUR_SETTINGS),
-            ext=["tsv", "md", "tex"],
+            "results/tables/{id}.{ext}", id=OUR_TABLE_IDS, ext=["tsv", "md", "tex"]
         ),
         headline=report(
             expand("results/tables/{detector}_headline.md", detector=DETECTORS),

@@ -7,7 +7,7 @@ The public entry points are :func:`simulate`, :class:`Spacecraft`, :class:`Scena
 from mexfdi.spacecraft.faults import LECTURE_FAULTS, Fault, FaultError
 from mexfdi.spacecraft.params import Spacecraft
 from mexfdi.spacecraft.scenario import Scenario, draw, run_seed
-from mexfdi.spacecraft.simulate import CRITERIA, SimulationResult, simulate
+from mexfdi.spacecraft.simulate import CRITERIA, SimulationResult, nominal_torques, simulate
 
 __all__ = [
     "CRITERIA",
@@ -18,6 +18,7 @@ __all__ = [
     "SimulationResult",
     "Spacecraft",
     "draw",
+    "nominal_torques",
     "run_seed",
     "simulate",
 ]

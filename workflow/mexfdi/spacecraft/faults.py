@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 LECTURE_FAULTS = (
@@ -91,3 +92,9 @@ class Fault:
                 f"fault time {self.onset_s} s of {self.name} is past the horizon "
                 f"{n_samples * ts:g} s (n_samples={n_samples}, ts={ts})"
             )
+
+
+def all_actuator(names: Sequence[str]) -> bool:
+    """Whether every fault of ``names`` is a thruster (actuator) fault: it changes the
+    plant's input from the commanded one, and leaves the sensors as they are."""
+    return bool(names) and all(Fault(n, 0.0).component == "thruster" for n in names)

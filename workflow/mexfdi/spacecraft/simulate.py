@@ -167,6 +167,15 @@ def simulate(
     return out.result(ts, runs)
 
 
+def nominal_torques(sc: Spacecraft) -> Array:
+    """Torque of each thruster at full thrust with the nominal geometry, shape (8, 3), N·m:
+    the flight computer's, from which it allocates and computes ``torque.applied_*``."""
+    return (
+        torque_per_newton(sc.thrusters.positions, sc.thrusters.directions, sc.center_of_mass)
+        * sc.thrusters.force_n
+    )
+
+
 def _thruster_torques(sc: Spacecraft, d: Draws) -> tuple[Array, Allocation, Array]:
     """The controller's and the plant's thruster torques.
 
@@ -179,10 +188,7 @@ def _thruster_torques(sc: Spacecraft, d: Draws) -> tuple[Array, Allocation, Arra
     tau_on : ndarray, shape (runs, 8, 3)
         The run's own torque of each thruster (scattered thrust, pointing, centre of mass), N·m.
     """
-    tau_nom = (
-        torque_per_newton(sc.thrusters.positions, sc.thrusters.directions, sc.center_of_mass)
-        * sc.thrusters.force_n
-    )
+    tau_nom = nominal_torques(sc)
     table = allocation_table(tau_nom / sc.thrusters.force_n, sc.thrusters.force_n)
     # The controller allocates with the nominal geometry; the plant fires the run's own
     # (scattered thrust, pointing and centre of mass): part of the model-reality mismatch.

@@ -1,0 +1,251 @@
+"""The actuator-fault CUSUM against algebra: the fault's input change from the commands, its
+signature as the residual of the model's own plant, the compiled recursion against its numpy
+reference, the log-likelihood ratio's exact climb on a noise-free fault, and the nuisances it
+must not integrate."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mexfdi import signals
+from mexfdi.fault_cusum import (
+    FaultCusum,
+    FaultCusumError,
+    SignatureSystem,
+    _cusum,
+    bins,
+    cusum_reference,
+    input_change,
+)
+from mexfdi.matched import weighted_mean
+from mexfdi.residuals.generation import residuals
+from mexfdi.residuals.observer import Observer, ResidualBank
+from mexfdi.schedule import ModeSchedule
+from mexfdi.setting_fields import SettingFieldError
+
+TS = 0.1
+TORQUES = ("torque.applied_x", "torque.applied_y", "torque.applied_z")
+GYROS = ("gyro.g1", "gyro.g2", "gyro.g3")
+
+
+def _telemetry(runs: int, samples: int) -> np.ndarray:
+    return np.zeros((runs, samples, len(signals.COLUMNS)))
+
+
+def _command(data: np.ndarray, thruster: int, on_time: np.ndarray) -> None:
+    """Thruster ``thruster``'s commanded on-times (runs, samples) and its flags."""
+    data[..., signals.index(f"cpse.duration{thruster}")] = on_time
+    data[..., signals.index(f"cpse.flag{thruster}")] = on_time > 0
+    data[..., signals.index(f"thruster.t{thruster}")] = on_time > 0
+
+
+def test_input_change_is_the_command_the_valve_ignores() -> None:
+    data = _telemetry(1, 5)
+    d = np.array([[0.0, 0.02, 0.1, 0.05, 0.0]])
+    _command(data, 2, d)
+    tau = np.array([1.0, -2.0, 3.0])
+    cols = (*TORQUES, "thruster.t2", "cpse.duration2", "gyro.g1", "thruster.t4")
+    closed = input_change("Thruster2Closed", cols, data, tau, TS)
+    opened = input_change("Thruster2Open", cols, data, tau, TS)
+    # torque.applied = Σ_j d_j/Ts τ_j: a closed valve removes d/Ts τ, an open one adds (1 − d/Ts) τ
+    np.testing.assert_allclose(closed[0, :, :3], -(d[0] / TS)[:, None] * tau)
+    np.testing.assert_allclose(opened[0, :, :3], (1 - d[0] / TS)[:, None] * tau)
+    np.testing.assert_array_equal(closed[0, :, 3], -(d[0] > 0).astype(float))
+    np.testing.assert_array_equal(opened[0, :, 3], 1 - (d[0] > 0).astype(float))
+    np.testing.assert_allclose(opened[0, :, 4], TS - d[0])
+    np.testing.assert_array_equal(closed[..., 5:], 0.0)  # other sensors, other thrusters
+    # Faulty or not, the true on-time is the recorded one plus the change: 0 or the cycle.
+    np.testing.assert_allclose(d + closed[..., 4], 0.0)
+    np.testing.assert_allclose(d + opened[..., 4], TS)
+
+
+def test_input_change_refuses_what_it_cannot_judge() -> None:
+    data = _telemetry(1, 3)
+    with pytest.raises(FaultCusumError, match="no input of the bank carries Thruster4Open"):
+        input_change("Thruster4Open", ("thruster.t2", "gyro.g1"), data, np.ones(3), TS)
+    with pytest.raises(FaultCusumError, match="not an actuator fault"):
+        input_change("Gyro1Null", TORQUES, data, np.ones(3), TS)
+
+
+def _model(seed: int = 0) -> tuple[Observer, ResidualBank]:
+    """A stable three-state innovation model from the applied torque to three gyros."""
+    rng = np.random.default_rng(seed)
+    A = np.diag([0.95, 0.8, 0.5]) + 0.05 * rng.standard_normal((3, 3))
+    B, C = rng.standard_normal((3, 3)), rng.standard_normal((3, 3))
+    D = 0.1 * rng.standard_normal((3, 3))
+    # H placing the observer's poles: A − HC = F, stable whatever the draw
+    F = np.diag([0.6, 0.4, 0.2]) + 0.02 * rng.standard_normal((3, 3))
+    H = (A - F) @ np.linalg.inv(C)
+    obs = Observer("r1", A, B, C, D, H, np.eye(3), TORQUES, GYROS, np.zeros(3), np.zeros(3),
+                   ts=TS)
+    return obs, ResidualBank((obs,))
+
+
+def _plant(obs: Observer, u: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """The innovation model as the plant: x⁺ = Ax + Bu + He, y = Cx + Du + e (x0 = 0)."""
+    x = np.zeros((u.shape[0], obs.A.shape[0]))
+    y = np.empty((*u.shape[:2], obs.C.shape[0]))
+    for t in range(u.shape[1]):
+        y[:, t] = x @ obs.C.T + u[:, t] @ obs.D.T + e[:, t]
+        x = x @ obs.A.T + u[:, t] @ obs.B.T + e[:, t] @ obs.H.T
+    return y
+
+
+def _faulty_run(obs: Observer, runs: int, samples: int, onset: int, noise: float, seed: int):
+    """Telemetry of thruster 2 commanded at random from the onset on, stuck closed there, on
+    the model's own plant; returns (data, r, Δu, τ)."""
+    rng = np.random.default_rng(seed)
+    tau = np.array([2.0, -1.0, 0.5])
+    d = np.where(rng.random((runs, samples)) < 0.3, rng.uniform(0.004, TS, (runs, samples)), 0.0)
+    d[:, :onset] = 0.0  # not commanded before the onset: no earlier onset fits the data
+    data = _telemetry(runs, samples)
+    _command(data, 2, d)
+    other = rng.normal(0.0, 1.0, (runs, samples, 3))  # the other thrusters' torque
+    applied = other + (d / TS)[..., None] * tau
+    du = input_change("Thruster2Closed", TORQUES, data, tau, TS)
+    y = _plant(obs, applied + du, noise * rng.standard_normal((runs, samples, 3)))
+    data[..., [signals.index(c) for c in TORQUES]] = applied
+    data[..., [signals.index(c) for c in GYROS]] = y
+    r = residuals(ResidualBank((obs,)), data, signals.COLUMNS)
+    return data, r, du, tau
+
+
+def test_signature_is_the_residual_the_fault_causes_on_the_models_own_plant() -> None:
+    obs, bank = _model()
+    _, r, du, _ = _faulty_run(obs, 3, 200, 50, noise=0.0, seed=1)
+    psi = SignatureSystem.of(bank).response(du)
+    assert np.abs(psi[:, 50:]).max() > 1.0
+    np.testing.assert_allclose(r, psi, atol=1e-10)
+
+
+def test_signature_system_stacks_observers_on_the_union_of_their_inputs() -> None:
+    obs, _ = _model()
+    other = obs.replace(name="r2", inputs=("torque.applied_y", "torque.applied_z",
+                                           "torque.applied_x"), outputs=("gyro.g4", "gyro.g5",
+                                                                         "gyro.g6"))
+    bank = ResidualBank((obs, other))
+    sysm = SignatureSystem.of(bank)
+    assert sysm.inputs == TORQUES
+    du = np.random.default_rng(2).standard_normal((2, 40, 3))
+    psi = sysm.response(du)
+    np.testing.assert_allclose(psi[..., :3], SignatureSystem.of(ResidualBank((obs,)))
+                               .response(du), atol=1e-12)
+    np.testing.assert_allclose(psi[..., 3:], SignatureSystem.of(ResidualBank((other,)))
+                               .response(du[..., [1, 2, 0]]), atol=1e-12)
+
+
+def _setting(bank: ResidualBank, tau: np.ndarray, bias_window: float = 20.0,
+             start: int = 0) -> FaultCusum:
+    k = bank.n_components
+    return FaultCusum(("Thruster2Closed",), tau[None], (0,), (0,), np.zeros((2, k)),
+                      np.concatenate([np.eye(k)] * 2), bias_window, start,
+                      ModeSchedule.constant([1.0]), 1.25, float(np.log(1e5)), 10)
+
+
+def test_cusum_climbs_by_half_the_filtered_signature_energy_on_an_exact_fault() -> None:
+    # Noise-free, the residual is the signature itself: every increment is ½|ψ̃|², with ψ̃ the
+    # signature less its weighted mean up to the sample before (Wald's drift under H₁).
+    obs, bank = _model()
+    data, r, du, tau = _faulty_run(obs, 2, 300, 80, noise=0.0, seed=3)
+    test = _setting(bank, tau)
+    g = test.statistics(bank, r, data, np.zeros(r.shape[:2], int), TS)[..., 0]
+    psi = SignatureSystem.of(bank).response(du)
+    m = weighted_mean(psi, test.lam)
+    prior = np.concatenate([np.zeros_like(m[:, :1]), m[:, :-1]], axis=1)
+    expected = 0.5 * np.cumsum(((psi - prior) ** 2).sum(axis=2), axis=1)
+    np.testing.assert_allclose(g, expected, rtol=1e-9, atol=1e-9)
+    assert np.all(g[:, :80] == 0.0) and np.all(g[:, -1] > 100.0)
+
+
+def test_compiled_recursion_matches_the_numpy_reference() -> None:
+    _, bank = _model(4)
+    rng = np.random.default_rng(5)
+    runs, n, k = 3, 120, 3
+    z = rng.standard_normal((runs, n, k))
+    du = np.where(rng.random((runs, n, 3)) < 0.2, rng.standard_normal((runs, n, 3)), 0.0)
+    valid = np.ones((runs, n), bool)
+    valid[1, 90:] = False  # a run that stops
+    binned = rng.integers(0, 3, (runs, n))
+    Ws = np.linalg.cholesky(np.linalg.inv(np.cov(rng.standard_normal((3, 50, k))
+                                                 .reshape(3, -1, k)[0].T)))[None].repeat(3, 0)
+    Ws = Ws * np.array([1.0, 0.5, 2.0])[:, None, None]
+    sysm = SignatureSystem.of(bank)
+    # z aligned with the signatures now and then, so that the statistic leaves zero
+    z[:, 30:60] += 3.0 * sysm.response(du)[:, 30:60]
+    args = (z, du, valid, binned, Ws, sysm.Ao, sysm.Bo, sysm.Co, sysm.Do, 0.9, 5)
+    fast = _cusum(*args)
+    ref = cusum_reference(z, du, valid, binned, Ws, sysm, 0.9, 5)
+    assert np.nanmax(ref) > 1.0
+    np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
+    assert np.isnan(fast[1, 90:]).all()
+
+
+def test_a_bias_along_the_signature_is_not_integrated() -> None:
+    # Thruster 2 on all through, a fault-free residual biased by 0.8 of the steady signature:
+    # without the bias removal the log-likelihood ratio climbs without bound; with it, the
+    # statistic stops at what the transient of the first bias-window added.
+    _, bank = _model(6)
+    runs, n = 1, 3000
+    tau = np.array([2.0, -1.0, 0.5])
+    data = _telemetry(runs, n)
+    _command(data, 2, np.full((runs, n), 0.05))
+    du = input_change("Thruster2Closed", TORQUES, data, tau, TS)
+    r = 0.8 * SignatureSystem.of(bank).response(du)[:, -1:].repeat(n, axis=1)
+    mode = np.zeros((runs, n), int)
+    drifting = _setting(bank, tau, bias_window=1e12).statistics(bank, r, data, mode, TS)
+    kept = _setting(bank, tau, bias_window=20.0).statistics(bank, r, data, mode, TS)
+    half = n // 2
+    assert drifting[0, -1, 0] - drifting[0, half, 0] > 1000.0  # grows with time
+    assert kept[0, -1, 0] == pytest.approx(kept[0, half, 0], abs=1e-9)  # flat once settled
+
+
+def test_fit_whitens_each_flight_phase_and_floors_the_thresholds() -> None:
+    _, bank = _model(7)
+    rng = np.random.default_rng(8)
+    runs, n = 20, 400
+    mode = np.zeros((runs, n), int)
+    mode[:, 200:] = 1
+    scale = np.where(mode == 1, 5.0, 1.0)[..., None]
+    scale[:, 200:220] = 40.0  # the first 2 s of mode 1 ring
+    r = scale * rng.standard_normal((runs, n, 3)) + np.where(mode == 1, 3.0, 0.0)[..., None]
+    data = _telemetry(runs, n)
+    _command(data, 2, np.where(rng.random((runs, n)) < 0.1, 0.01, 0.0))
+    test = FaultCusum.fit(("Thruster2Closed",), np.array([[2.0, -1.0, 0.5]]), bank, r, data,
+                          mode, TS, bias_window=20.0, edges=[0, 20], margin=1.25, arl=1e5,
+                          lag=2, start=10, isolation=5)
+    assert test.modes == (0, 1) and test.edges == (0, 20)
+    b = bins(mode, test.edges, test.modes)
+    Ws = test.whitenings()
+    for key in (1, 2, 3):  # mode 0 after its first 2 s, mode 1 ringing, mode 1 settled
+        sel = (b == key) & (np.arange(n) >= 10)
+        z = (r[sel] - test.mean[key]) @ Ws[key].T
+        np.testing.assert_allclose(np.cov(z.T), np.eye(3), atol=1e-9)
+    # A mode the tuning never saw: every mode pooled (the last bin).
+    assert bins(np.full((1, 3), 7), test.edges, test.modes).tolist() == [[4, 4, 4]]
+    np.testing.assert_allclose(test.mean[-1], r[:, 10:].reshape(-1, 3).mean(axis=0))
+    h = test.thresholds(mode, mode.shape)
+    assert np.all(h >= np.log(1e5))
+    g = test.statistics(bank, r, data, mode, TS)
+    assert not np.any(g[:, 10:] > h[:, 10:])  # no fault-free run crosses its own envelope
+
+
+def test_setting_round_trips_and_names_a_damaged_field() -> None:
+    obs, bank = _model()
+    data, r, _, tau = _faulty_run(obs, 2, 120, 40, noise=0.1, seed=9)
+    test = _setting(bank, tau, start=3)
+    doc = json.loads(json.dumps(test.to_dict()))
+    back = FaultCusum.from_dict(doc, 3)
+    mode = np.zeros(r.shape[:2], int)
+    np.testing.assert_array_equal(back.statistics(bank, r, data, mode, TS),
+                                  test.statistics(bank, r, data, mode, TS))
+    with pytest.raises(FaultCusumError, match="field 'W'"):
+        FaultCusum.from_dict({**doc, "W": doc["W"][:-1]}, 3)
+    with pytest.raises(SettingFieldError, match="field 'tau'"):
+        FaultCusum.from_dict({**doc, "tau": [["2", 1, 0]]}, 3)
+    with pytest.raises(SettingFieldError, match="field 'start'"):
+        FaultCusum.from_dict({**doc, "start": -1}, 3)
+    with pytest.raises(FaultCusumError, match="Gyro1Null is not an actuator fault"):
+        FaultCusum.from_dict({**doc, "faults": ["Gyro1Null"]}, 3)

@@ -1,0 +1,498 @@
+"""The actuator-fault CUSUM: one sequential test per thruster fault, on the residual that
+fault is predicted to cause.
+
+A stuck valve changes the plant's input by an amount the flight computer knows from its own
+commands: a valve stuck closed removes each commanded on-time ``d_j(t)``, one stuck open adds
+``Ts − d_j(t)``. Through the nominal thruster torque ``τ_j`` this is a change ``Δu_f(t)`` of
+the bank's input columns (:func:`input_change`), and through the residual generator a change
+of the residual, the fault's *signature* (Willsky and Jones 1976; Basseville and Nikiforov
+1993, §7.2.2: the innovation signature of an additive change in a state-space model)::
+
+    e(t+1) = (A − HC) e(t) + (B − HD) Δu_f(t),   ψ_f(t) = W (C e(t) + D Δu_f(t)),
+
+from ``e = 0`` at the onset. The test of "fault ``f`` at full size from some onset" against
+"no fault" is Page's CUSUM of the log-likelihood ratio of the whitened residual ``z``::
+
+    g_f(t) = max(0, g_f(t−1) + ψ̃_fᵀ z̃(t) − ½ ψ̃_fᵀ ψ̃_f),
+
+restarted, with ``e = 0``, whenever it reaches 0 (the onset is then assumed to be the next
+sample). Evidence accrues only while the fault changes the input: a valve stuck closed shows
+each time it is commanded and never between, so sparse pulses add up without the noise of the
+samples between them; and a valve stuck open (``ψ`` from the whole cycle) is told from one
+stuck closed (``ψ`` from the commanded on-times only) by its time course, not only by its
+direction.
+
+Two nuisances of an identified model on a scattered plant are removed before the test:
+
+- *a per-run bias* (the disturbance estimate's slow error, the centre of mass): ``z̃`` and
+  ``ψ̃`` are ``z`` and ``ψ`` minus their exponentially weighted mean over ``bias_window``
+  (the signature's since the restart), the same linear filter on both, so a fault's filtered
+  signature is still exactly ``ψ̃``; without it a bias along a thruster that fires all
+  through the burn would be integrated without bound;
+- *the noise level of the flight phase*: ``z = W_b (r − μ_b)`` with the mean and whitening of
+  the fault-free tuning residuals in the same flight mode and time in it (bins ``edges``):
+  the minutes after the burn, when the arrays ring and the loop settles, have a residual
+  covariance several times the settled hold's, and one whitening for the whole run either
+  drowns the hold's small pulses or counts the ringing as evidence.
+
+The thresholds are ``margin`` × the fault-free tuning runs' envelope, scheduled on the flight
+mode and the time in it (:mod:`mexfdi.schedule`), and never below ``ln ARL₀`` (Wald's bound:
+a CUSUM of log-likelihood ratios with threshold ``h`` has a mean time between false alarms of
+at least ``e^h`` samples on white residuals). The decision is the alarming fault of the
+largest statistic (the most likely fault), latched like the matched test's
+(:func:`mexfdi.detector.judge`).
+
+References
+----------
+A. S. Willsky and H. L. Jones, "A generalized likelihood ratio approach to the detection and
+estimation of jumps in linear systems", IEEE TAC 21(1), 1976.
+M. Basseville and I. V. Nikiforov, *Detection of Abrupt Changes*, Prentice Hall, 1993, §2.2
+(CUSUM), §7.2 (additive changes in state-space models).
+E. S. Page, "Continuous inspection schemes", Biometrika 41, 1954.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import ClassVar
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+from mexfdi import signals
+from mexfdi.evaluation import Arr, EvaluationError
+from mexfdi.residuals.observer import ResidualBank
+from mexfdi.residuals.whitening import whitening
+from mexfdi.schedule import ModeSchedule, mode_clock
+from mexfdi.setting_fields import JsonSetting
+from mexfdi.spacecraft.faults import Fault, all_actuator
+
+
+class FaultCusumError(EvaluationError):
+    """A fault the test cannot judge (not an actuator fault, or no input of the bank carries
+    it), or a setting whose fields do not fit together."""
+
+
+def input_change(
+    fault: str, inputs: Sequence[str], data: ArrayLike, tau: ArrayLike, ts: float
+) -> Arr:
+    """``Δu_f``: each input column as the faulty valve makes it, minus as recorded.
+
+    Parameters
+    ----------
+    fault : str
+        ``Thruster<k>Open`` or ``Thruster<k>Closed``.
+    inputs : sequence of str
+        Input columns of a bank (``torque.applied_*``, ``thruster.t<k>``, ``cpse.flag<k>``,
+        ``cpse.duration<k>`` carry the fault; every other column is unchanged).
+    data : array_like, shape (runs, samples, signals)
+        Telemetry values in catalogue order (:data:`mexfdi.signals.COLUMNS`); NaN after a
+        run stops.
+    tau : array_like, shape (3,)
+        The thruster's nominal full-cycle torque, N·m (the flight computer's, from which it
+        computes ``torque.applied_*``).
+    ts : float
+        Sample time = control cycle, s.
+
+    Returns
+    -------
+    ndarray, shape (runs, samples, len(inputs))
+        Zero after a run stops.
+
+    Raises
+    ------
+    FaultCusumError
+        Not a thruster fault, or none of ``inputs`` carries it.
+    """
+    f = Fault(fault, 0.0)
+    if f.component != "thruster":
+        raise FaultCusumError(f"fault cusum: {fault} is not an actuator fault")
+    k = f.index + 1
+    x = np.asarray(data, dtype=np.float64)
+    opened = f.mode == "Open"
+    out = np.zeros((*x.shape[:2], len(inputs)))
+    duty = np.nan_to_num(x[..., signals.index(f"cpse.duration{k}")]) / ts
+    carried = False
+    for i, col in enumerate(inputs):
+        if col.startswith("torque.applied_"):
+            # applied = Σ_j d_j/Ts τ_j: open adds (1 − d/Ts) τ, closed removes d/Ts τ
+            out[..., i] = float(np.asarray(tau)["xyz".index(col[-1])]) * (
+                1.0 - duty if opened else -duty)
+        elif col in (f"thruster.t{k}", f"cpse.flag{k}", f"cpse.duration{k}"):
+            v = np.nan_to_num(x[..., signals.index(col)])
+            full = ts if col.startswith("cpse.duration") else 1.0
+            out[..., i] = full - v if opened else -v
+        else:
+            continue
+        carried = True
+    if not carried:
+        raise FaultCusumError(f"fault cusum: no input of the bank carries {fault} (inputs "
+                              f"{list(inputs)}; torque.applied_*, thruster.t{k}, cpse.flag{k} "
+                              f"or cpse.duration{k} would)")
+    return out
+
+
+@dataclass(frozen=True)
+class SignatureSystem:
+    """The residual generator of a bank as a system from an input change to the residual
+    components: ``e(t+1) = Ao e + Bo Δu``, ``ψ = Co e + Do Δu`` (observers stacked, block
+    diagonal), ``Δu`` over the union of the observers' input columns.
+
+    Measured outputs that an observer reads as inputs are taken as unchanged by the fault
+    (a thruster fault changes the commands' effect, not what another sensor's column holds).
+    """
+
+    inputs: tuple[str, ...]
+    Ao: Arr
+    Bo: Arr
+    Co: Arr
+    Do: Arr
+
+    @classmethod
+    def of(cls, bank: ResidualBank) -> SignatureSystem:
+        inputs = tuple(dict.fromkeys(c for o in bank.observers for c in o.inputs))
+        col = {c: i for i, c in enumerate(inputs)}
+        n = sum(o.n_states for o in bank.observers)
+        k, m = bank.n_components, len(inputs)
+        Ao, Bo = np.zeros((n, n)), np.zeros((n, m))
+        Co, Do = np.zeros((k, n)), np.zeros((k, m))
+        s = 0
+        for o, sl in zip(bank.observers, bank.slices, strict=True):
+            x = slice(s, s + o.n_states)
+            u = [col[c] for c in o.inputs]
+            Ao[x, x] = o.A - o.H @ o.C
+            Bo[x, u] = o.B - o.H @ o.D
+            Co[sl, x] = o.W @ o.C
+            Do[sl, u] = o.W @ o.D
+            s += o.n_states
+        return cls(inputs, Ao, Bo, Co, Do)
+
+    def response(self, du: ArrayLike) -> Arr:
+        """``ψ`` of an input change ``du`` (runs, samples, m) from ``e = 0`` at sample 0,
+        (runs, samples, k): the residual the change causes if it starts there."""
+        du = np.asarray(du, dtype=np.float64)
+        e = np.zeros((du.shape[0], self.Ao.shape[0]))
+        out = np.empty((*du.shape[:2], self.Co.shape[0]))
+        for t in range(du.shape[1]):
+            out[:, t] = e @ self.Co.T + du[:, t] @ self.Do.T  # ψ = Co e + Do Δu
+            e = e @ self.Ao.T + du[:, t] @ self.Bo.T  # e ← Ao e + Bo Δu
+        return out
+
+
+def bins(mode: ArrayLike, edges: ArrayLike, modes: Sequence[int]) -> NDArray[np.int64]:
+    """Whitening bin of every sample: ``i·B + b`` for mode ``modes[i]`` and time in mode in
+    bin ``b`` of ``edges`` (bin starts, samples, ascending from 0); ``len(modes)·B`` for a
+    mode not in ``modes``. Shape (runs, samples)."""
+    mode = np.asarray(mode)
+    e = np.asarray(edges, dtype=np.int64)
+    b = np.searchsorted(e, mode_clock(mode), side="right") - 1
+    out = np.full(mode.shape, len(modes) * e.size, dtype=np.int64)
+    for i, m in enumerate(modes):
+        sel = mode == m
+        out[sel] = i * e.size + b[sel]
+    return out
+
+
+@njit(cache=True)
+def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):  # pragma: no cover
+    # Per run, the recursion of the module notes with explicit loops (no temporaries: the
+    # campaign runs it for every fault on every run). z (R, N, k) whitened residuals; du
+    # (R, N, m) the fault's input change; binned (R, N) the whitening bin; Ws (bins, k, k).
+    runs, n, k = z.shape
+    ns, m = Ao.shape[0], du.shape[2]
+    g = np.full((runs, n), np.nan)
+    e = np.zeros(ns)
+    en = np.zeros(ns)
+    q = np.zeros(k)
+    mz = np.zeros(k)
+    mp = np.zeros(k)
+    for r in range(runs):
+        e[:] = 0.0
+        mz[:] = 0.0
+        mp[:] = 0.0
+        s = 0.0
+        for t in range(n):
+            if not valid[r, t]:
+                continue
+            if t < start:
+                for j in range(k):
+                    mz[j] = lam * mz[j] + (1.0 - lam) * z[r, t, j]
+                g[r, t] = 0.0
+                continue
+            # q = Co e + Do Δu (the signature before whitening)
+            for j in range(k):
+                acc = 0.0
+                for i in range(ns):
+                    acc += Co[j, i] * e[i]
+                for i in range(m):
+                    acc += Do[j, i] * du[r, t, i]
+                q[j] = acc
+            W = Ws[binned[r, t]]
+            inc = 0.0
+            for j in range(k):
+                p = 0.0  # ψ̃_j = (W_b q)_j, then its bias removed
+                for i in range(k):
+                    p += W[j, i] * q[i]
+                zt = z[r, t, j] - mz[j]  # z̃ = z − m_z(t−1)
+                pt = p - mp[j]  # ψ̃ = ψ − m_ψ(t−1)
+                inc += pt * zt - 0.5 * pt * pt  # ψ̃ᵀz̃ − ½ ψ̃ᵀψ̃
+                mz[j] = lam * mz[j] + (1.0 - lam) * z[r, t, j]
+                mp[j] = lam * mp[j] + (1.0 - lam) * p
+            s += inc
+            fresh = s <= 0.0
+            if fresh:
+                # restart: the onset is now, its signature is zero before it
+                s = 0.0
+                for j in range(k):
+                    mp[j] = 0.0
+            for i in range(ns):
+                acc = 0.0
+                if not fresh:
+                    for c in range(ns):
+                        acc += Ao[i, c] * e[c]
+                for c in range(m):
+                    acc += Bo[i, c] * du[r, t, c]
+                en[i] = acc  # e ← Ao e + Bo Δu (from e = 0 after a restart)
+            e[:] = en
+            g[r, t] = s
+    return g
+
+
+def cusum_reference(
+    z: Arr, du: Arr, valid: NDArray[np.bool_], binned: NDArray[np.int64], Ws: Arr,
+    system: SignatureSystem, lam: float, start: int,
+) -> Arr:
+    """The compiled recursion in plain numpy, one sample at a time (the tests' reference).
+
+    Parameters as :meth:`FaultCusum.statistics` builds them: ``z`` (runs, samples, k) whitened
+    residuals, ``du`` (runs, samples, m) the fault's input change, ``valid`` (runs, samples),
+    ``binned`` (runs, samples) whitening bins of ``Ws`` (bins, k, k), ``lam`` the bias
+    forgetting factor, ``start`` the first sample tested. Returns ``g`` (runs, samples), NaN
+    where not valid.
+    """
+    g = np.full(z.shape[:2], np.nan)
+    for r in range(z.shape[0]):
+        e = np.zeros(system.Ao.shape[0])
+        mz, mp, s = np.zeros(z.shape[2]), np.zeros(z.shape[2]), 0.0
+        for t in range(z.shape[1]):
+            if not valid[r, t]:
+                continue
+            if t >= start:
+                p = Ws[binned[r, t]] @ (system.Co @ e + system.Do @ du[r, t])
+                s += (p - mp) @ (z[r, t] - mz) - 0.5 * (p - mp) @ (p - mp)
+                mp = lam * mp + (1 - lam) * p
+                if s <= 0.0:
+                    s, mp, e = 0.0, np.zeros_like(mp), np.zeros_like(e)
+                e = system.Ao @ e + system.Bo @ du[r, t]
+                g[r, t] = s
+            else:
+                g[r, t] = 0.0
+            mz = lam * mz + (1 - lam) * z[r, t]
+    return g
+
+
+@dataclass(frozen=True)
+class FaultCusum(JsonSetting):
+    """The actuator-fault CUSUM of a detector (module notes).
+
+    Attributes
+    ----------
+    faults : tuple of str
+        Thruster faults, the detector's order.
+    tau : ndarray, shape (faults, 3)
+        Nominal full-cycle torque of each fault's thruster, N·m.
+    modes : tuple of int
+        Flight modes of the whitening bins.
+    edges : tuple of int
+        Bin starts in time in mode, samples, ascending from 0.
+    mean : ndarray, shape (len(modes)·len(edges) + 1, k)
+        Fault-free residual mean per bin; the last row (every mode pooled) serves a mode
+        the tuning runs never visited.
+    W : ndarray, shape ((len(modes)·len(edges) + 1)·k, k)
+        Per bin, the lower-triangular whitening ``L⁻¹`` of the fault-free covariance, stacked.
+    bias_window : float
+        Time constant of the bias removal, samples.
+    start : int
+        First sample tested (the observer's transient before it).
+    schedule : ModeSchedule
+        Thresholds by flight mode and time in it.
+    margin : float
+        ``schedule`` is ``margin`` × the fault-free envelope …
+    floor : float
+        … and never below ``floor = ln ARL₀``.
+    isolation : int
+        Samples after the first alarm over which the decision is taken, then latched.
+    """
+
+    kind: ClassVar[str] = "fault_cusum"
+    FIELDS: ClassVar[dict[str, str]] = {
+        "faults": "strs", "tau": "array", "modes": "ints", "edges": "ints", "mean": "array",
+        "W": "array", "bias_window": "num", "start": "count", "schedule": "schedule",
+        "margin": "num", "floor": "num", "isolation": "int", "text": "str",
+    }
+
+    faults: tuple[str, ...]
+    tau: Arr
+    modes: tuple[int, ...]
+    edges: tuple[int, ...]
+    mean: Arr
+    W: Arr
+    bias_window: float
+    start: int
+    schedule: ModeSchedule
+    margin: float
+    floor: float
+    isolation: int = 10
+
+    def __post_init__(self) -> None:
+        nb = len(self.modes) * len(self.edges) + 1
+        for f in self.faults:
+            if not all_actuator([f]):
+                raise FaultCusumError(f"fault cusum: field 'faults': {f} is not an actuator "
+                                      "fault")
+        checks = (
+            ("tau", self.tau.shape == (len(self.faults), 3), f"({len(self.faults)}, 3)"),
+            ("edges", len(self.edges) > 0 and self.edges[0] == 0
+             and all(b > a for a, b in zip(self.edges, self.edges[1:], strict=False)),
+             "ascending from 0"),
+            ("mean", self.mean.ndim == 2 and self.mean.shape[0] == nb, f"({nb}, k)"),
+            ("W", self.W.shape == (nb * self.mean.shape[-1], self.mean.shape[-1]),
+             f"({nb}·k, k)"),
+            ("bias_window", self.bias_window > 0.0, "> 0"),
+            ("floor", self.floor > 0.0, "> 0"),
+            ("margin", self.margin >= 1.0, ">= 1"),
+        )
+        for name, ok, want in checks:
+            if not ok:
+                value = getattr(self, name)
+                shown = np.shape(value) if isinstance(value, np.ndarray) else value
+                raise FaultCusumError(f"fault cusum: field {name!r} is {shown}, expected {want}")
+
+    @property
+    def lam(self) -> float:
+        """Forgetting factor of the bias removal, ``exp(−1/bias_window)``."""
+        return float(np.exp(-1.0 / self.bias_window))
+
+    @property
+    def k(self) -> int:
+        return int(self.mean.shape[-1])
+
+    def whitenings(self) -> Arr:
+        """``W`` per bin, shape (bins, k, k)."""
+        return self.W.reshape(-1, self.k, self.k)
+
+    def thresholds(self, mode: ArrayLike | None, shape: tuple[int, int]) -> Arr:
+        """Thresholds along runs of flight modes ``mode`` (runs, samples) → (runs, samples,
+        faults)."""
+        return self.schedule.along(mode, shape, "fault cusum")
+
+    def statistics(
+        self, bank: ResidualBank, r: ArrayLike, data: ArrayLike, mode: ArrayLike, ts: float
+    ) -> Arr:
+        """``g_f`` for residual components ``r`` (runs, samples, k) of ``bank`` on telemetry
+        ``data`` (runs, samples, signals; catalogue order) with flight modes ``mode``,
+        shape (runs, samples, faults); NaN after a run stops."""
+        r = np.asarray(r, dtype=np.float64)
+        if r.shape[-1] != self.k or bank.n_components != self.k:
+            raise FaultCusumError(f"fault cusum: {self.k} residual components, the bank and "
+                                  f"residuals have {bank.n_components} and {r.shape[-1]}")
+        binned = bins(mode, self.edges, self.modes)
+        Ws = self.whitenings()
+        z = np.einsum("rtij,rtj->rti", Ws[binned], r - self.mean[binned])
+        valid = np.isfinite(z).all(axis=2)
+        z = np.where(valid[..., None], z, 0.0)
+        sysm = SignatureSystem.of(bank)
+        out = np.empty((*r.shape[:2], len(self.faults)))
+        for i, f in enumerate(self.faults):
+            du = input_change(f, sysm.inputs, data, self.tau[i], ts)
+            out[..., i] = _cusum(z, du, valid, binned, Ws, sysm.Ao, sysm.Bo, sysm.Co, sysm.Do,
+                                 self.lam, self.start)
+        return out
+
+    @classmethod
+    def fit(
+        cls, faults: Sequence[str], tau: ArrayLike, bank: ResidualBank, r_free: ArrayLike,
+        data_free: ArrayLike, mode_free: ArrayLike, ts: float, *, bias_window: float,
+        edges: Sequence[int], margin: float, arl: float, lag: int, start: int,
+        isolation: int,
+    ) -> FaultCusum:
+        """Whitening bins and thresholds from fault-free tuning runs.
+
+        Parameters
+        ----------
+        faults : sequence of str
+        tau : array_like, shape (faults, 3)
+            Nominal full-cycle torque of each fault's thruster, N·m.
+        bank : ResidualBank
+        r_free : array_like, shape (runs, samples, k)
+            Fault-free tuning residuals of ``bank`` (at least 20 runs: the envelope is their
+            extreme).
+        data_free : array_like, shape (runs, samples, signals)
+            Their telemetry (catalogue order).
+        mode_free : array_like of int, shape (runs, samples)
+        ts : float
+        bias_window : float
+            Time constant of the bias removal, samples (> 0).
+        edges : sequence of int
+            Whitening bin starts in time in mode, samples, ascending from 0.
+        margin : float
+            Thresholds are ``margin`` × the fault-free envelope (≥ 1) …
+        arl : float
+            … and at least ``ln arl`` (> 1).
+        lag : int
+            Timing tolerance of the threshold schedule, samples.
+        start : int
+            First sample tested.
+        isolation : int
+            Samples of the decision after the first alarm.
+        """
+        r = np.asarray(r_free, dtype=np.float64)
+        mode = np.asarray(mode_free)
+        k = r.shape[-1]
+        use = np.isfinite(r).all(axis=2)
+        use[:, :start] = False
+        modes = tuple(int(m) for m in np.unique(mode[use]))
+        if not modes:
+            raise FaultCusumError("fault cusum: no valid fault-free sample to fit on")
+        binned = bins(mode, edges, modes)
+        pooled = r[use]
+        means, Ws = [], []
+        for b in range(len(modes) * len(edges)):
+            x = r[use & (binned == b)]
+            if x.shape[0] < _MIN_SAMPLES * k:
+                # Too few samples for a covariance: the mode's pooled one (or every mode's).
+                x = r[use & (mode == modes[b // len(edges)])]
+                x = x if x.shape[0] >= _MIN_SAMPLES * k else pooled
+            means.append(x.mean(axis=0))
+            Ws.append(whitening(x))
+        means.append(pooled.mean(axis=0))
+        Ws.append(whitening(pooled))
+        test = cls(tuple(faults), np.asarray(tau, dtype=np.float64), modes,
+                   tuple(int(e) for e in edges), np.array(means), np.concatenate(Ws),
+                   float(bias_window), int(start),
+                   ModeSchedule.constant(np.ones(len(faults))), float(margin),
+                   float(math.log(arl)), max(1, int(isolation)))
+        g = test.statistics(bank, r, data_free, mode, ts)
+        sched = ModeSchedule.fit(g, mode, float(margin), lag=int(lag), start=int(start))
+        return replace(test, schedule=sched.floored(test.floor))
+
+    def describe(self) -> str:
+        per_mode = "; ".join(
+            f"mode {m}: " + ", ".join(f"{f} {lo:.1f}–{hi:.1f}" for f, lo, hi in
+                                      zip(self.faults, h.min(axis=0), h.max(axis=0),
+                                          strict=True))
+            for m, h in zip(self.schedule.modes, self.schedule.h, strict=True)
+        )
+        return (f"Actuator-fault CUSUM: each fault's residual signature from the commanded "
+                f"on-times, log-likelihood ratio of the full fault on residuals whitened by "
+                f"flight mode and time in it ({len(self.edges)} bins), bias removed over "
+                f"{self.bias_window:g} samples; thresholds {self.margin:g} × the fault-free "
+                f"envelope, at least ln ARL₀ = {self.floor:.1f} ({per_mode}); decision over "
+                f"the {self.isolation} samples after the first alarm.")
+
+
+#: Samples per residual component below which a bin's covariance is not estimated.
+_MIN_SAMPLES = 20
