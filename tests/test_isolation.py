@@ -10,6 +10,7 @@ from it are exact innovation-form predictors of their output subsets.
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -17,7 +18,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mexfdi.design import signatures_tsv
+from mexfdi import config, signals
+from mexfdi.datasets import simulate_scenario
+from mexfdi.design import identical_readings, signatures_tsv
 from mexfdi.evaluation import Band, th_band
 from mexfdi.isolation import (
     AMBIGUOUS,
@@ -39,6 +42,7 @@ from mexfdi.signatures import (
     simulated_signature,
     structural_signature,
 )
+from mexfdi.spacecraft import Fault
 
 # The lecture's tables ("Analytical Performance Analysis (13)–(14)"), as in workflow/lecture/*.tsv.
 LECTURE_3RES = """fault_case\tr1\tr2\tr3\tdetection_delay
@@ -439,3 +443,26 @@ def test_signatures_tsv_is_one_long_table(lecture) -> None:
     assert rows[("simulated", "Gyro1Null", "r1")] == "0"
     assert [rows[("lecture", "Thruster2Open", r)] for r in ("r1", "r2", "r3")] == ["1", "1", "0"]
     np.testing.assert_array_equal(s3.matrix, [[1, 1, 0], [0, 1, 0], [0, 1, 1], [1, 0, 1]])
+
+
+def test_a_sensor_frozen_at_zero_is_reported_as_the_null_fault_it_reads_as() -> None:
+    # Simulated on the plant: the reading frozen at the onset is the quantised rate there,
+    # and wherever it is exactly 0 the faulty telemetry is the null gyro's bit for bit.
+    root = Path(__file__).resolve().parents[1]
+    cfg = config.load(root / "config" / "config.yaml", root / "config" / "test.yaml")
+    onset_s, runs = 60.0, range(6)
+    tel = {f: simulate_scenario(cfg, "tune", Fault(f, onset_s), runs)
+           for f in ("Gyro1Null", "Gyro1Const")}
+    k0 = Fault("Gyro1Const", onset_s).onset_sample(float(cfg["ts"]))
+    g1 = signals.index("gyro.g1")
+    frozen = tel["Gyro1Const"].data[:, k0, g1]
+    zero = frozen == 0.0
+    assert zero.any() and not zero.all()  # both kinds of run in six (the quantum is 1″)
+    after = slice(k0, int(min(tel["Gyro1Const"].n_valid.min(), tel["Gyro1Null"].n_valid.min())))
+    for r in np.flatnonzero(zero):
+        np.testing.assert_array_equal(tel["Gyro1Const"].data[r, after, g1],
+                                      tel["Gyro1Null"].data[r, after, g1])
+    got = identical_readings(["Gyro1Null", "Gyro1Drift", "Gyro1Const"],
+                             {f: t.data for f, t in tel.items()}, k0)
+    assert got == (("Gyro1Const", "Gyro1Null", int(zero.sum()), 6),)
+    assert identical_readings(["Gyro1Drift", "Gyro1Const"], {}, k0) == ()

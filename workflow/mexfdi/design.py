@@ -181,6 +181,38 @@ class Design:
     simulated: sig.Signature
     choice: iso.ResidualSet
     band: ev.Band
+    identical: tuple[tuple[str, str, int, int], ...] = ()
+
+
+def identical_readings(
+    faults: Sequence[str], data: Mapping[str, np.ndarray], onset: int
+) -> tuple[tuple[str, str, int, int], ...]:
+    """Faulty runs that read exactly as another fault of the detector: a sensor frozen at its
+    reading at the onset (``Const``) whose reading there was exactly 0 gives, bit for bit, the
+    telemetry of the same sensor reading 0 (``Null``), so no residual can tell them apart.
+
+    Parameters
+    ----------
+    faults : sequence of str
+    data : mapping fault → ndarray, shape (runs, samples, signals)
+        Telemetry of each fault's runs (catalogue order), onset at sample ``onset``.
+    onset : int
+
+    Returns
+    -------
+    tuple of (const, null, runs, of)
+        For every ``Gyro<k>Const`` of ``faults`` whose ``Gyro<k>Null`` is there too: the
+        runs of the first whose frozen reading is exactly 0, out of ``of``.
+    """
+    out = []
+    for f in faults:
+        fault = Fault(f, 0.0)
+        twin = f"Gyro{fault.index + 1}Null"
+        if fault.mode != "Const" or twin not in faults:
+            continue
+        frozen = data[f][:, onset, signals.index(f"gyro.g{fault.index + 1}")]
+        out.append((f, twin, int(np.sum(frozen == 0.0)), int(frozen.size)))
+    return tuple(out)
 
 
 def design_detector(
@@ -213,12 +245,8 @@ def design_detector(
     faults = list(spec["faults"])
     onset = Fault(faults[0], float(dc["onset_s"])).onset_sample(ts)
     runs = range(int(dc["runs"]))
-    faulty = {
-        f: directional(
-            residuals(bank, simulate_scenario(cfg, "tune", Fault(f, dc["onset_s"]), runs))
-        )
-        for f in faults
-    }
+    runs_of = {f: simulate_scenario(cfg, "tune", Fault(f, dc["onset_s"]), runs) for f in faults}
+    faulty = {f: directional(residuals(bank, tel)) for f, tel in runs_of.items()}
     simulated = sig.simulated_signature(
         faulty, directional_band(band), onset,
         residual_names=directional_labels(bank.component_labels),
@@ -236,7 +264,8 @@ def design_detector(
         signature=choice.signature.matrix, residual_names=choice.signature.residuals,
         window=round(float(dc["window_s"]) / ts), burn_in=burn_in, isolation=dc["isolation"],
     )
-    return Design(detector, structural, simulated, choice, band)
+    same = identical_readings(faults, {f: tel.data for f, tel in runs_of.items()}, onset)
+    return Design(detector, structural, simulated, choice, band, same)
 
 
 #: Columns of ``design/signatures.tsv``: one row per (detector, source, fault, residual).
@@ -285,6 +314,15 @@ def isolability_md(designs: Sequence[Design]) -> str:
         if ch.undetectable:
             parts.append("Faults no chosen residual responds to: " + ", ".join(ch.undetectable)
                          + ".\n")
+        for const, null, k, n in d.identical:
+            parts.append(
+                f"### Runs no residual can tell apart\n\n**{const}** read exactly as "
+                f"**{null}** in {k} of the {n} faulty tuning runs: the reading frozen at the "
+                "onset was exactly 0 (a quantised sensor), and from then on the telemetry is "
+                f"bit for bit that of {null}. In such a run either decision is a guess, so "
+                f"{const}'s correct isolation cannot be expected above the share of runs "
+                f"frozen elsewhere ({1 - k / n:.2f} here, without giving up {null}'s).\n"
+            )
     return "\n".join(parts)
 
 
