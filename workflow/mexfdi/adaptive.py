@@ -9,6 +9,7 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -64,10 +65,12 @@ class AdaptiveThreshold(JsonSetting):
     th: float
     window: int
 
-    def bounds(self, a: Arr) -> tuple[Arr, Arr]:
-        """Lower and upper bounds, shape (runs, samples, k), for activity ``a`` (runs, samples)."""
-        half = (self.c + self.alpha * a[..., None]) * (1.0 + self.th)
-        return self.centre - half, self.centre + half
+    def bounds(self, a: Arr, components: Sequence[int] | None = None) -> tuple[Arr, Arr]:
+        """Lower and upper bounds, shape (runs, samples, k), for activity ``a`` (runs, samples),
+        or those of ``components`` alone (last axis in their order)."""
+        i = slice(None) if components is None else list(components)
+        half = (self.c[i] + self.alpha[i] * a[..., None]) * (1.0 + self.th)
+        return self.centre[i] - half, self.centre[i] + half
 
     def describe(self) -> str:
         # The sentence of thresholds.json and of the tables' notes, worded as it always was.

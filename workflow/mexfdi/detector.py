@@ -299,7 +299,7 @@ def channel_alarms(
         Input activity, needed by the adaptive threshold.
     selected : sequence of int, optional
         The directional residuals wanted (default all): the alarms' last axis. A threshold
-        per residual is evaluated on these alone; the CUSUM and χ² tests read every
+        per residual and the CUSUM are evaluated on these alone; the χ² test reads every
         component.
     """
     sel = list(range(channels.shape[-1])) if selected is None else list(selected)
@@ -308,12 +308,15 @@ def channel_alarms(
         db = directional_band(setting)
         return ev.outside(channels[..., sel], db.lower[sel], db.upper[sel])
     if isinstance(setting, Cusum | Chi2):
-        return setting.alarms(channels[..., :k])[..., sel]
+        return setting.alarms(channels[..., :k], sel)
     if activity is None:
         # The message's "band" is the adaptive threshold (its wording is kept).
         raise DetectorError("adaptive band: the input activity is needed")
-    lo, hi = setting.bounds(activity)
-    upper = np.concatenate((hi, -lo), axis=-1)[..., sel]
+    # The bounds of the selected directions only: r_i⁺ below hi_i, r_i⁻ below −lo_i.
+    comps = [i % k for i in sel]
+    lo, hi = setting.bounds(activity, comps)
+    up = np.array([i < k for i in sel])
+    upper = np.where(up, hi, -lo)
     return ev.outside(channels[..., sel], -np.inf, upper)
 
 

@@ -401,7 +401,10 @@ class FaultCusum(JsonSetting):
                                   f"residuals have {bank.n_components} and {r.shape[-1]}")
         binned = bins(mode, self.edges, self.modes)
         Ws = self.whitenings()
-        z = np.einsum("rtij,rtj->rti", Ws[binned], r - self.mean[binned])
+        z = np.empty_like(r)
+        for b in np.unique(binned):
+            at = binned == b
+            z[at] = (r[at] - self.mean[b]) @ Ws[b].T  # z = W_b (r − μ_b)
         valid = np.isfinite(z).all(axis=2)
         z = np.where(valid[..., None], z, 0.0)
         sysm = SignatureSystem.of(bank)

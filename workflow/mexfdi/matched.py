@@ -39,7 +39,7 @@ def weighted_mean(z: ArrayLike, lam: float) -> Arr:
     -------
     ndarray, shape (runs, samples, k)
     """
-    return _one_pole(np.nan_to_num(np.asarray(z, dtype=np.float64)), float(lam))
+    return _one_pole(np.asarray(z, dtype=np.float64), float(lam))
 
 
 @njit(cache=True)
@@ -55,7 +55,10 @@ def _one_pole(z: Arr, lam: float) -> Arr:
         for j in range(k):
             m = 0.0
             for t in range(n):
-                m = b * z[r, t, j] + lam * m  # m(t) = (1 − λ) z(t) + λ m(t−1)
+                x = z[r, t, j]
+                if np.isnan(x):
+                    x = 0.0  # no evidence after a stop (residuals are finite before it)
+                m = b * x + lam * m  # m(t) = (1 − λ) z(t) + λ m(t−1)
                 out[r, t, j] = m
     return out
 

@@ -9,10 +9,12 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy import optimize
 
@@ -68,22 +70,35 @@ def cusum_alarms(
     ndarray of bool, shape (runs, samples, k), or (runs, samples, 2k) if ``directional``
     """
     z = np.asarray(z, dtype=np.float64)
-    plus = np.zeros(z.shape, dtype=bool)
-    minus = np.zeros(z.shape, dtype=bool)
-    gp = np.zeros(z.shape[::2])
-    gm = np.zeros(z.shape[::2])
-    for t in range(z.shape[1]):
-        zt = np.nan_to_num(z[:, t], nan=0.0)
-        gp = np.maximum(0.0, gp + zt - k)
-        gm = np.maximum(0.0, gm - zt - k)
-        ap, am = gp > h, gm > h
-        plus[:, t], minus[:, t] = ap, am
-        reset = ap | am
-        gp = np.where(reset, 0.0, gp)
-        gm = np.where(reset, 0.0, gm)
+    plus, minus = _cusum_sides(z, float(h), float(k))
     if directional:
         return np.concatenate((plus, minus), axis=-1)
     return plus | minus
+
+
+@njit(cache=True)
+def _cusum_sides(z, h, k):  # pragma: no cover - compiled
+    # The recursion of cusum_alarms per run and component: the same operations in the same
+    # order as the vectorised numpy form it replaces (one pass instead of a Python loop over
+    # the samples), so the same alarms.
+    runs, n, m = z.shape
+    plus = np.zeros(z.shape, dtype=np.bool_)
+    minus = np.zeros(z.shape, dtype=np.bool_)
+    for r in range(runs):
+        for j in range(m):
+            gp = 0.0
+            gm = 0.0
+            for t in range(n):
+                zt = z[r, t, j]
+                if np.isnan(zt):
+                    zt = 0.0  # no evidence after a stop
+                gp = max(0.0, gp + zt - k)  # g⁺ = max(0, g⁺ + z − k)
+                gm = max(0.0, gm - zt - k)  # g⁻ = max(0, g⁻ − z − k)
+                ap, am = gp > h, gm > h
+                plus[r, t, j], minus[r, t, j] = ap, am
+                if ap or am:
+                    gp, gm = 0.0, 0.0
+    return plus, minus
 
 
 @dataclass(frozen=True)
@@ -117,9 +132,17 @@ class Cusum(JsonSetting):
         flat = fault_free_samples(r_h)
         return cls(flat.mean(axis=0), flat.std(axis=0, ddof=1), cusum_threshold(arl, k), k, arl)
 
-    def alarms(self, r: Arr) -> NDArray[np.bool_]:
-        """Directional alarms ``[up, down]`` for components ``r`` (runs, samples, k)."""
-        return cusum_alarms((r - self.mean) / self.std, self.h, self.k, directional=True)
+    def alarms(self, r: Arr, selected: Sequence[int] | None = None) -> NDArray[np.bool_]:
+        """Directional alarms ``[up, down]`` for components ``r`` (runs, samples, k), or
+        those of the directional residuals ``selected`` alone (indices into ``[up, down]``;
+        each component's CUSUM is its own, so the others need not run)."""
+        k = r.shape[-1]
+        sel = list(range(2 * k)) if selected is None else list(selected)
+        comps = sorted({i % k for i in sel})
+        z = (r[..., comps] - self.mean[comps]) / self.std[comps]
+        both = cusum_alarms(z, self.h, self.k, directional=True)
+        at = {c: i for i, c in enumerate(comps)}
+        return both[..., [at[i % k] + (0 if i < k else len(comps)) for i in sel]]
 
     def describe(self) -> str:
         return (
@@ -200,13 +223,20 @@ class Chi2(JsonSetting):
         thr = chi2_threshold(flat.shape[1], arl)
         return cls(flat.mean(axis=0), flat.std(axis=0, ddof=1), W, thr, float(arl), symptom_sigma)
 
-    def alarms(self, r: Arr) -> NDArray[np.bool_]:
-        """Directional alarms ``[up, down]`` for components ``r`` (runs, samples, k)."""
+    def alarms(self, r: Arr, selected: Sequence[int] | None = None) -> NDArray[np.bool_]:
+        """Directional alarms ``[up, down]`` for components ``r`` (runs, samples, k), or
+        those of the directional residuals ``selected`` alone (the test reads every
+        component; the symptoms only the selected ones)."""
+        k = r.shape[-1]
+        sel = np.arange(2 * k) if selected is None else np.asarray(selected, dtype=np.int64)
         test = chi2_statistic(np.nan_to_num(r), self.mean, self.W) > self.threshold
         test &= ~np.isnan(r).any(axis=2, keepdims=True)
-        z = (r - self.mean) / self.std
+        c = sel % k
+        # a directional residual's sign: + for r, − for −r (mexfdi.detector.directional)
+        sign = np.where(sel < k, 1.0, -1.0)
+        z = sign * (r[..., c] - self.mean[c]) / self.std[c]
         with np.errstate(invalid="ignore"):
-            sym = np.concatenate((z > self.symptom_sigma, z < -self.symptom_sigma), axis=-1)
+            sym = z > self.symptom_sigma
         return sym & test
 
     def describe(self) -> str:

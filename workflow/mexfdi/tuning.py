@@ -135,6 +135,7 @@ def tune(
     fa_target: float, persistence: int = 1,
 ) -> Tuned:
     """Score every candidate on ``cells``, choose, and validate the choice on ``check``."""
+    r_ff = ev.fault_free_samples(r_ff)  # once, not per candidate: the bands read its samples
     bands = {f"{p:g}": band(kind, r_ff, float(p)) for p in values}
     scores = score_settings(det, cells, bands, ts, persistence)
     rows = tuple({"parameter": float(p), **_rates_row(scores[f"{p:g}"])} for p in values)
