@@ -483,12 +483,7 @@ class FaultCusum(JsonSetting):
         return replace(test, schedule=sched.floored(test.floor))
 
     def describe(self) -> str:
-        per_mode = "; ".join(
-            f"mode {m}: " + ", ".join(f"{f} {lo:.1f}–{hi:.1f}" for f, lo, hi in
-                                      zip(self.faults, h.min(axis=0), h.max(axis=0),
-                                          strict=True))
-            for m, h in zip(self.schedule.modes, self.schedule.h, strict=True)
-        )
+        per_mode = self.schedule.ranges(self.faults, 1)
         return (f"Actuator-fault CUSUM: each fault's residual signature from the commanded "
                 f"on-times, log-likelihood ratio of the full fault on residuals whitened by "
                 f"flight mode and time in it ({len(self.edges)} bins), bias removed over "

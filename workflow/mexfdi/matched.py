@@ -222,12 +222,7 @@ class Matched(JsonSetting):
         return replace(test, schedule=sched)
 
     def describe(self) -> str:
-        per_mode = "; ".join(
-            f"mode {m}: " + ", ".join(f"{f} {lo:.2f}–{hi:.2f}" for f, lo, hi in
-                                      zip(self.faults, h.min(axis=0), h.max(axis=0),
-                                          strict=True))
-            for m, h in zip(self.schedule.modes, self.schedule.h, strict=True)
-        )
+        per_mode = self.schedule.ranges(self.faults)
         clip = (f" on components clipped to ±{self.clip:g} σ" if np.isfinite(self.clip)
                 else "")
         return (f"Signature-matched test: weighted mean over {self.window:g} samples, "

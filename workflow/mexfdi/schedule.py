@@ -21,7 +21,7 @@ R. Isermann, *Fault-Diagnosis Systems*, Springer, 2006, §10.2 (adaptive thresho
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -161,6 +161,15 @@ class ModeSchedule:
         if not modes:
             raise ScheduleError("schedule: no valid fault-free sample to fit thresholds on")
         return cls(tuple(modes), tuple(starts), tuple(hs))
+
+    def ranges(self, names: Sequence[str], decimals: int = 2) -> str:
+        """``mode m: name lo–hi, …; …``: each statistic's lowest and highest threshold per
+        mode, for a setting's description."""
+        return "; ".join(
+            f"mode {m}: " + ", ".join(f"{n} {lo:.{decimals}f}–{hi:.{decimals}f}" for n, lo, hi
+                                      in zip(names, h.min(axis=0), h.max(axis=0), strict=True))
+            for m, h in zip(self.modes, self.h, strict=True)
+        )
 
     def floored(self, floor: float) -> ModeSchedule:
         """The same schedule with every threshold at least ``floor`` (> 0)."""
