@@ -117,6 +117,8 @@ def set_key(cfg: dict[str, Any], key: str, value: Any) -> None:
         ("tuning.matched.detectors.gyro.symptom_s", 0.04),
         ("design.detectors.1.redundancy_windows_s", [0.01]),
         ("failure.torque_window_s", 0.04),
+        ("tuning.fault_cusum.bias_window_s", 0.04),
+        ("tuning.fault_cusum.isolation_s", 0.04),
     ],
 )
 def test_a_window_shorter_than_a_sample_is_rejected(key: str, value: Any) -> None:
@@ -180,6 +182,24 @@ def test_a_long_model_name_is_rejected() -> None:
                 d["model"] = "m" * 300
 
     rejects(rename, "'ident.models.0.name'")
+
+
+def test_a_detector_of_thruster_faults_needs_inputs_that_carry_them() -> None:
+    # Its actuator-fault CUSUM reads the commanded on-times through the model's inputs; a
+    # model of the disturbance estimate alone failed in the thresholds stage.
+    def blind(c: dict[str, Any]) -> None:
+        c["ident"]["models"].append({"name": "dist_gyro", "method": "arx",
+                                     "inputs": ["disturbance"], "outputs": ["gyro"]})
+        c["design"]["detectors"][0]["model"] = "dist_gyro"
+
+    rejects(blind, "'design.detectors.0.model'", "dist_gyro", "Thruster2Open",
+            "torque.applied_x")
+
+
+@pytest.mark.parametrize("bins", [[0.04, 5.0], [5.0, 5.0], [10.0, 5.0]])
+def test_whitening_bins_that_do_not_ascend_from_a_sample_are_rejected(bins: list[float]) -> None:
+    rejects(lambda c: set_key(c, "tuning.fault_cusum.bins_s", bins),
+            "'tuning.fault_cusum.bins_s'", "ascend")
 
 
 def test_full_scheme_with_other_outputs_is_rejected() -> None:

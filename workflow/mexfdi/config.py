@@ -568,6 +568,8 @@ def _check_ident(ident: Mapping[str, Any]) -> None:
 def _check_design(cfg: Mapping[str, Any]) -> None:
     models = {m["name"] for m in cfg["ident"]["models"]}
     model_outputs = {m["name"]: _columns(m["outputs"]) for m in cfg["ident"]["models"]}
+    model_inputs = {m["name"]: [c for c in _columns(m["inputs"]) if c not in m.get("exclude", [])]
+                    for m in cfg["ident"]["models"]}
     names = [d["name"] for d in cfg["design"]["detectors"]]
     for i, d in enumerate(cfg["design"]["detectors"]):
         if names.count(d["name"]) > 1:
@@ -585,6 +587,7 @@ def _check_design(cfg: Mapping[str, Any]) -> None:
             except FaultError as exc:
                 raise ConfigError(f"config key 'design.detectors.{i}.faults': {exc}") from exc
         _check_outputs(i, d, model_outputs.get(d["model"], []))
+        _check_actuator_inputs(i, d, model_inputs.get(d["model"], []))
         for j, pair in enumerate(d.get("redundancy", [])):
             for col in pair:
                 if col not in signals.COLUMNS:
@@ -606,6 +609,21 @@ def _check_design(cfg: Mapping[str, Any]) -> None:
     t = float(cfg["design"]["onset_s"])
     if round(t / float(cfg["ts"])) >= int(cfg["n_samples"]):
         raise ConfigError(f"config key 'design.onset_s': value {t} is past the horizon")
+
+
+def _check_actuator_inputs(i: int, d: Mapping[str, Any], inputs: list[str]) -> None:
+    """A detector of thruster faults (it gets the actuator-fault CUSUM, mexfdi.fault_cusum):
+    its model's inputs must carry every one of them."""
+    faults = [Fault(f, 0.0) for f in d["faults"]]
+    if not all(f.component == "thruster" for f in faults):
+        return
+    for f in faults:
+        if not set(f.input_columns) & set(inputs):
+            raise ConfigError(
+                f"config key 'design.detectors.{i}.model': model {d['model']!r} has no input "
+                f"that carries {f.name} (one of {', '.join(f.input_columns)}), which the "
+                "actuator-fault CUSUM of a detector of thruster faults reads"
+            )
 
 
 def _columns(names: Any) -> list[str]:

@@ -115,23 +115,20 @@ def input_change(
     opened = f.mode == "Open"
     out = np.zeros((*x.shape[:2], len(inputs)))
     duty = np.nan_to_num(x[..., signals.index(f"cpse.duration{k}")]) / ts
-    carried = False
-    for i, col in enumerate(inputs):
+    carrying = [i for i, col in enumerate(inputs) if col in f.input_columns]
+    if not carrying:
+        raise FaultCusumError(f"fault cusum: no input of the bank carries {fault} (inputs "
+                              f"{list(inputs)}; one of {list(f.input_columns)} would)")
+    for i in carrying:
+        col = inputs[i]
         if col.startswith("torque.applied_"):
             # applied = Σ_j d_j/Ts τ_j: open adds (1 − d/Ts) τ, closed removes d/Ts τ
             out[..., i] = float(np.asarray(tau)["xyz".index(col[-1])]) * (
                 1.0 - duty if opened else -duty)
-        elif col in (f"thruster.t{k}", f"cpse.flag{k}", f"cpse.duration{k}"):
+        else:
             v = np.nan_to_num(x[..., signals.index(col)])
             full = ts if col.startswith("cpse.duration") else 1.0
             out[..., i] = full - v if opened else -v
-        else:
-            continue
-        carried = True
-    if not carried:
-        raise FaultCusumError(f"fault cusum: no input of the bank carries {fault} (inputs "
-                              f"{list(inputs)}; torque.applied_*, thruster.t{k}, cpse.flag{k} "
-                              f"or cpse.duration{k} would)")
     return out
 
 

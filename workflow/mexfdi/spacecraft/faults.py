@@ -79,6 +79,16 @@ class Fault:
         assert m is not None
         return m.group(2) or m.group(4)
 
+    @property
+    def input_columns(self) -> tuple[str, ...]:
+        """The flight computer's input columns whose meaning a thruster fault changes (the
+        torque it expects, the valve's drive and command), empty for a sensor fault."""
+        if self.component != "thruster":
+            return ()
+        k = self.index + 1
+        return ("torque.applied_x", "torque.applied_y", "torque.applied_z", f"thruster.t{k}",
+                f"cpse.flag{k}", f"cpse.duration{k}")
+
     def onset_sample(self, ts: float) -> int:
         """First sample index at or after the onset."""
         # The slack keeps onsets that are whole multiples of ts on their own sample despite
