@@ -57,6 +57,9 @@ def test_input_change_is_the_command_the_valve_ignores() -> None:
     np.testing.assert_array_equal(opened[0, :, 3], 1 - (d[0] > 0).astype(float))
     np.testing.assert_allclose(opened[0, :, 4], TS - d[0])
     np.testing.assert_array_equal(closed[..., 5:], 0.0)  # other sensors, other thrusters
+    stopped = data.copy()
+    stopped[0, 3:] = np.nan  # the run stops after sample 2
+    assert not input_change("Thruster2Open", cols, stopped, tau, TS)[0, 3:].any()
     # Faulty or not, the true on-time is the recorded one plus the change: 0 or the cycle.
     np.testing.assert_allclose(d + closed[..., 4], 0.0)
     np.testing.assert_allclose(d + opened[..., 4], TS)

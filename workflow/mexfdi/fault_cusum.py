@@ -114,7 +114,8 @@ def input_change(
     x = np.asarray(data, dtype=np.float64)
     opened = f.mode == "Open"
     out = np.zeros((*x.shape[:2], len(inputs)))
-    duty = np.nan_to_num(x[..., signals.index(f"cpse.duration{k}")]) / ts
+    recorded = x[..., signals.index(f"cpse.duration{k}")]
+    duty = np.nan_to_num(recorded) / ts
     carrying = [i for i, col in enumerate(inputs) if col in f.input_columns]
     if not carrying:
         raise FaultCusumError(f"fault cusum: no input of the bank carries {fault} (inputs "
@@ -129,6 +130,7 @@ def input_change(
             v = np.nan_to_num(x[..., signals.index(col)])
             full = ts if col.startswith("cpse.duration") else 1.0
             out[..., i] = full - v if opened else -v
+    out[np.isnan(recorded)] = 0.0  # the run has stopped: no command, no change
     return out
 
 
