@@ -14,6 +14,7 @@ from mexfdi.detector import (
     directional,
     directional_band,
     judge,
+    latch,
 )
 from mexfdi.matched import Matched, weighted_mean
 from mexfdi.schedule import ModeSchedule
@@ -276,3 +277,22 @@ def test_weighted_mean_is_the_recursion_bit_for_bit() -> None:
     zt = np.nan_to_num(z).transpose(0, 2, 1)
     lf = signal.lfilter([1.0 - lam], [1.0, -lam], zt, axis=-1).transpose(0, 2, 1)
     np.testing.assert_array_equal(weighted_mean(z, lam), lf)
+
+
+def test_latch_holds_an_episode_decision_and_reopens_after_a_quiet_release() -> None:
+    d = np.full((2, 60), -1, np.int64)
+    # run 0: a false alarm naming fault 1 that clears, then 10 quiet samples (≥ release 5),
+    # then the fault, named 0 at first and 2 once the loop has turned the residual away
+    d[0, 3:5] = 1
+    d[0, 15:18] = 0
+    d[0, 18:40] = 2
+    # run 1: the same fault's alarm flickers with gaps shorter than the release
+    d[1, 10:13] = 0
+    d[1, 15:16] = 2
+    d[1, 19:30] = 2
+    out = latch(d, isolation=3, release=5)
+    # the false alarm's episode: its samples as named over the first 3, then its decision held
+    np.testing.assert_array_equal(out[0, 3:15], [1, 1, -1] + [1] * 9)
+    np.testing.assert_array_equal(out[0, 15:], 0)  # a new episode decides for the fault
+    np.testing.assert_array_equal(out[1, 10:], 0)  # one episode: its first decision holds
+    np.testing.assert_array_equal(out[:, :3], -1)

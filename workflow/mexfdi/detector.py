@@ -320,6 +320,39 @@ def channel_alarms(
     return ev.outside(channels[..., sel], -np.inf, upper)
 
 
+def latch(decisions: NDArray[np.int64], isolation: int, release: int) -> NDArray[np.int64]:
+    """Per-sample decisions latched per alarm episode, (runs, samples).
+
+    An episode starts at an alarm and ends once no fault has alarmed for ``release``
+    samples. Its decision is the fault named most often in its first ``isolation`` samples
+    (ties to the first fault), held until the next episode starts: the closed loop reacts to
+    a fault (the controller leans on other thrusters, the observer re-converges) and turns
+    the residual away from the fault's own direction within seconds, so the first seconds are
+    the evidence; and a false alarm that has cleared does not decide for a fault that comes
+    later.
+
+    Parameters
+    ----------
+    decisions : ndarray of int64, shape (runs, samples)
+        The fault of each sample, −1 where none alarms.
+    isolation, release : int
+        Samples (≥ 1).
+    """
+    out = decisions.copy()
+    n = out.shape[1]
+    for r in range(out.shape[0]):
+        on = np.flatnonzero(decisions[r] >= 0)
+        if not on.size:
+            continue
+        starts = on[np.concatenate(([True], np.diff(on) > release))]
+        ends = np.append(starts[1:], n)
+        for a, nxt in zip(starts, ends, strict=True):
+            b = min(a + isolation, nxt)
+            named = decisions[r, a:b]
+            out[r, b:nxt] = int(np.argmax(np.bincount(named[named >= 0])))
+    return out
+
+
 def _test_decisions(
     det: Detector, test: Matched | FaultCusum, channels: Arr, persistence: int,
     mode: NDArray[np.int64] | None, data: Arr | None, ts: float,
@@ -349,17 +382,7 @@ def _test_decisions(
     alarms[:, : det.burn_in] = False
     best = np.argmax(np.where(alarms, score, -np.inf), axis=2)
     decisions = np.where(alarms.any(axis=2), best, -1).astype(np.int64)
-    # Latch: the fault named most often in the first `isolation` samples after the first
-    # alarm is the decision from then on. The closed loop reacts to a fault (the controller
-    # leans on other thrusters, the observer re-converges) and turns the residual away from
-    # the fault's own direction within seconds; the first seconds are the evidence.
-    n = decisions.shape[1]
-    first = ev.first_true(decisions >= 0)
-    for r_ in np.flatnonzero(first >= 0):
-        a, b = first[r_], min(first[r_] + test.isolation, n)
-        votes = np.bincount(decisions[r_, a:b][decisions[r_, a:b] >= 0],
-                            minlength=len(test.faults))
-        decisions[r_, b:] = int(np.argmax(votes))
+    return alarms, latch(decisions, test.isolation, det.window)
     return alarms, decisions
 
 

@@ -323,7 +323,8 @@ class FaultCusum(JsonSetting):
     floor : float
         … and never below ``floor = ln ARL₀``.
     isolation : int
-        Samples after the first alarm over which the decision is taken, then latched.
+        Samples at the start of an alarm episode over which the decision is taken, then
+        latched for the episode (:func:`mexfdi.detector.latch`).
     """
 
     kind: ClassVar[str] = "fault_cusum"
@@ -449,7 +450,7 @@ class FaultCusum(JsonSetting):
         start : int
             First sample tested.
         isolation : int
-            Samples of the decision after the first alarm.
+            Samples of the decision at the start of an alarm episode.
         """
         r = np.asarray(r_free, dtype=np.float64)
         mode = np.asarray(mode_free)
@@ -488,7 +489,7 @@ class FaultCusum(JsonSetting):
                 f"flight mode and time in it ({len(self.edges)} bins), bias removed over "
                 f"{self.bias_window:g} samples; thresholds {self.margin:g} × the fault-free "
                 f"envelope, at least ln ARL₀ = {self.floor:.1f} ({per_mode}); decision over "
-                f"the {self.isolation} samples after the first alarm.")
+                f"the first {self.isolation} samples of each alarm episode.")
 
 
 #: Samples per residual component below which a bin's covariance is not estimated.

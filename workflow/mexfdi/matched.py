@@ -96,8 +96,8 @@ class Matched(JsonSetting):
         envelope of each statistic (:mod:`mexfdi.schedule`).
     margin : float
     isolation : int
-        Samples after the first alarm over which the decision is taken (the fault named
-        most often), then latched.
+        Samples at the start of an alarm episode over which the decision is taken (the fault
+        named most often), then latched for the episode (:func:`mexfdi.detector.latch`).
     """
 
     kind: ClassVar[str] = "matched"
@@ -189,7 +189,7 @@ class Matched(JsonSetting):
         burn_in : int
             Samples of ``r_free`` ignored at the start (observer transient).
         isolation : int
-            Samples of the decision after the first alarm (see the class).
+            Samples of the decision at the start of an alarm episode (see the class).
         mode_free : array_like of int, shape (runs, samples), optional
             Flight mode of the fault-free runs; the thresholds are scheduled on it, with a
             timing tolerance of one ``window`` (:meth:`ModeSchedule.fit`). Without it, one
@@ -227,8 +227,8 @@ class Matched(JsonSetting):
                 else "")
         return (f"Signature-matched test: weighted mean over {self.window:g} samples, "
                 f"thresholds {self.margin:g} × the fault-free envelope by flight mode and "
-                f"time in it, σ ({per_mode}); decision over the {self.isolation} samples "
-                f"after the first alarm{clip}.")
+                f"time in it, σ ({per_mode}); decision over the first {self.isolation} samples "
+                f"of each alarm episode{clip}.")
 
 
 def _fault_directions(
