@@ -27,7 +27,7 @@ import yaml
 
 from mexfdi import signals
 from mexfdi.fileio import write_text
-from mexfdi.spacecraft.faults import Fault, FaultError
+from mexfdi.spacecraft.faults import Fault, FaultError, all_actuator
 from mexfdi.spacecraft.params import Flexible, Thrusters
 from mexfdi.spacecraft.thrusters import allocation_table, torque_per_newton
 from mexfdi.telemetry import first_offence
@@ -568,7 +568,7 @@ def _check_ident(ident: Mapping[str, Any]) -> None:
 def _check_design(cfg: Mapping[str, Any]) -> None:
     models = {m["name"] for m in cfg["ident"]["models"]}
     model_outputs = {m["name"]: _columns(m["outputs"]) for m in cfg["ident"]["models"]}
-    model_inputs = {m["name"]: [c for c in _columns(m["inputs"]) if c not in m.get("exclude", [])]
+    model_inputs = {m["name"]: _columns(m["inputs"], m.get("exclude", ()))
                     for m in cfg["ident"]["models"]}
     names = [d["name"] for d in cfg["design"]["detectors"]]
     for i, d in enumerate(cfg["design"]["detectors"]):
@@ -614,10 +614,9 @@ def _check_design(cfg: Mapping[str, Any]) -> None:
 def _check_actuator_inputs(i: int, d: Mapping[str, Any], inputs: list[str]) -> None:
     """A detector of thruster faults (it gets the actuator-fault CUSUM, mexfdi.fault_cusum):
     its model's inputs must carry every one of them."""
-    faults = [Fault(f, 0.0) for f in d["faults"]]
-    if not all(f.component == "thruster" for f in faults):
+    if not all_actuator(d["faults"]):
         return
-    for f in faults:
+    for f in (Fault(n, 0.0) for n in d["faults"]):
         if not set(f.input_columns) & set(inputs):
             raise ConfigError(
                 f"config key 'design.detectors.{i}.model': model {d['model']!r} has no input "
@@ -626,13 +625,11 @@ def _check_actuator_inputs(i: int, d: Mapping[str, Any], inputs: list[str]) -> N
             )
 
 
-def _columns(names: Any) -> list[str]:
-    """Group names expanded to their columns (as the identification does)."""
+def _columns(names: Any, exclude: Any = ()) -> list[str]:
+    """Group names expanded to their columns, less ``exclude`` (as the identification does,
+    :func:`mexfdi.signals.expand`)."""
     names = [names] if isinstance(names, str) else list(names)
-    out: list[str] = []
-    for n in names:
-        out.extend(signals.GROUPS[n] if n in signals.GROUPS else [n])
-    return out
+    return [c for c in signals.expand(names) if c not in set(exclude)]
 
 
 def _check_outputs(i: int, d: Mapping[str, Any], model_outputs: list[str]) -> None:

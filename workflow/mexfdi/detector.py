@@ -362,8 +362,8 @@ def _test_decisions(
 
     The tests read every residual component; the decision is the alarming fault of the best
     score (the matched test's: the direction nearest to the weighted residual vector; the
-    CUSUM's: the largest log-likelihood ratio), −1 where none alarms, latched after
-    ``test.isolation`` samples.
+    CUSUM's: the largest log-likelihood ratio), −1 where none alarms, latched per alarm
+    episode (:func:`latch`, the release ``det.window``).
     """
     if test.faults != det.faults:
         raise DetectorError(
@@ -383,7 +383,6 @@ def _test_decisions(
     best = np.argmax(np.where(alarms, score, -np.inf), axis=2)
     decisions = np.where(alarms.any(axis=2), best, -1).astype(np.int64)
     return alarms, latch(decisions, test.isolation, det.window)
-    return alarms, decisions
 
 
 def judge(

@@ -60,16 +60,16 @@ def _check_list(at: str, v: Any, ftype: str, k: int | None, n_faults: int | None
 def _check_array(at: str, v: Any) -> None:
     """An "array" field: a rectangular nested list of numbers, none NaN."""
     try:
-        a = np.asarray(v, dtype=np.float64) if isinstance(v, list) and v else None
-    except (TypeError, ValueError):
+        # numbers only first: np.asarray would take True or "1" for numbers
+        a = np.asarray(v, dtype=np.float64) if v and _numbers_only(v) else None
+    except ValueError:  # ragged
         a = None
-    if a is None or a.dtype != np.float64 or np.isnan(a).any() or not _numbers_only(v):
+    if not isinstance(v, list) or a is None or np.isnan(a).any():
         raise SettingFieldError(f"{at} is {str(v)[:60]!r}, expected a rectangular list of "
                                 "numbers (not NaN)")
 
 
 def _numbers_only(v: Any) -> bool:
-    # np.asarray would take True or "1" as numbers; the file must hold numbers.
     return all(_numbers_only(x) for x in v) if isinstance(v, list) else _is_num(v)
 
 

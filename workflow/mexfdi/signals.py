@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from types import MappingProxyType
 from typing import Any
 
@@ -230,6 +230,15 @@ def index(column: str) -> int:
         return _INDEX[column]
     except KeyError:
         raise _unknown("column", column, COLUMNS) from None
+
+
+def expand(names: Sequence[str]) -> list[str]:
+    """Names of groups and columns, each group replaced by its columns (catalogue order);
+    any other name as it is, for the caller to check."""
+    out: list[str] = []
+    for n in names:
+        out.extend(GROUPS[n] if n in GROUPS else [n])
+    return out
 
 
 def indices(group: str) -> range:

@@ -78,9 +78,8 @@ def cusum_alarms(
 
 @njit(cache=True)
 def _cusum_sides(z, h, k):  # pragma: no cover - compiled
-    # The recursion of cusum_alarms per run and component: the same operations in the same
-    # order as the vectorised numpy form it replaces (one pass instead of a Python loop over
-    # the samples), so the same alarms.
+    # The recursion of cusum_alarms per run and component, compiled: a Python loop over the
+    # 10⁴ samples of a run, one numpy call per sample, was most of the campaign's judging.
     runs, n, m = z.shape
     plus = np.zeros(z.shape, dtype=np.bool_)
     minus = np.zeros(z.shape, dtype=np.bool_)

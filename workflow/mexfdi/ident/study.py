@@ -114,9 +114,7 @@ class ModelSpec:
 
 def columns(names: Sequence[str], exclude: Sequence[str] = ()) -> list[str]:
     """Expand group names to their columns (catalogue order) and drop ``exclude``."""
-    out: list[str] = []
-    for n in names:
-        out.extend(signals.GROUPS[n] if n in signals.GROUPS else [signals.signal(n).column])
+    out = [signals.signal(c).column for c in signals.expand(names)]
     return [c for c in out if c not in set(exclude)]
 
 
