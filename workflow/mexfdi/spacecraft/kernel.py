@@ -8,6 +8,10 @@ of :mod:`~mexfdi.spacecraft.dynamics`, :mod:`~mexfdi.spacecraft.thrusters`,
 are the readable reference (``tests/test_spacecraft.py`` checks the two agree). Why compiled:
 a cycle is ~100 small-array operations per substep, and numpy's per-call overhead on arrays
 of a few elements would make 100 runs × 10000 samples take minutes instead of seconds.
+Why the helpers are inlined (``inline="always"``): a compiled call that passes arrays pays for
+reference counting and view construction about as much as a derivative's arithmetic, 16 of
+them a cycle; inlined, the kernel takes half the time with the same floating-point
+operations in the same order (no fastmath), so every number is bit-identical.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ NULL, DRIFT, CONST = 0, 1, 2
 SCALE, CLIP, LEAST_SQUARES = 0, 1, 2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _bounded_lsq(tau, tau_sq, demand, frac, resid):  # pragma: no cover - compiled
     """Overwrite ``frac`` (8,) with the on-times minimising ½|Bf − τ_d|² + μ Σf, 0 ≤ f ≤ 1.
 
@@ -56,7 +60,7 @@ def _bounded_lsq(tau, tau_sq, demand, frac, resid):  # pragma: no cover - compil
             frac[j] = new
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _qmul(p, q, out):
     # Hamilton product p ⊗ q, scalar first.
     out[0] = p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3]
@@ -65,7 +69,7 @@ def _qmul(p, q, out):
     out[3] = p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _qexp(v, out):
     # exp of the rotation vector v: [cos(|v|/2), sin(|v|/2) v/|v|].
     a = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
@@ -77,7 +81,7 @@ def _qexp(v, out):
     out[3] = s * v[2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _qerr(qr, q, out):
     # δθ = 2 sign(δq0) δq_vec with δq = qr* ⊗ q; returns the total angle 2 acos|δq0|.
     d0 = qr[0] * q[0] + qr[1] * q[1] + qr[2] * q[2] + qr[3] * q[3]
@@ -91,7 +95,7 @@ def _qerr(qr, q, out):
     return 2.0 * math.acos(min(1.0, abs(d0)))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _triad(rates, i, src):
     # Body axis i from the six channels: triad A (src 0), the mean of A and B (1), B (2).
     if src == 0:
@@ -101,7 +105,7 @@ def _triad(rates, i, src):
     return rates[3 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _derivative(s, T, J, Jinv, delta, c1, c0, out):
     m = c1.size
     w0, w1, w2 = s[4], s[5], s[6]
@@ -146,10 +150,10 @@ def _derivative(s, T, J, Jinv, delta, c1, c0, out):
         )
 
 
-@njit(cache=True)
-def rk4(s, T, h, J, Jinv, delta, c1, c0, work):
-    """One RK4 step of length ``h`` in place on ``s`` (n,), torque ``T`` (3,) held."""
-    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
+@njit(cache=True, inline="always")
+def rk4(s, T, h, J, Jinv, delta, c1, c0, k1, k2, k3, k4, tmp):
+    """One RK4 step of length ``h`` in place on ``s`` (n,), torque ``T`` (3,) held; ``k1``…
+    ``k4``, ``tmp`` (n,) are scratch."""
     n = s.size
     _derivative(s, T, J, Jinv, delta, c1, c0, k1)
     for i in range(n):
@@ -174,10 +178,10 @@ def integrate(s0, torques, h, J, Jinv, delta, c1, c0):
     n = s0.size
     out = np.empty((torques.shape[0] + 1, n))
     s = s0.copy()
-    work = np.empty((5, n))
+    k1, k2, k3, k4, tmp = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     out[0] = s
     for k in range(torques.shape[0]):
-        rk4(s, torques[k], h, J, Jinv, delta, c1, c0, work)
+        rk4(s, torques[k], h, J, Jinv, delta, c1, c0, k1, k2, k3, k4, tmp)
         out[k + 1] = s
     return out
 
@@ -278,7 +282,8 @@ def run_batch(
     for r in range(R):
         s = np.zeros(n)
         s[0] = 1.0
-        work = np.empty((5, n))
+        k1, k2, k3, k4, tmp = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        J_r, Jinv_r = J[r], Jinv[r]  # once per run: a view per substep costs as much as RK4
         bias = gyro_bias0[r].copy()
         angle = np.zeros(6)
         rates = np.zeros(6)
@@ -491,4 +496,4 @@ def run_batch(
                 break
             # -- plant over the cycle ---------------------------------------------------------
             for i in range(substeps):
-                rk4(s, Tsub[i], h, J[r], Jinv[r], delta, c1, c0, work)
+                rk4(s, Tsub[i], h, J_r, Jinv_r, delta, c1, c0, k1, k2, k3, k4, tmp)
