@@ -50,3 +50,33 @@ def test_indicator_redundancy_residual_is_the_weighted_share_of_frozen_samples()
         np.testing.assert_allclose(r[:, t], m, atol=1e-12)
     # Frozen for good: the share climbs towards 1 − P(b repeats), far above fault-free.
     assert np.all(r[:, -1] > 0.5)
+
+
+def test_compiled_indicators_equal_the_numpy_reference() -> None:
+    # The residual generator computes indicator columns while it gathers the data; through a
+    # bank reading a column, its frozen and zero indicators and a second column, the result
+    # equals that of the same bank on the columns extend() computes in numpy, bit for bit,
+    # with runs that stop early (NaN tails) and readings of exactly 0 and repeats.
+    rng = np.random.default_rng(5)
+    a = np.round(rng.standard_normal((4, 300)) * 1.5)
+    b = np.round(rng.standard_normal((4, 300)) * 1.5)
+    a[1, 120:] = 0.0
+    a[2, 200:] = a[2, 200]
+    a[3, 250:] = np.nan
+    b[3, 250:] = np.nan
+    data = np.stack([a, b], axis=2)
+    bank = ResidualBank((
+        redundancy_observer("a~frozen", "b~frozen", 2.0, 0.1, "f"),
+        redundancy_observer("a~zero", "b", 2.0, 0.1, "z"),
+        redundancy_observer("a", "b~zero", 2.0, 0.1, "y"),
+    ))
+    ref, idx = indicators.extend(data, {"a": 0, "b": 1}, bank.columns)
+    want = residuals(bank, ref, list(idx), n_valid=np.array([300, 300, 300, 250]))
+    got = residuals(bank, data, ["a", "b"])
+    assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
+
+
+def test_sources_orders_by_column_and_drops_what_does_not_resolve() -> None:
+    got = indicators.sources({"a": 0, "b": 1}, ["b~zero", "a", "b", "x", "a~frozen", "b"])
+    assert got == {"a": (0, indicators.PLAIN), "a~frozen": (0, indicators.FROZEN),
+                   "b": (1, indicators.PLAIN), "b~zero": (1, indicators.ZERO)}

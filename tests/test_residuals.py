@@ -210,6 +210,10 @@ def test_n_valid_threads_and_batch_invariance() -> None:
         alone = residuals(bank, data[k, : nv[k]], ins + outs)
         np.testing.assert_array_equal(alone, r[k, : nv[k]])
     np.testing.assert_array_equal(residuals(bank, data, ins + outs, nv, threads=2), r)
+    # The directional form, written in one pass, is [r, −r] bit for bit (NaN tails too).
+    both = residuals(bank, data, ins + outs, directional=True)
+    assert np.array_equal(both.view(np.uint64),
+                          np.concatenate((r, -r), axis=-1).view(np.uint64))
     norms = residual_norms(bank, r)
     np.testing.assert_allclose(norms[..., 1], np.linalg.norm(r[..., 2:4], axis=-1))
 

@@ -35,7 +35,7 @@ from mexfdi import isolation as iso
 from mexfdi import signatures as sig
 from mexfdi.config import ConfigError
 from mexfdi.datasets import simulate_scenario
-from mexfdi.detector import Detector, directional, directional_band, directional_labels
+from mexfdi.detector import Detector, directional_band, directional_labels
 from mexfdi.fileio import write_text
 from mexfdi.ident import StateSpaceModel, arx, n4sid, pem
 from mexfdi.ident.errors import ModelFileError
@@ -246,7 +246,7 @@ def design_detector(
     onset = Fault(faults[0], float(dc["onset_s"])).onset_sample(ts)
     runs = range(int(dc["runs"]))
     runs_of = {f: simulate_scenario(cfg, "tune", Fault(f, dc["onset_s"]), runs) for f in faults}
-    faulty = {f: directional(residuals(bank, tel)) for f, tel in runs_of.items()}
+    faulty = {f: residuals(bank, tel, directional=True) for f, tel in runs_of.items()}
     simulated = sig.simulated_signature(
         faulty, directional_band(band), onset,
         residual_names=directional_labels(bank.component_labels),

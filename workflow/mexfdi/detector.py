@@ -115,7 +115,7 @@ class Detector:
 
     def channels(self, data: Any, columns: Sequence[str] | None = None, n_valid: Any = None) -> Arr:
         """All directional residuals, (runs, samples, 2·components)."""
-        return directional(residuals(self.bank, data, columns, n_valid))
+        return residuals(self.bank, data, columns, n_valid, directional=True)
 
     def activity(self, data: Any, window: int) -> Arr:
         """Input activity of the bank's inputs over ``window`` samples, (runs, samples).

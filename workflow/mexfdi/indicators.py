@@ -9,8 +9,9 @@ indicators tell them apart at once: the frozen one stops moving, the drifting on
 This is the signal-based symptom of limit and trend checking (Isermann 2006, §7.1) for the
 one trend a model residual cannot see, the absence of noise.
 
-Indicator columns are named ``<column>~<kind>`` and computed from the column on demand
-(:func:`extend`), so an observer of the residual bank reads them like any telemetry column:
+Indicator columns are named ``<column>~<kind>`` and computed from the column on demand (the
+residual generator's compiled gather, from :func:`sources`; :func:`extend` is its numpy
+reference), so an observer of the residual bank reads them like any telemetry column:
 the hardware-redundancy residual of two indicators
 (:func:`mexfdi.residuals.structured.redundancy_observer`) is the weighted share of samples in
 which one sensor is frozen (or reads 0) and its co-aligned partner is not.
@@ -55,6 +56,29 @@ def indicator(x: NDArray[np.float64], kind: str) -> NDArray[np.float64]:
     else:
         raise ValueError(f"indicator kind {kind!r} is not one of {', '.join(KINDS)}")
     return np.where(np.isnan(x), np.nan, out)
+
+
+#: Codes of :func:`sources`: a telemetry column as it is, and each kind of :data:`KINDS`.
+PLAIN, FROZEN, ZERO = 0, 1, 2
+
+
+def sources(
+    index: Mapping[str, int], names: Iterable[str]
+) -> dict[str, tuple[int, int]]:
+    """Each of ``names`` that resolves → ``(column of index, code)``: the column itself
+    (:data:`PLAIN`) or the column an indicator is computed from and its kind (:data:`FROZEN`,
+    :data:`ZERO`); in the order of ``(column, code)``, repeats and names that do not resolve
+    left out (for the caller to report). The compiled gather of
+    :mod:`mexfdi.residuals.generation` computes the indicators from these, as
+    :func:`indicator` does."""
+    out = {}
+    for n in dict.fromkeys(names):
+        p = parse(n)
+        if n in index:
+            out[n] = (index[n], PLAIN)
+        elif p is not None and p[0] in index:
+            out[n] = (index[p[0]], KINDS.index(p[1]) + 1)
+    return dict(sorted(out.items(), key=lambda kv: kv[1]))
 
 
 def extend(

@@ -17,6 +17,7 @@ the loop's runs-innermost layout.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -159,31 +160,39 @@ def _infer_n_valid(data, used):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _gather(data, used, n_valid, z):  # pragma: no cover - compiled
-    # z[t, k, r] = data[r, t, used[k]] inside the valid part, 0 after it (keeps the
-    # recursion finite; those residuals become NaN). Returns the first non-finite value
-    # inside a valid part as (run, sample, column) or (-1, -1, -1).
+def _gather(data, src, code, n_valid, z):  # pragma: no cover - compiled
+    # z[t, k, r] = column k at data[r, t] inside the valid part, 0 after it (keeps the
+    # recursion finite; those residuals become NaN). Column k is data[..., src[k]] as it is
+    # (code 0) or its indicator (code 1 frozen, 2 zero: mexfdi.indicators.indicator, NaN
+    # where the reading is NaN). Returns the first non-finite value inside a valid part as
+    # (run, sample, k) or (-1, -1, -1).
     runs, samples = data.shape[0], data.shape[1]
-    bad_r, bad_t, bad_c = -1, -1, -1
+    bad_r, bad_t, bad_k = -1, -1, -1
     for r0 in range(0, runs, _BLOCK):
         r1 = min(r0 + _BLOCK, runs)
         for t in range(samples):
-            for k in range(used.size):
-                c = used[k]
+            for k in range(src.size):
+                c, kind = src[k], code[k]
                 for r in range(r0, r1):
                     if t < n_valid[r]:
                         v = data[r, t, c]
+                        if kind == 1 and not np.isnan(v):
+                            v = 1.0 if t > 0 and v == data[r, t - 1, c] else 0.0
+                        elif kind == 2 and not np.isnan(v):
+                            v = 1.0 if v == 0.0 else 0.0
                         if not np.isfinite(v) and bad_r < 0:
-                            bad_r, bad_t, bad_c = r, t, c
+                            bad_r, bad_t, bad_k = r, t, k
                         z[t, k, r] = v
                     else:
                         z[t, k, r] = 0.0
-    return bad_r, bad_t, bad_c
+    return bad_r, bad_t, bad_k
 
 
 @njit(cache=True)
-def _scatter(buf, n_valid, out):  # pragma: no cover - compiled
-    # out[r, t, j] = buf[t, j, r], NaN after the run stops.
+def _scatter(buf, n_valid, out, signs):  # pragma: no cover - compiled
+    # out[r, t, j] = buf[t, j, r] and, with signs == 2, out[r, t, k + j] = -buf[t, j, r]
+    # (the directional residuals); NaN after the run stops, negated in the second half like
+    # the values (so the result is bit for bit np.concatenate((r, -r), axis=-1)).
     samples, k, runs = buf.shape
     for r0 in range(0, runs, _BLOCK):
         r1 = min(r0 + _BLOCK, runs)
@@ -191,8 +200,15 @@ def _scatter(buf, n_valid, out):  # pragma: no cover - compiled
             for j in range(k):
                 for r in range(r0, r1):
                     out[r, t, j] = buf[t, j, r]
+            if signs == 2:
+                for j in range(k):
+                    for r in range(r0, r1):
+                        out[r, t, k + j] = -buf[t, j, r]
+    neg_nan = math.copysign(math.nan, -1.0)  # what numpy's -r gives (a compiled -nan does not)
     for r in range(runs):
-        out[r, n_valid[r]:, :] = np.nan
+        out[r, n_valid[r]:, :k] = math.nan
+        if signs == 2:
+            out[r, n_valid[r]:, k:] = neg_nan
 
 
 # --------------------------------------------------------------------------------------------
@@ -253,21 +269,22 @@ def _column_indices(obs: Observer, index: Mapping[str, int]) -> tuple[NDArray[np
     return tuple(out)
 
 
-def _prepare(arr: Arr, used: NDArray[np.int64], nv: NDArray[np.int64] | None,
-             index: Mapping[str, int]) -> tuple[Arr, NDArray[np.int64]]:
-    """Gather the used columns into the kernel layout; infer and check ``n_valid``.
+def _prepare(arr: Arr, src: NDArray[np.int64], code: NDArray[np.int64],
+             nv: NDArray[np.int64] | None, names: Sequence[str]) -> tuple[Arr, NDArray[np.int64]]:
+    """Gather the used columns (``src``, ``code`` as :func:`mexfdi.indicators.sources` gives
+    them, named ``names``) into the kernel layout; infer and check ``n_valid``.
 
-    Returns ``z`` of shape (samples, len(used), runs) and ``n_valid``.
+    Returns ``z`` of shape (samples, len(src), runs) and ``n_valid``.
     """
     arr = np.ascontiguousarray(arr)
     if nv is None:
-        nv = _infer_n_valid(arr, used)
-    z = np.empty((arr.shape[1], used.size, arr.shape[0]))
-    r, t, c = _gather(arr, used, nv, z)
+        # An indicator is finite exactly where its reading is.
+        nv = _infer_n_valid(arr, src)
+    z = np.empty((arr.shape[1], src.size, arr.shape[0]))
+    r, t, k = _gather(arr, src, code, nv, z)
     if r >= 0:
-        names = {v: k for k, v in index.items()}
         raise ResidualError(
-            f"data: column {names[c]!r} is {arr[r, t, c]} at run {r}, sample {t} "
+            f"data: column {names[k]!r} is {z[t, k, r]} at run {r}, sample {t} "
             f"(inside n_valid = {nv[r]})"
         )
     return z, nv
@@ -301,6 +318,7 @@ def residuals(
     n_valid: ArrayLike | None = None,
     *,
     threads: int = 1,
+    directional: bool = False,
 ) -> Arr:
     """Signed residual components of every observer of a bank, batched over runs.
 
@@ -319,6 +337,10 @@ def residuals(
         Observers run concurrently on up to this many threads (the compiled loop releases
         the GIL); the result does not depend on it. Match it to the Snakemake rule's
         ``threads``.
+    directional : bool
+        Return the directional residuals ``[r, −r]`` (last axis ``2·n_components``, the
+        form :meth:`mexfdi.detector.Detector.channels` judges), written in one pass instead
+        of a concatenation of the signed ones.
 
     Returns
     -------
@@ -339,7 +361,8 @@ def residuals(
     ``benchmarks/bench_residuals.py`` times 100 runs × 10000 samples × 10 observers of
     order 20.
     """
-    r, _ = _generate(bank, data, columns, n_valid, store_states=False, threads=threads)
+    r, _ = _generate(bank, data, columns, n_valid, store_states=False, threads=threads,
+                     signs=2 if directional else 1)
     return r
 
 
@@ -358,15 +381,19 @@ def observer_states(
 
 def _generate(bank: ResidualBank | Observer, data: Any, columns: Sequence[str] | None,
               n_valid: ArrayLike | None, *, store_states: bool, threads: int = 1,
-              ) -> tuple[Arr, Arr]:
+              signs: int = 1) -> tuple[Arr, Arr]:
     if isinstance(bank, Observer):
         bank = ResidualBank((bank,))
     arr, index, nv, squeeze = _as_batch(data, columns, n_valid)
-    arr, index = indicators.extend(arr, index, bank.columns)
-    idx = [_column_indices(o, index) for o in bank.observers]
+    # The bank's columns, indicators computed while they are gathered (not a copy of arr).
+    cols = indicators.sources(index, bank.columns)
+    vindex = {n: j for j, n in enumerate(cols)}
+    idx = [_column_indices(o, vindex) for o in bank.observers]
     used = np.unique(np.concatenate([np.concatenate(p) for p in idx]))
-    z, nv = _prepare(arr, used, nv, index)
-    pos = np.full(arr.shape[2], -1, dtype=np.int64)
+    src, code = (np.array(a, dtype=np.int64)[used] for a in zip(*cols.values(), strict=True))
+    names = list(cols)
+    z, nv = _prepare(arr, src, code, nv, [names[j] for j in used])
+    pos = np.full(len(cols), -1, dtype=np.int64)
     pos[used] = np.arange(used.size)
     runs, samples = arr.shape[:2]
     buf = np.empty((samples, bank.n_components, runs))
@@ -385,11 +412,11 @@ def _generate(bank: ResidualBank | Observer, data: Any, columns: Sequence[str] |
     else:
         with ThreadPoolExecutor(workers) as pool:
             list(pool.map(run, range(len(bank))))
-    out = np.empty((runs, samples, bank.n_components))
-    _scatter(buf, nv, out)
+    out = np.empty((runs, samples, signs * bank.n_components))
+    _scatter(buf, nv, out, signs)
     states = np.empty((runs, samples, n0) if store_states else (1, 1, 1))
     if store_states:
-        _scatter(sbuf, nv, states)
+        _scatter(sbuf, nv, states, 1)
         Q = _kernel_args(bank.observers[0])[0]
         states = states @ Q.T  # back to the model's state basis
     if squeeze:

@@ -106,8 +106,9 @@ def identify_bank(
         raise ResidualError(f"names: {len(labels)} names for {len(subsets)} subsets")
     used = np.array(sorted({index[c] for ins, outs in subsets for c in (*ins, *outs)
                             if c in index}), dtype=np.int64)
-    _, nv = _prepare(arr[run : run + 1], used,
-                     None if nv is None else nv[run : run + 1], index)
+    names = {j: c for c, j in index.items()}
+    _, nv = _prepare(arr[run : run + 1], used, np.zeros_like(used),
+                     None if nv is None else nv[run : run + 1], [names[j] for j in used])
     rec = arr[run, : nv[0]]
     observers = []
     for (ins, outs), k, nm in zip(subsets, orders, labels, strict=True):
