@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 from scipy import signal, stats
@@ -70,6 +72,23 @@ def test_judge_wrong_isolation_and_fault_free() -> None:
     assert out.detected[0] and not out.detected[1] and out.decided[1] == -1
     free = judge(det, directional(r), band, onset=None, truth=None, ts=0.1)
     np.testing.assert_array_equal(free.false_alarm, [True, False])
+
+
+def test_judge_with_the_selected_channels_given_is_the_same_judge() -> None:
+    # A cell judged under many settings copies channels[..., selected] once and passes it.
+    rng = np.random.default_rng(4)
+    det = _detector([[1, 0, 1], [0, 1, 1]], selected=(0, 3, 1), window=3)
+    ch = directional(rng.standard_normal((4, 200, 2)))
+    ch[2, 150:] = np.nan
+    act = np.abs(rng.standard_normal((4, 200)))
+    settings = [ev.Band(np.array([-1.5, -2.0]), np.array([1.8, 1.2])),
+                AdaptiveThreshold(np.array([0.1, -0.1]), np.array([1.5, 2.0]),
+                                  np.array([0.5, 0.3]), 0.2, 10)]
+    for s in settings:
+        a = judge(det, ch, s, 100, 1, 0.1, 2, activity=act)
+        b = judge(det, ch, s, 100, 1, 0.1, 2, activity=act, picked=ch[..., [0, 3, 1]])
+        for f in fields(a):
+            np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name))
 
 
 def test_voting_names_the_residual_with_the_largest_excursion() -> None:

@@ -155,10 +155,11 @@ def judge_cell(
     c = res.cell
     onset = Fault(c.fault, float(c.fault_time)).onset_sample(ts) if c.fault else None
     truth = det.faults.index(c.fault) if c.fault in det.faults else None
+    picked = res.channels[..., list(det.selected)]  # once for every setting
     out = {
         name: judge(det, res.channels, b, onset, truth, ts, persistence,
                     res.activity.get(b.window) if isinstance(b, AdaptiveThreshold) else None,
-                    res.mode, res.data)
+                    res.mode, res.data, picked)
         for name, b in settings.items()
     }
     cpu = (time.process_time() - t0) / (len(c.runs) * max(1, len(settings)))

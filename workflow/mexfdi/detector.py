@@ -282,7 +282,7 @@ Setting = ev.Band | Cusum | Chi2 | AdaptiveThreshold | Matched | FaultCusum
 
 def channel_alarms(
     setting: Setting, channels: Arr, activity: Arr | None = None,
-    selected: Sequence[int] | None = None,
+    selected: Sequence[int] | None = None, picked: Arr | None = None,
 ) -> NDArray[np.bool_]:
     """Alarms of the directional residuals under one setting.
 
@@ -301,12 +301,16 @@ def channel_alarms(
         The directional residuals wanted (default all): the alarms' last axis. A threshold
         per residual and the CUSUM are evaluated on these alone; the χ² test reads every
         component.
+    picked : ndarray, shape (runs, samples, len(selected)), optional
+        ``channels[..., selected]``, when the caller has it (a cell judged under many
+        settings copies it once instead of once per setting).
     """
     sel = list(range(channels.shape[-1])) if selected is None else list(selected)
     k = channels.shape[-1] // 2
     if isinstance(setting, ev.Band):
         db = directional_band(setting)
-        return ev.outside(channels[..., sel], db.lower[sel], db.upper[sel])
+        return ev.outside(channels[..., sel] if picked is None else picked, db.lower[sel],
+                          db.upper[sel])
     if isinstance(setting, Cusum | Chi2):
         return setting.alarms(channels[..., :k], sel)
     if activity is None:
@@ -317,7 +321,7 @@ def channel_alarms(
     lo, hi = setting.bounds(activity, comps)
     up = np.array([i < k for i in sel])
     upper = np.where(up, hi, -lo)
-    return ev.outside(channels[..., sel], -np.inf, upper)
+    return ev.outside(channels[..., sel] if picked is None else picked, -np.inf, upper)
 
 
 def latch(decisions: NDArray[np.int64], isolation: int, release: int) -> NDArray[np.int64]:
@@ -396,6 +400,7 @@ def judge(
     activity: Arr | None = None,
     mode: NDArray[np.int64] | None = None,
     data: Arr | None = None,
+    picked: Arr | None = None,
 ) -> Outcome:
     """Alarms, detection and isolation for one fault case.
 
@@ -424,6 +429,8 @@ def judge(
     data : ndarray, shape (runs, samples, signals), optional
         The telemetry (catalogue order), for an actuator-fault CUSUM: the commanded
         on-times drive its signatures.
+    picked : ndarray, shape (runs, samples, len(det.selected)), optional
+        ``channels[..., det.selected]`` when the caller has it (:func:`channel_alarms`).
 
     Returns
     -------
@@ -434,8 +441,8 @@ def judge(
                                             ts)
     else:
         sel = list(det.selected)
-        r = channels[..., sel]
-        alarms = ev.persistent(channel_alarms(setting, channels, activity, sel), persistence)
+        r = channels[..., sel] if picked is None else picked
+        alarms = ev.persistent(channel_alarms(setting, channels, activity, sel, r), persistence)
         alarms[:, : det.burn_in] = False
         if det.isolation == "voting":
             # Excursion beyond the threshold in threshold units, so residuals compare; other
