@@ -188,8 +188,9 @@ campaign:
   faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed, Gyro1Null, Gyro1Drift, Gyro1Const]
   fault_times: [100.0, 300.0, 500.0, 750.0]
   runs: 100
-  shard_size: 100             # runs per Snakemake job: one cell per job here (few, fat jobs);
-                              # config/cluster.yaml (the SLURM profile) makes them small
+  shard_size: 100             # runs per shard (an outcome file): one cell per shard here
+  shards_per_job: 5           # shards per Snakemake job: few, fat jobs on a small machine;
+                              # config/cluster.yaml (the SLURM profile) makes both small
 
 tables:
   # The lecture's tables 21–28 and 21a–24a (and the headline tables beside them) need the

@@ -355,9 +355,10 @@ properties:
   campaign:
     type: object
     additionalProperties: false
-    required: [faults, fault_times, runs, shard_size]
+    required: [faults, fault_times, runs, shard_size, shards_per_job]
     properties:
       shard_size: {type: integer, minimum: 1}
+      shards_per_job: {type: integer, minimum: 1}
       faults:
         type: array
         minItems: 1

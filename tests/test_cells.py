@@ -72,3 +72,39 @@ def test_an_unknown_shard_is_a_config_error_from_the_cli(tmp_path, capsys) -> No
                        str(tmp_path / "o.parquet")])
     assert status == 2
     assert "shard 'Thruster9Open_100_0' is not part" in capsys.readouterr().err
+
+
+def test_jobs_deal_every_shard_once_in_jobs_of_at_most_shards_per_job() -> None:
+    from mexfdi import config
+    from mexfdi.campaign import jobs, shards
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = config.load(root / "config" / "config.yaml")
+    every = [s.id for s in shards(cfg)]
+    for per in (1, 4, 5, len(every), len(every) + 3):
+        cfg["campaign"]["shards_per_job"] = per
+        js = jobs(cfg)
+        dealt = [s.id for j in js for s in j.shards]
+        assert sorted(dealt) == sorted(every) and len(set(dealt)) == len(every)
+        assert max(len(j.shards) for j in js) <= per
+        assert len(js) == -(-len(every) // per)
+        # Round-robin: each job's shards are spread over the campaign, not one fault's cells.
+        assert [s.id for s in js[0].shards] == every[:: len(js)]
+
+
+def test_a_job_with_a_bad_shard_writes_none_of_its_files(tmp_path, capsys) -> None:
+    from mexfdi import cli, config
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = config.load(root / "config" / "config.yaml", root / "config" / "test.yaml")
+    config.write_resolved(cfg, tmp_path / "config.json")
+    base = ["campaign-shard", "--config", str(tmp_path / "config.json"), "--thresholds",
+            str(tmp_path / "t.json"), "--detectors", str(tmp_path / "d.json")]
+    outs = [str(tmp_path / "a.parquet"), str(tmp_path / "b.parquet")]
+    status = cli.main([*base, "--shard", "None_0_0", "Thruster9Open_100_0", "--out", *outs])
+    assert status == 2
+    assert "shard 'Thruster9Open_100_0' is not part" in capsys.readouterr().err
+    status = cli.main([*base, "--shard", "None_0_0", "None_0_1", "--out", outs[0]])
+    assert status == 2
+    assert "2 shards for 1 outcome files" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.parquet"))

@@ -395,3 +395,8 @@ def test_a_scenario_the_plant_cannot_fly_names_the_failure_limits(tmp_path: Path
                                           r"criterion .*'failure\.torque_duty' \(0\.08\)"):
         write_scenario(cfg, "ident", [out])
     assert not out.exists()
+
+
+@pytest.mark.parametrize("value", [0, -2, 1.5, "5"])
+def test_shards_per_job_below_one_or_not_an_integer_is_rejected(value: Any) -> None:
+    rejects(lambda c: set_key(c, "campaign.shards_per_job", value), "campaign.shards_per_job")

@@ -81,6 +81,29 @@ def shards(cfg: Mapping[str, Any]) -> list[Shard]:
     return out
 
 
+@dataclass(frozen=True)
+class Job:
+    """One Snakemake job of the campaign: ``campaign.shards_per_job`` shards, each still its
+    own outcome file. Fat jobs spare a small machine the start-up of a Python process and
+    its compiled kernels per shard (about 2 s of CPU each); a cluster wants them thin."""
+
+    index: int
+    shards: tuple[Shard, ...]
+
+    @property
+    def id(self) -> str:
+        return f"batch{self.index}"
+
+
+def jobs(cfg: Mapping[str, Any]) -> list[Job]:
+    """The campaign's shards dealt round-robin into jobs of at most
+    ``campaign.shards_per_job`` each, so that every job holds a mix of cheap and costly
+    cells (a job's shards never change a number: each shard is its own file)."""
+    every = shards(cfg)
+    n = -(-len(every) // int(cfg["campaign"]["shards_per_job"]))
+    return [Job(j, tuple(every[j::n])) for j in range(n)]
+
+
 def find_shard(cfg: Mapping[str, Any], shard_id: str) -> Shard:
     for s in shards(cfg):
         if s.id == shard_id:
@@ -297,20 +320,36 @@ def run_shard(
 
 
 def shard_stage(
-    cfg: Mapping[str, Any], shard_id: str, detectors: Sequence[str | os.PathLike[str]],
-    thresholds: str | os.PathLike[str], out: str | os.PathLike[str],
+    cfg: Mapping[str, Any], shard_ids: Sequence[str], detectors: Sequence[str | os.PathLike[str]],
+    thresholds: str | os.PathLike[str], outs: Sequence[str | os.PathLike[str]],
 ) -> None:
-    """The campaign-shard stage: shard ``shard_id`` judged by the detectors of files
-    ``detectors`` (checked against the config) with every setting of ``thresholds``; its
-    per-run outcomes written to ``out`` (:func:`write_outcomes`)."""
-    shard = find_shard(cfg, shard_id)
+    """The campaign stage of one job: each of the shards ``shard_ids`` judged by the
+    detectors of files ``detectors`` (checked against the config) with every setting of
+    ``thresholds``; its per-run outcomes written to the file of ``outs`` at the same place
+    (:func:`write_outcomes`), all of them once every shard has run.
+
+    Raises
+    ------
+    ConfigError
+        A shard not of the configured campaign, or not one file per shard.
+    """
+    if len(shard_ids) != len(outs):
+        raise ConfigError(f"campaign-shard: {len(shard_ids)} shards for {len(outs)} outcome "
+                          "files (one file per shard)")
+    todo = [find_shard(cfg, s) for s in shard_ids]
     dets = [load_configured(cfg, p) for p in detectors]
     doc = read_thresholds(thresholds, {d.name: () for d in dets},
                           {d.name: d.bank.n_components for d in dets})
-    rows, wall = run_shard(cfg, dets, doc, shard)
-    write_outcomes(out, rows, {"shard": shard.id, "case": shard.case, "wall_s": f"{wall:.6f}"})
-    log.info("shard %s: %d runs, %d outcome rows in %.2f s", shard.id, len(shard.runs),
-             len(rows), wall)
+    done = []
+    for shard in todo:
+        rows, wall = run_shard(cfg, dets, doc, shard)
+        done.append((shard, rows, wall))
+        log.info("shard %s: %d runs, %d outcome rows in %.2f s", shard.id, len(shard.runs),
+                 len(rows), wall)
+    # Written once every shard has run: a job that fails leaves none of its files.
+    for (shard, rows, wall), out in zip(done, outs, strict=True):
+        write_outcomes(out, rows, {"shard": shard.id, "case": shard.case,
+                                   "wall_s": f"{wall:.6f}"})
 
 
 def _schema() -> pa.Schema:

@@ -115,7 +115,8 @@ def cmd_merge_thresholds(args: argparse.Namespace) -> None:
 
 
 def cmd_campaign_shard(args: argparse.Namespace) -> None:
-    """One Monte-Carlo shard: simulate, generate residuals, judge every setting; Parquet out."""
+    """Monte-Carlo shards: simulate, generate residuals, judge every setting; a Parquet file
+    per shard."""
     from mexfdi.campaign import shard_stage
 
     shard_stage(_config(args), args.shard, args.detectors, args.thresholds, args.out)
@@ -204,11 +205,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_merge_thresholds)
     sp.add_argument("--parts", nargs="+", required=True, help="per-detector thresholds JSON")
     sp.add_argument("--out", required=True, help="tuning/thresholds.json")
-    sp = add("campaign-shard", cmd_campaign_shard, "one Monte-Carlo shard")
-    sp.add_argument("--shard", required=True, help="shard id, e.g. Thruster2Open_100_0")
+    sp = add("campaign-shard", cmd_campaign_shard, "Monte-Carlo shards, a file each")
+    sp.add_argument("--shard", nargs="+", required=True,
+                    help="shard ids, e.g. Thruster2Open_100_0")
     sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
     sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
-    sp.add_argument("--out", required=True, help="outcomes Parquet")
+    sp.add_argument("--out", nargs="+", required=True,
+                    help="outcomes Parquet, one per shard in the same order")
     sp = add("tables", cmd_tables, "the lecture's tables from the campaign outcomes")
     sp.add_argument("--outcomes", nargs="+", required=True, help="campaign shard Parquet files")
     sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")

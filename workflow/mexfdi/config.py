@@ -518,8 +518,8 @@ def _check_lecture_tables(cfg: Mapping[str, Any]) -> None:
 #: Telemetry one simulated batch (a cell, a shard) may hold, GiB: a stage holds a batch's
 #: telemetry and its residuals at once, and a few times this fits a workstation's memory.
 MAX_BATCH_GIB = 4.0
-#: Campaign shards: each is a Snakemake job and a file; beyond this the DAG alone takes
-#: minutes and gigabytes to build.
+#: Campaign shards: each is a file (and under the SLURM profile a Snakemake job); beyond this
+#: the DAG alone takes minutes and gigabytes to build.
 MAX_SHARDS = 100_000
 
 

@@ -1,6 +1,7 @@
-# Stage 5: the Monte-Carlo campaign in independent shards, and the lecture's tables.
-import re
-
+# Stage 5: the Monte-Carlo campaign in independent shards (an outcome file each), dealt into
+# jobs of campaign.shards_per_job shards (a rule per job: Snakemake outputs cannot vary in
+# number with a wildcard), and the lecture's tables.
+from mexfdi.campaign import jobs as campaign_jobs
 from mexfdi.campaign import shards as campaign_shards
 from mexfdi.lecture import manifest, our_table_specs
 
@@ -16,29 +17,33 @@ OUR_TABLE_IDS = [
 ]
 
 
-rule campaign_shard:
-    input:
-        cfg=RESOLVED,
-        thresholds="results/tuning/thresholds.json",
-        detectors=rules.design.output.detectors,
-        banks=rules.design.output.banks,
-    output:
-        "results/campaign/{shard}.parquet",
-    log:
-        "results/logs/campaign/{shard}.log",
-    benchmark:
-        "results/benchmarks/campaign/{shard}.tsv"
-    wildcard_constraints:
-        shard="|".join(re.escape(s) for s in SHARDS),
-    conda:
-        CONDA_ENV
-    resources:
-        mem_mb=3000,
-        runtime=15,
-    shell:
-        "python -m mexfdi campaign-shard --config {input.cfg} --shard {wildcards.shard}"
-        " --thresholds {input.thresholds} --detectors {input.detectors} --out {output}"
-        " 2> {log}"
+for job in campaign_jobs(config):
+
+    rule:
+        name:
+            f"campaign_{job.id}"
+        input:
+            cfg=RESOLVED,
+            thresholds="results/tuning/thresholds.json",
+            detectors=rules.design.output.detectors,
+            banks=rules.design.output.banks,
+        output:
+            [f"results/campaign/{s.id}.parquet" for s in job.shards],
+        log:
+            f"results/logs/campaign/{job.id}.log",
+        benchmark:
+            f"results/benchmarks/campaign/{job.id}.tsv"
+        conda:
+            CONDA_ENV
+        resources:
+            mem_mb=3000,
+            runtime=15 * len(job.shards),
+        params:
+            shards=[s.id for s in job.shards],
+        shell:
+            "python -m mexfdi campaign-shard --config {input.cfg} --shard {params.shards}"
+            " --thresholds {input.thresholds} --detectors {input.detectors} --out {output}"
+            " 2> {log}"
 
 
 rule tables:
