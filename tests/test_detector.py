@@ -91,6 +91,26 @@ def test_judge_with_the_selected_channels_given_is_the_same_judge() -> None:
             np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name))
 
 
+def test_a_run_that_stops_is_judged_as_if_its_array_ended_there() -> None:
+    # Fault A has symptoms r1+ and r2+, fault B r2+ alone; the symptom memory is 20 samples.
+    # Run 0 stops at sample 60 with both in alarm, r1+ since 40 and r2+ since 45 but r1+ back
+    # inside from 50: 20 samples after the stop the memory of r1+ fades first, and a
+    # decision read there named B. Run 1 lasts the whole array, which is what an array of
+    # run 0 alone does not have. Its outcome must not depend on that (it did: the campaign's
+    # tables depended on which runs shared a batch).
+    det = _detector([[1, 1], [0, 1]], selected=(0, 1), window=20)
+    band = ev.Band(np.array([-1.0, -1.0]), np.array([1.0, 1.0]))
+    r = np.zeros((2, 120, 2))
+    r[0, 40:50, 0] = 2.0
+    r[0, 45:60, 1] = 2.0
+    r[0, 60:] = np.nan
+    together = judge(det, directional(r), band, onset=30, truth=0, ts=0.1)
+    alone = judge(det, directional(r[:1, :60]), band, onset=30, truth=0, ts=0.1)
+    assert alone.decided[0] == 0
+    for f in fields(alone):
+        np.testing.assert_array_equal(getattr(together, f.name)[:1], getattr(alone, f.name))
+
+
 def test_voting_names_the_residual_with_the_largest_excursion() -> None:
     # Fault A shows on d0 only, fault B on d0 and d1: d1 winning means B, d0 winning means A.
     det = Detector("t", None, ("A", "B"), (0, 1), np.array([[1, 0], [1, 1]], np.int8),  # type: ignore[arg-type]

@@ -458,6 +458,13 @@ def judge(
             # The symptom memory (module notes): a residual that fired within the window counts.
             memory = ev.trailing_count(alarms, det.window) > 0
             decisions = iso.isolate_signature(memory, det.signature)
+    # A run is judged on its valid samples only. After it stops (NaN residuals) the symptom
+    # memory and the tests' filters still hold evidence from before it, and a decision read
+    # there would depend on how long the other runs of the array last (the array ends with
+    # the longest), so on how the runs were batched.
+    valid = ~np.isnan(channels[..., 0])
+    alarms = alarms & valid[..., None]
+    decisions = np.where(valid, decisions, -1)
     d = ev.detect(alarms.any(axis=2), onset, ts)
     runs, n = decisions.shape
     named = decisions >= 0
@@ -465,7 +472,6 @@ def judge(
     decided = np.where(last >= 0, decisions[np.arange(runs), np.maximum(last, 0)], -1)
     iso_t = np.full(runs, np.nan)
     if onset is not None and truth is not None:
-        valid = ~np.isnan(channels[..., 0])
         wrong = (decisions != truth) & valid
         wrong[:, : onset + 1] = False  # the onset sample holds pre-fault data (see ev.detect)
         # First sample after which the decision is right until the end of the valid data.
