@@ -191,6 +191,8 @@ campaign:
   shard_size: 100             # runs per shard (an outcome file): one cell per shard here
   shards_per_job: 5           # shards per Snakemake job: few, fat jobs on a small machine;
                               # config/cluster.yaml (the SLURM profile) makes both small
+  batch_runs: 25              # runs simulated and judged at once: a job's memory (~7 MB a
+                              # run) whatever the shard; no result depends on it
 
 tables:
   # The lecture's tables 21–28 and 21a–24a (and the headline tables beside them) need the

@@ -355,10 +355,11 @@ properties:
   campaign:
     type: object
     additionalProperties: false
-    required: [faults, fault_times, runs, shard_size, shards_per_job]
+    required: [faults, fault_times, runs, shard_size, shards_per_job, batch_runs]
     properties:
       shard_size: {type: integer, minimum: 1}
       shards_per_job: {type: integer, minimum: 1}
+      batch_runs: {type: integer, minimum: 1}
       faults:
         type: array
         minItems: 1

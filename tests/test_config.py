@@ -369,7 +369,7 @@ def test_a_yaml_float_without_a_dot_gets_a_hint(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("key", "value"),
-    [(("tuning", "fault_free_runs"), 10**12), (("campaign", "shard_size"), 10**6),
+    [(("tuning", "fault_free_runs"), 10**12), (("campaign", "batch_runs"), 10**6),
      (("design", "runs"), 10**9), (("campaign", "runs"), 10**12)],
 )
 def test_a_run_count_no_machine_can_hold_is_rejected(key: tuple[str, str], value: int) -> None:
@@ -377,8 +377,8 @@ def test_a_run_count_no_machine_can_hold_is_rejected(key: tuple[str, str], value
     # test ran the machine out of memory); a batch of 10¹² fault-free runs is petabytes.
     def mutate(cfg: dict[str, Any]) -> None:
         cfg[key[0]][key[1]] = value
-        if key == ("campaign", "shard_size"):
-            cfg["campaign"]["runs"] = value
+        if key == ("campaign", "batch_runs"):
+            cfg["campaign"]["runs"] = cfg["campaign"]["shard_size"] = value
 
     rejects(mutate, ".".join(key))
 
@@ -400,3 +400,17 @@ def test_a_scenario_the_plant_cannot_fly_names_the_failure_limits(tmp_path: Path
 @pytest.mark.parametrize("value", [0, -2, 1.5, "5"])
 def test_shards_per_job_below_one_or_not_an_integer_is_rejected(value: Any) -> None:
     rejects(lambda c: set_key(c, "campaign.shards_per_job", value), "campaign.shards_per_job")
+
+
+def test_a_large_shard_is_accepted_in_batches_a_machine_can_hold() -> None:
+    # Memory grows with campaign.batch_runs, not with the shard: 10⁶ runs in one shard are
+    # judged 25 at a time.
+    def mutate(cfg: dict[str, Any]) -> None:
+        cfg["campaign"]["runs"] = cfg["campaign"]["shard_size"] = 10**6
+
+    config.validate(cfg_with(mutate))
+
+
+@pytest.mark.parametrize("value", [0, 2.5])
+def test_batch_runs_below_one_or_not_an_integer_is_rejected(value: Any) -> None:
+    rejects(lambda c: set_key(c, "campaign.batch_runs", value), "campaign.batch_runs")

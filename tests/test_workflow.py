@@ -235,7 +235,8 @@ def test_tables_reproducible_across_cores_and_shard_sizes(
     study: Path, tmp_path: Path, subprocess_env: dict[str, str]
 ) -> None:
     other = tmp_path / "shards.yaml"
-    other.write_text("campaign: {shard_size: 2}\n")
+    # Other shards, other jobs, runs judged two at a time instead of one: the same tables.
+    other.write_text("campaign: {shard_size: 2, shards_per_job: 1}\n")
     proc = subprocess.run(
         [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
          "-c1", "--configfile", str(ROOT / "config" / "test.yaml"), str(other)],

@@ -285,37 +285,47 @@ def run_shard(
     cfg: Mapping[str, Any], detectors: Sequence[Detector], thresholds: Mapping[str, Any],
     shard: Shard,
 ) -> tuple[list[dict[str, Any]], float]:
-    """Simulate and judge one shard.
+    """Simulate and judge one shard, ``campaign.batch_runs`` runs at a time.
+
+    Runs are independent (each draws its own random numbers, and every residual and
+    decision is per run), so batching changes no outcome; it bounds a job's memory, which
+    would otherwise grow with the shard (telemetry and residuals of 100 gyro runs are about
+    2 GB), and keeps the arrays a size the machine reuses instead of faulting in afresh.
 
     Returns
     -------
     rows : list of dict
-        One per (detector, setting, run), columns :data:`CAMPAIGN_COLUMNS`.
+        One per (detector, setting, run) in that order, columns :data:`CAMPAIGN_COLUMNS`.
     wall_s : float
         Wall time of the shard, s.
     """
     t0 = time.perf_counter()
     ts = float(cfg["ts"])
     fault = None if shard.case == FAULT_FREE else shard.case
-    cell = simulate_cell(cfg, scenario(cfg, "campaign"), fault, shard.fault_time if fault else None,
-                         shard.runs)
-    sim = cell.sim
-    dist = sim.data[..., list(signals.indices("disturbance"))]
-    mag = np.where(np.isnan(dist).any(axis=2), -np.inf, np.linalg.norm(np.nan_to_num(dist), axis=2))
-    extra = {
-        "max_disturbance_time": np.argmax(mag, axis=1) * ts,
-        "simulation_time": (sim.n_valid - 1) * ts,
-    }
+    size = int(cfg["campaign"]["batch_runs"])
+    judged = [(det, settings(thresholds[det.name])) for det in detectors
+              if fault is None or fault in det.faults]
     rows: list[dict[str, Any]] = []
-    for det in detectors:
-        if fault is not None and fault not in det.faults:
-            continue
-        out, _, cpu = judge_cell(det, cell, settings(thresholds[det.name]), ts,
-                                 int(cfg["tuning"]["persistence"]))
-        for row in outcome_rows(det, cell, out, cpu, ts):
-            i = cell.runs.index(row["run"])
-            row.update({k: float(v[i]) for k, v in extra.items()})
-            rows.append(row)
+    for i in range(0, len(shard.runs), size):
+        cell = simulate_cell(cfg, scenario(cfg, "campaign"), fault,
+                             shard.fault_time if fault else None, shard.runs[i : i + size])
+        sim = cell.sim
+        dist = sim.data[..., list(signals.indices("disturbance"))]
+        mag = np.where(np.isnan(dist).any(axis=2), -np.inf,
+                       np.linalg.norm(np.nan_to_num(dist), axis=2))
+        extra = {
+            "max_disturbance_time": np.argmax(mag, axis=1) * ts,
+            "simulation_time": (sim.n_valid - 1) * ts,
+        }
+        for det, sets in judged:
+            out, _, cpu = judge_cell(det, cell, sets, ts, int(cfg["tuning"]["persistence"]))
+            for row in outcome_rows(det, cell, out, cpu, ts):
+                j = cell.runs.index(row["run"])
+                row.update({k: float(v[j]) for k, v in extra.items()})
+                rows.append(row)
+    # The rows of a shard judged at once: by detector, setting, run.
+    order = {key: k for k, key in enumerate((d.name, name) for d, ss in judged for name in ss)}
+    rows.sort(key=lambda r: (order[r["detector"], r["setting"]], r["run"]))
     return rows, time.perf_counter() - t0
 
 

@@ -527,7 +527,8 @@ def _check_batches(cfg: Mapping[str, Any]) -> None:
     n = int(cfg["n_samples"])
     per_run = n * len(signals.COLUMNS) * 8 / 2**30
     c, t = cfg["campaign"], cfg["tuning"]
-    for key, runs in (("campaign.shard_size", min(int(c["shard_size"]), int(c["runs"]))),
+    for key, runs in (("campaign.batch_runs",
+                       min(int(c["batch_runs"]), int(c["shard_size"]), int(c["runs"]))),
                       ("tuning.runs", int(t["runs"])),
                       ("tuning.fault_free_runs", int(t["fault_free_runs"])),
                       ("tuning.validation_runs", int(t["validation_runs"])),
@@ -536,7 +537,7 @@ def _check_batches(cfg: Mapping[str, Any]) -> None:
             raise ConfigError(
                 f"config key {key!r}: value {runs} runs of n_samples {n} is "
                 f"{runs * per_run:.1f} GiB of telemetry in one batch (at most "
-                f"{MAX_BATCH_GIB:g} GiB; fewer runs, or for the campaign a smaller shard_size)"
+                f"{MAX_BATCH_GIB:g} GiB; fewer runs, or for the campaign a smaller batch_runs)"
             )
     chunks = -(-int(c["runs"]) // int(c["shard_size"]))
     count = chunks * (1 + len(c["faults"]) * len(c["fault_times"]))
