@@ -316,6 +316,13 @@ def test_weighted_mean_is_the_recursion_bit_for_bit() -> None:
     zt = np.nan_to_num(z).transpose(0, 2, 1)
     lf = signal.lfilter([1.0 - lam], [1.0, -lam], zt, axis=-1).transpose(0, 2, 1)
     np.testing.assert_array_equal(weighted_mean(z, lam), lf)
+    # Bounded first: the bits of the filter of np.clip (values beyond the bound, ±inf, NaN).
+    z[0, :50] *= 5.0
+    z[2, 7] = np.inf
+    z[2, 9] = -np.inf
+    for clip in (0.5, 3.0):
+        want = weighted_mean(np.clip(z, -clip, clip), lam)
+        assert np.array_equal(weighted_mean(z, lam, clip).view(np.uint64), want.view(np.uint64))
 
 
 def test_latch_holds_an_episode_decision_and_reopens_after_a_quiet_release() -> None:

@@ -26,28 +26,33 @@ def _project(m: Arr, directions: ArrayLike, two_sided: ArrayLike) -> Arr:
     return np.where(np.asarray(two_sided, dtype=bool), np.abs(s), s)
 
 
-def weighted_mean(z: ArrayLike, lam: float) -> Arr:
-    """``m(t) = λ m(t−1) + (1 − λ) z(t)`` along axis 1 from ``m = 0`` (NaN counts as 0).
+def weighted_mean(z: ArrayLike, lam: float, clip: float = np.inf) -> Arr:
+    """``m(t) = λ m(t−1) + (1 − λ) z(t)`` along axis 1 from ``m = 0`` (NaN counts as 0), of
+    ``z`` bounded to ``±clip`` first.
 
     Parameters
     ----------
     z : array_like, shape (runs, samples, k)
     lam : float
         Forgetting factor in [0, 1).
+    clip : float
+        Bound on ``|z|`` (> 0; ``inf``: none): the filter of ``np.clip(z, -clip, clip)``,
+        without its copy of ``z``.
 
     Returns
     -------
     ndarray, shape (runs, samples, k)
     """
-    return _one_pole(np.asarray(z, dtype=np.float64), float(lam))
+    return _one_pole(np.asarray(z, dtype=np.float64), float(lam), float(clip))
 
 
 @njit(cache=True)
-def _one_pole(z: Arr, lam: float) -> Arr:
+def _one_pole(z: Arr, lam: float, clip: float) -> Arr:
     # The one-pole filter b = [1 − λ], a = [1, −λ] run along time. Compiled rather than
     # scipy.signal.lfilter: the campaign's jobs would import scipy.signal (≈ 1 s each) for
     # this alone. The same two products summed in the same order as lfilter's transposed
-    # direct form, so the same bits (tested against it).
+    # direct form, so the same bits (tested against it). min/max are exact, so the bound
+    # gives the bits of np.clip.
     runs, n, k = z.shape
     out = np.empty_like(z)
     b = 1.0 - lam
@@ -58,6 +63,7 @@ def _one_pole(z: Arr, lam: float) -> Arr:
                 x = z[r, t, j]
                 if np.isnan(x):
                     x = 0.0  # no evidence after a stop (residuals are finite before it)
+                x = min(max(x, -clip), clip)
                 m = b * x + lam * m  # m(t) = (1 − λ) z(t) + λ m(t−1)
                 out[r, t, j] = m
     return out
@@ -159,7 +165,7 @@ class Matched(JsonSetting):
         m = weighted_mean(z, self.lam)
         g = _project(m, self.directions, self.two_sided)
         if np.isfinite(self.clip):
-            m = weighted_mean(np.clip(z, -self.clip, self.clip), self.lam)
+            m = weighted_mean(z, self.lam, self.clip)
         gi = _project(m, self.iso_directions, self.iso_two_sided)
         norm = np.linalg.norm(m, axis=2, keepdims=True)
         return g, gi / np.where(norm > 0.0, norm, np.inf)
