@@ -7,7 +7,14 @@ import pytest
 
 import mexfdi.ident as mi
 from mexfdi.ident import pem, pem_cost
-from mexfdi.ident.prediction_error import _ddlc_basis, _Layout, _normal_equations, _residuals
+from mexfdi.ident.prediction_error import (
+    _BLOCK,
+    _CHUNK,
+    _ddlc_basis,
+    _Layout,
+    _normal_equations,
+    _residuals,
+)
 
 
 @pytest.fixture(scope="module")
@@ -115,3 +122,62 @@ def test_pem_on_exact_data_stops_cleanly(random_system, innovation_data) -> None
     assert est.meta["cost"] <= est.meta["initial_cost"]
     assert est.meta["stop"] in ("zero-cost", "singular-residual-covariance", "no-decrease",
                                 "converged")
+
+
+def _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw):
+    """Reference of :func:`_normal_equations`: the recursion and ψ of a whole chunk at once,
+    each product over the chunk (the library's code before the blocking)."""
+    n, nl = lay.n, lay.nl
+    dA, dB, dC, dD, dH, dx0 = lay.directions(Qb)
+    K = Qb.shape[1]
+    N, m = u.shape
+    dF = dA - dH @ M.C - M.H @ dC
+    dBb = dB - dH @ M.D - M.H @ dD
+    drive = np.vstack([dF.reshape(K * n, n).T, dBb.reshape(K * n, m).T,
+                       dH.reshape(K * n, nl).T])
+    out = np.vstack([dC.reshape(K * nl, n).T, dD.reshape(K * nl, m).T])
+    Ft = np.ascontiguousarray((M.A - M.H @ M.C).T)
+    JtJ, Jte = np.zeros((K, K)), np.zeros(K)
+    Z = dx0.copy()
+    Ew = E @ Lw
+    S = np.hstack([X, u, y])
+    for t0 in range(0, N, _CHUNK):
+        t1 = min(N, t0 + _CHUNK)
+        Fc = (S[t0:t1] @ drive).reshape(t1 - t0, K, n)
+        Zc = np.empty((t1 - t0, K, n))
+        for t in range(t1 - t0):
+            Zc[t] = Z
+            Z = Z @ Ft + Fc[t]
+        G = (S[t0:t1, : n + m] @ out).reshape(t1 - t0, K, nl)
+        psi = -(Zc @ M.C.T + G)
+        Mw = (psi @ Lw).transpose(1, 0, 2).reshape(K, (t1 - t0) * nl)
+        JtJ += Mw @ Mw.T
+        Jte += Mw @ Ew[t0:t1].reshape(-1)
+    return JtJ, Jte
+
+
+@pytest.mark.parametrize(("nl", "with_d", "N"), [
+    (1, False, 2 * _CHUNK + _BLOCK + 5),  # l = 1: the sums see ψ Lw in Fortran order
+    (2, True, _CHUNK + 3 * _BLOCK),
+    (3, False, _BLOCK - 7),
+    (2, False, 1),
+])
+def test_blocked_normal_equations_are_bitwise_the_chunked_ones(nl, with_d, N, random_system,
+                                                                innovation_data) -> None:
+    # Blocking the recursion within a chunk keeps every BLAS product, so not a bit of the
+    # normal equations (and of a PEM model) may change; across chunks and blocks the
+    # sensitivities must carry over.
+    rng = np.random.default_rng(35)
+    M = random_system(3, 2, nl, rng, gain=0.4, feedthrough=with_d)
+    M = M.replace(x0=rng.normal(size=3))
+    u = rng.normal(size=(N, 2))
+    y = innovation_data(M, u, 0.5 * rng.normal(size=(N, nl)))
+    M = M.replace(A=M.A * 0.95, H=M.H * 0.8)
+    lay = _Layout(3, 2, nl, with_d)
+    Qb = _ddlc_basis(lay, M.A, M.B, M.C, M.H, M.x0)
+    E, X = _residuals(M.A, M.B, M.C, M.D, M.H, M.x0, u, y)
+    Lw = np.linalg.cholesky(np.linalg.inv(E.T @ E / N + np.eye(nl)))
+    JtJ, Jte = _normal_equations(lay, Qb, M.A, M.B, M.C, M.D, M.H, M.x0, X, E, u, y, Lw)
+    ref_JtJ, ref_Jte = _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw)
+    np.testing.assert_array_equal(JtJ, ref_JtJ)
+    np.testing.assert_array_equal(Jte, ref_Jte)

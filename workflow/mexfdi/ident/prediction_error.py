@@ -54,7 +54,12 @@ from .model import StateSpaceModel, run_state_recursion
 
 __all__ = ["pem", "pem_cost"]
 
+#: Samples per product of the sensitivity recursion's forcing and of the normal equations'
+#: sums; the sums' rounding depends on it.
 _CHUNK = 512
+#: Samples per block of the recursion within a chunk (see :func:`_normal_equations`); any
+#: value gives the same bits.
+_BLOCK = 32
 Arr = NDArray[np.float64]
 
 
@@ -148,6 +153,16 @@ def pem_cost(model: StateSpaceModel | ArxModel, u: ArrayLike, y: ArrayLike) -> f
     return float(np.linalg.det(e.T @ e / e.shape[0]))
 
 
+def _sums_buffer(K: int, T: int, nl: int) -> Arr:
+    """Room for ``ψ Lw`` of ``T`` samples, shape (K, T, l), laid out so that its
+    ``(K, T·l)`` reshape is C-ordered for ``l > 1`` and Fortran-ordered for ``l = 1``: the
+    layouts numpy gives the reshape of the transposed ``(T, K, l)`` product. The layout
+    selects the BLAS kernels of the sums, hence their rounding."""
+    if nl > 1:
+        return np.empty((K, T, nl))
+    return np.empty((T, K, nl)).transpose(1, 0, 2)
+
+
 def _normal_equations(
     layout: _Layout, Qb: Arr, A: Arr, B: Arr, C: Arr, D: Arr, H: Arr, x0: Arr, X: Arr,
     E: Arr, u: Arr, y: Arr, Lw: Arr,
@@ -157,7 +172,12 @@ def _normal_equations(
     The sensitivity recursion is driven by the derivative of the predictor matrices,
     ``∂x̂⁺ = F ∂x̂ + ∂F x̂ + ∂B̄ u + ∂H y`` with ``F = A - HC``, ``B̄ = B - HD`` (so
     ``∂F = ∂A - ∂H C - H ∂C`` and ``∂B̄ = ∂B - ∂H D - H ∂D``): the forcing of every chart
-    direction for a block of samples is one matrix product ``[x̂ u y] · [∂F; ∂B̄; ∂H]``.
+    direction for a chunk of :data:`_CHUNK` samples is one matrix product
+    ``[x̂ u y] · [∂F; ∂B̄; ∂H]``, and the chunk's ``ψ W^{1/2}`` enters the sums as one
+    product. Within a chunk the recursion and ``ψ`` run over blocks of :data:`_BLOCK`
+    samples, so that a block's ``∂x̂`` (``_BLOCK × K × n``) is still in cache when ``ψ`` is
+    formed from it; every product is the same as over the whole chunk, sample by sample,
+    so the blocking does not change a bit of the result.
     """
     n, nl = layout.n, layout.nl
     dA, dB, dC, dD, dH, dx0 = layout.directions(Qb)
@@ -169,24 +189,40 @@ def _normal_equations(
                        dH.reshape(K * n, nl).T])  # (n + m + l, K n)
     out = np.vstack([dC.reshape(K * nl, n).T, dD.reshape(K * nl, m).T])  # (n + m, K l)
     Ft = np.ascontiguousarray((A - H @ C).T)
+    Ct = C.T
     JtJ = np.zeros((K, K))
     Jte = np.zeros(K)
-    Z = dx0.copy()  # (K, n): ∂x̂(t) for every direction
     Ew = E @ Lw
     S = np.hstack([X, u, y])
+    # Work arrays, reused by every chunk (fresh ones of this size would cost a page fault
+    # per 4 kB on every chunk): the chunk's forcing and output terms and its ψ Lw, and per
+    # block ∂x̂ of its samples and of the next one, and ψ.
+    rows = min(_CHUNK, N)
+    Fb = np.empty((rows, K * n))
+    Gb = np.empty((rows, K * nl))
+    Mw3 = _sums_buffer(K, rows, nl)
+    Zb = np.empty((_BLOCK + 1, K, n))
+    Zb[0] = dx0
+    Pb = np.empty((_BLOCK, K, nl))
     for t0 in range(0, N, _CHUNK):
-        t1 = min(N, t0 + _CHUNK)
-        Tc = t1 - t0
-        Fc = (S[t0:t1] @ drive).reshape(Tc, K, n)
-        Zc = np.empty((Tc, K, n))
-        for t in range(Tc):
-            Zc[t] = Z
-            Z = Z @ Ft + Fc[t]
-        G = (S[t0:t1, : n + m] @ out).reshape(Tc, K, nl)
-        psi = -(Zc @ C.T + G)  # (Tc, K, l)
-        Mw = (psi @ Lw).transpose(1, 0, 2).reshape(K, Tc * nl)
+        Tc = min(_CHUNK, N - t0)
+        if Tc < Mw3.shape[1]:
+            Mw3 = _sums_buffer(K, Tc, nl)  # the last, shorter chunk
+        Fc = np.matmul(S[t0 : t0 + Tc], drive, out=Fb[:Tc]).reshape(Tc, K, n)
+        G = np.matmul(S[t0 : t0 + Tc, : n + m], out, out=Gb[:Tc]).reshape(Tc, K, nl)
+        for b0 in range(0, Tc, _BLOCK):
+            Tb = min(_BLOCK, Tc - b0)
+            for z, z_next, f in zip(Zb[:Tb], Zb[1 : Tb + 1], Fc[b0 : b0 + Tb], strict=True):
+                np.matmul(z, Ft, out=z_next)
+                z_next += f
+            psi = np.matmul(Zb[:Tb], Ct, out=Pb[:Tb])  # (Tb, K, l)
+            psi += G[b0 : b0 + Tb]
+            np.negative(psi, out=psi)
+            np.matmul(psi, Lw, out=Mw3[:, b0 : b0 + Tb].transpose(1, 0, 2))
+            Zb[0] = Zb[Tb]
+        Mw = Mw3.reshape(K, Tc * nl)
         JtJ += Mw @ Mw.T
-        Jte += Mw @ Ew[t0:t1].reshape(-1)
+        Jte += Mw @ Ew[t0 : t0 + Tc].reshape(-1)
     return JtJ, Jte
 
 
