@@ -6,12 +6,14 @@ Usage (from the project root, on a finished study: its config, detectors and thr
     python benchmarks/bench_campaign.py --results results
     python benchmarks/bench_campaign.py --results results --runs 10 100 --case Thruster2Closed
 
-For each batch size, a fresh process simulates the runs of one cell (the case at the first
-campaign fault time), generates the residuals of every detector that has the fault and
-judges every threshold setting of ``thresholds.json`` (what a campaign job does, without
-the files) and prints the process CPU time per run (ms, amortised over the batch) and the
-process's peak RSS. The ratio of the largest batch's time to the smallest's, over the ratio
-of their runs, is the linearity figure (1.00: cost proportional to the runs).
+For each number of runs, a fresh process runs one shard of that many runs of the case (at
+the first campaign fault time; ``None`` for fault-free) as a campaign job does, without the
+files: it simulates them ``campaign.batch_runs`` at a time, generates the residuals of every
+detector that has the fault and judges every threshold setting of ``thresholds.json``. It
+prints the process CPU time per run (ms, amortised over the shard) and the process's peak
+RSS (flat in the runs: the batches bound it). The ratio of the largest shard's time to the
+smallest's, over the ratio of their runs, is the linearity figure (1.00: cost proportional to
+the runs).
 """
 
 from __future__ import annotations
@@ -28,25 +30,22 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def one_batch(results: Path, case: str, runs: int) -> dict[str, float]:
-    """CPU seconds and peak RSS (MB) of one cell of ``runs`` runs, in this process."""
+    """CPU seconds and peak RSS (MB) of one shard of ``runs`` runs, in this process."""
     from mexfdi import config
-    from mexfdi.campaign import read_thresholds, settings
-    from mexfdi.cells import judge_cell, scenario, simulate_cell
+    from mexfdi.campaign import FAULT_FREE, Shard, read_thresholds, run_shard
     from mexfdi.detector import Detector
 
     cfg = config.load(results / "config.json")
-    # The detectors a campaign job of this case judges it with: those that have the fault.
+    # What a campaign job does with a shard of the case (at the first campaign fault time),
+    # without the files: simulate and judge campaign.batch_runs runs at a time, with the
+    # detectors that have the fault and every setting of thresholds.json.
     detectors = [Detector.load(results / "design" / f"{d['name']}.json")
-                 for d in cfg["design"]["detectors"] if case in d["faults"]]
+                 for d in cfg["design"]["detectors"] if case == FAULT_FREE or case in d["faults"]]
     doc = read_thresholds(results / "tuning" / "thresholds.json",
                           {d.name: [] for d in detectors})
-    t_fault = float(cfg["campaign"]["fault_times"][0])
-    ts, persistence = float(cfg["ts"]), int(cfg["tuning"]["persistence"])
+    t_fault = 0.0 if case == FAULT_FREE else float(cfg["campaign"]["fault_times"][0])
     t0 = time.process_time()
-    cell = simulate_cell(cfg, scenario(cfg, "campaign", "benchmark"), case, t_fault,
-                         list(range(runs)))
-    for det in detectors:
-        judge_cell(det, cell, settings(doc[det.name]), ts, persistence)
+    run_shard(cfg, detectors, doc, Shard(case, t_fault, 0, tuple(range(runs))))
     cpu = time.process_time() - t0
     return {"cpu_s": cpu, "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 

@@ -342,3 +342,15 @@ def test_latch_holds_an_episode_decision_and_reopens_after_a_quiet_release() -> 
     np.testing.assert_array_equal(out[0, 15:], 0)  # a new episode decides for the fault
     np.testing.assert_array_equal(out[1, 10:], 0)  # one episode: its first decision holds
     np.testing.assert_array_equal(out[:, :3], -1)
+
+
+def test_trailing_count_is_the_sliding_window_sum() -> None:
+    # The compiled running count against a sum over each window, computed independently.
+    rng = np.random.default_rng(11)
+    flags = rng.random((3, 90, 4)) < 0.3
+    for window in (1, 2, 7, 90, 200):
+        want = np.stack([flags[:, max(0, t - window + 1) : t + 1].sum(axis=1)
+                         for t in range(90)], axis=1)
+        np.testing.assert_array_equal(ev.trailing_count(flags, window), want)
+    with pytest.raises(ev.EvaluationError, match="window"):
+        ev.trailing_count(flags, 0)

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from mexfdi.setting_fields import JsonSetting
@@ -185,10 +186,31 @@ def trailing_count(flags: NDArray[np.bool_], window: int) -> NDArray[np.int64]:
     -------
     ndarray of int64, shape (runs, samples, k)
     """
-    c = np.cumsum(flags, axis=1, dtype=np.int64)
-    prev = np.zeros_like(c)
-    prev[:, window:] = c[:, :-window]
-    return c - prev
+    f = np.ascontiguousarray(flags, dtype=np.bool_)
+    if f.ndim != 3:
+        raise EvaluationError(f"flags: expected shape (runs, samples, k), got {f.shape}")
+    if not window >= 1:
+        raise EvaluationError(f"window: must be >= 1 sample, got {window!r}")
+    return _trailing_count(f, int(window))
+
+
+@njit(cache=True)
+def _trailing_count(flags, window):  # pragma: no cover - compiled
+    # A running count per (run, residual): + the sample entering the window, − the one
+    # leaving it. Integers, so the numbers of a cumulative-sum difference exactly; compiled
+    # because the tuning asks for it on every grid point of every cell (a strided cumsum of
+    # the whole array each time).
+    runs, n, k = flags.shape
+    out = np.empty((runs, n, k), dtype=np.int64)
+    for r in range(runs):
+        for j in range(k):
+            c = 0
+            for t in range(n):
+                c += flags[r, t, j]
+                if t >= window:
+                    c -= flags[r, t - window, j]
+                out[r, t, j] = c
+    return out
 
 
 def persistent(flags: NDArray[np.bool_], persistence: int = 1) -> NDArray[np.bool_]:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from mexfdi.signatures import IsolationError, Signature
@@ -284,10 +285,22 @@ def isolate_signature(
     # pattern up by its code Σ a_i 2^i (the tuning judges hundreds of settings per cell).
     patterns = (np.arange(1 << k)[:, None] >> np.arange(k)) & 1
     table = _nearest_row(patterns.astype(bool), M, max_distance)
-    code = np.zeros(a.shape[:-1], dtype=np.int64)
-    for i in range(k):
-        code |= a[..., i].astype(np.int64) << i
-    return table[code]
+    flat = np.ascontiguousarray(a).reshape(-1, k)
+    return _look_up(flat, table).reshape(a.shape[:-1])
+
+
+@njit(cache=True)
+def _look_up(a, table):  # pragma: no cover - compiled
+    # table[Σ a_i 2^i] for each row of a (m, k): one pass, no (…, k) integer temporaries.
+    m, k = a.shape
+    out = np.empty(m, dtype=np.int64)
+    for i in range(m):
+        code = 0
+        for j in range(k):
+            if a[i, j]:
+                code |= 1 << j
+        out[i] = table[code]
+    return out
 
 
 #: Largest number of residuals whose alarm patterns :func:`isolate_signature` tabulates.
