@@ -9,6 +9,7 @@ import pytest
 from scipy import signal, stats
 
 from mexfdi import evaluation as ev
+from mexfdi import isolation as iso
 from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.detector import (
     Detector,
@@ -354,3 +355,48 @@ def test_trailing_count_is_the_sliding_window_sum() -> None:
         np.testing.assert_array_equal(ev.trailing_count(flags, window), want)
     with pytest.raises(ev.EvaluationError, match="window"):
         ev.trailing_count(flags, 0)
+
+
+def _chain_reference(det: Detector, raw: np.ndarray, valid: np.ndarray, onset, truth,
+                     ts: float, persistence: int):
+    # judge's outcome under signature isolation array by array: persistence, burn-in,
+    # symptom memory, the signature look-up, then the outcome read from valid samples.
+    alarms = ev.persistent(raw, persistence)
+    alarms[:, : det.burn_in] = False
+    decisions = iso.isolate_signature(ev.trailing_count(alarms, det.window) > 0, det.signature)
+    alarms = alarms & valid[..., None]
+    decisions = np.where(valid, decisions, -1)
+    d = ev.detect(alarms.any(axis=2), onset, ts)
+    runs, n = decisions.shape
+    named = decisions >= 0
+    last = np.where(named.any(axis=1), n - 1 - np.argmax(named[:, ::-1], axis=1), -1)
+    decided = np.where(last >= 0, decisions[np.arange(runs), np.maximum(last, 0)], -1)
+    iso_t = np.full(runs, np.nan)
+    if onset is not None and truth is not None:
+        wrong = (decisions != truth) & valid
+        wrong[:, : onset + 1] = False
+        last_wrong = np.where(wrong.any(axis=1), n - 1 - np.argmax(wrong[:, ::-1], axis=1),
+                              onset)
+        iso_t = np.where((decided == truth) & d.detected, (last_wrong + 1 - onset) * ts, np.nan)
+    return d.false_alarm, d.detected, d.detection_time, decided, iso_t, d.first_alarm
+
+
+@pytest.mark.parametrize("persistence", [1, 3])
+@pytest.mark.parametrize(("onset", "truth"), [(None, None), (120, 1), (120, None), (0, 2)])
+def test_compiled_signature_judge_equals_the_array_chain(persistence, onset, truth) -> None:
+    rng = np.random.default_rng(persistence * 7 + (onset or 0))
+    det = Detector("t", None, ("A", "B", "C"), (0, 1, 2, 3),  # type: ignore[arg-type]
+                   np.array([[1, 1, 0, 0], [0, 1, 1, 0], [0, 0, 0, 1]], np.int8),
+                   ("a", "b", "c", "d"), 15, 10)
+    r = rng.standard_normal((6, 400, 2)) * 0.8
+    r[1:4, 130:] += np.array([1.8, -1.5])  # faults: some runs outside for good
+    r[2, 300:] = np.nan  # runs that stop, one of them in alarm
+    r[4, 50:] = np.nan
+    ch = directional(r)
+    band = ev.Band(np.array([-1.6, -1.4]), np.array([1.5, 1.7]))
+    out = judge(det, ch, band, onset, truth, 0.1, persistence)
+    raw = ev.outside(ch[..., list(det.selected)], *(
+        getattr(directional_band(band), b)[list(det.selected)] for b in ("lower", "upper")))
+    want = _chain_reference(det, raw, ~np.isnan(ch[..., 0]), onset, truth, 0.1, persistence)
+    for f, w in zip(fields(out), want, strict=True):
+        np.testing.assert_array_equal(getattr(out, f.name), w, err_msg=f.name)

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from mexfdi import evaluation as ev
@@ -389,6 +390,87 @@ def _test_decisions(
     return alarms, latch(decisions, test.isolation, det.window)
 
 
+def _signature_outcome(
+    raw: NDArray[np.bool_], valid: NDArray[np.bool_], table: NDArray[np.int64], det: Detector,
+    onset: int | None, truth: int | None, ts: float, persistence: int,
+) -> Outcome:
+    """:func:`judge`'s outcome under signature isolation, from the alarms of the selected
+    residuals before persistence ``raw`` (runs, samples, selected) and the valid samples
+    ``valid`` (runs, samples), in one compiled pass per run (:func:`_signature_pass`); the
+    same numbers as persistence, burn-in, symptom memory, :func:`mexfdi.isolation.
+    isolate_signature` and the outcome read from them array by array (tested against that
+    chain)."""
+    if persistence < 1:
+        raise ev.EvaluationError(f"persistence: must be >= 1, got {persistence!r}")
+    first, after, decided, last_wrong = _signature_pass(
+        np.ascontiguousarray(raw, dtype=np.bool_), np.ascontiguousarray(valid), table,
+        int(persistence), int(det.burn_in), int(det.window),
+        -1 if onset is None else int(onset), -1 if truth is None else int(truth))
+    runs = raw.shape[0]
+    if onset is None:
+        return Outcome(first >= 0, np.zeros(runs, bool), np.full(runs, np.nan), decided,
+                       np.full(runs, np.nan), first)
+    detected = after >= 0
+    iso_t = np.full(runs, np.nan)
+    if truth is not None:
+        ok = (decided == truth) & detected
+        iso_t = np.where(ok, (last_wrong + 1 - onset) * ts, np.nan)
+    return Outcome((first >= 0) & (first <= onset), detected,
+                   np.where(detected, (after - onset) * ts, np.nan), decided, iso_t, first)
+
+
+@njit(cache=True)
+def _signature_pass(raw, valid, table, persistence, burn_in, window, onset,
+                    truth):  # pragma: no cover - compiled
+    # Per run, sample by sample: a residual alarms once it has been outside for
+    # `persistence` samples (and not in the burn-in); its symptom is an alarm within the
+    # last `window` samples; the decision is the table's for the symptom pattern, read on
+    # valid samples only. Running counts and a ring buffer of the window instead of the
+    # (runs, samples, k) arrays of the numpy chain. Returns per run: the first alarm, the
+    # first after the onset sample (-1: none), the fault decided at the last sample that
+    # names one, and the last sample after the onset whose decision is not `truth` (onset
+    # where none).
+    runs, n, k = raw.shape
+    first = np.full(runs, -1, dtype=np.int64)
+    after = np.full(runs, -1, dtype=np.int64)
+    decided = np.full(runs, -1, dtype=np.int64)
+    last_wrong = np.full(runs, onset, dtype=np.int64)
+    held = np.zeros(k, dtype=np.int64)  # samples outside within the persistence window
+    memory = np.zeros(k, dtype=np.int64)  # alarms within the symptom window
+    ring = np.zeros((window, k), dtype=np.bool_)
+    for r in range(runs):
+        held[:] = 0
+        memory[:] = 0
+        ring[:, :] = False
+        for t in range(n):
+            code = 0
+            alarmed = False
+            slot = t % window
+            for j in range(k):
+                held[j] += raw[r, t, j]
+                if t >= persistence:
+                    held[j] -= raw[r, t - persistence, j]
+                on = held[j] >= persistence and t >= burn_in
+                memory[j] += on - ring[slot, j]  # the alarm of t - window leaves
+                ring[slot, j] = on
+                if memory[j] > 0:
+                    code |= 1 << j
+                alarmed = alarmed or on
+            if not valid[r, t]:
+                continue
+            if alarmed:
+                if first[r] < 0:
+                    first[r] = t
+                if onset >= 0 and t > onset and after[r] < 0:
+                    after[r] = t
+            d = table[code]
+            if d >= 0:
+                decided[r] = d
+            if onset >= 0 and truth >= 0 and t > onset and d != truth:
+                last_wrong[r] = t
+    return first, after, decided, last_wrong
+
+
 def judge(
     det: Detector,
     channels: Arr,
@@ -442,7 +524,12 @@ def judge(
     else:
         sel = list(det.selected)
         r = channels[..., sel] if picked is None else picked
-        alarms = ev.persistent(channel_alarms(setting, channels, activity, sel, r), persistence)
+        raw = channel_alarms(setting, channels, activity, sel, r)
+        table = iso.signature_table(det.signature) if det.isolation == "signature" else None
+        if table is not None:
+            return _signature_outcome(raw, ~np.isnan(channels[..., 0]), table, det, onset,
+                                      truth, ts, persistence)
+        alarms = ev.persistent(raw, persistence)
         alarms[:, : det.burn_in] = False
         if det.isolation == "voting":
             # Excursion beyond the threshold in threshold units, so residuals compare; other

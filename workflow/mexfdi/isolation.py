@@ -277,16 +277,28 @@ def isolate_signature(
     if a.shape[-1] != sig.matrix.shape[1]:
         raise IsolationError(f"alarms: {a.shape[-1]} residuals, signature has "
                              f"{sig.matrix.shape[1]}")
-    M = sig.matrix.astype(bool)
+    table = signature_table(sig, max_distance=max_distance)
+    if table is None:
+        return _nearest_row(a, sig.matrix.astype(bool), max_distance)
+    flat = np.ascontiguousarray(a).reshape(-1, a.shape[-1])
+    return _look_up(flat, table).reshape(a.shape[:-1])
+
+
+def signature_table(
+    signature: Signature | ArrayLike, *, max_distance: int | None = None
+) -> NDArray[np.int64] | None:
+    """The decision of :func:`isolate_signature` for every alarm pattern, by its code
+    ``Σ a_i 2^i``: shape (2^k,); None beyond :data:`_TABLE_BITS` residuals.
+
+    With few residuals each of the 2^k patterns is decided once and every sample's pattern
+    looked up (the tuning judges hundreds of settings per cell).
+    """
+    M = _as_signature(signature, None, None).matrix.astype(bool)
     k = M.shape[1]
     if k > _TABLE_BITS:
-        return _nearest_row(a, M, max_distance)
-    # Few residuals: decide each of the 2^k alarm patterns once, then look every sample's
-    # pattern up by its code Σ a_i 2^i (the tuning judges hundreds of settings per cell).
+        return None
     patterns = (np.arange(1 << k)[:, None] >> np.arange(k)) & 1
-    table = _nearest_row(patterns.astype(bool), M, max_distance)
-    flat = np.ascontiguousarray(a).reshape(-1, k)
-    return _look_up(flat, table).reshape(a.shape[:-1])
+    return _nearest_row(patterns.astype(bool), M, max_distance)
 
 
 @njit(cache=True)
