@@ -21,6 +21,7 @@ rule design:
         "results/logs/design.log",
     benchmark:
         "results/benchmarks/design.tsv"
+    priority: 1
     conda:
         CONDA_ENV
     resources:

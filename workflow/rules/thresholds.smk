@@ -25,6 +25,7 @@ rule thresholds_detector:
         "results/benchmarks/thresholds_{detector}.tsv"
     wildcard_constraints:
         detector="|".join(DETECTORS),
+    priority: 1
     conda:
         CONDA_ENV
     resources:
