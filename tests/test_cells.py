@@ -88,8 +88,13 @@ def test_jobs_deal_every_shard_once_in_jobs_of_at_most_shards_per_job() -> None:
         assert sorted(dealt) == sorted(every) and len(set(dealt)) == len(every)
         assert max(len(j.shards) for j in js) <= per
         assert len(js) == -(-len(every) // per)
-        # Round-robin: each job's shards are spread over the campaign, not one fault's cells.
-        assert [s.id for s in js[0].shards] == every[:: len(js)]
+        # The fault-free shards are judged by both detectors (twice the weight of a faulty
+        # one): dealt heaviest first, the jobs' weights differ by at most one shard's.
+        assert sum(j.weight for j in js) == 100 * (len(every) + 1)
+        if len(js) > 1:
+            assert max(j.weight for j in js) - min(j.weight for j in js) <= 200
+            # ... and each job mixes the faults: no job holds one fault's four cells.
+            assert all(len({s.case for s in j.shards}) > 1 for j in js if len(j.shards) > 1)
 
 
 def test_a_job_with_a_bad_shard_writes_none_of_its_files(tmp_path, capsys) -> None:

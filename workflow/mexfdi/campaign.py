@@ -89,6 +89,9 @@ class Job:
 
     index: int
     shards: tuple[Shard, ...]
+    #: Runs judged, counted once per detector that judges them (a fault-free run is judged
+    #: by every detector): the job's rough cost, so that the costliest can start first.
+    weight: int
 
     @property
     def id(self) -> str:
@@ -96,12 +99,26 @@ class Job:
 
 
 def jobs(cfg: Mapping[str, Any]) -> list[Job]:
-    """The campaign's shards dealt round-robin into jobs of at most
-    ``campaign.shards_per_job`` each, so that every job holds a mix of cheap and costly
-    cells (a job's shards never change a number: each shard is its own file)."""
+    """The campaign's shards dealt into the fewest jobs of at most
+    ``campaign.shards_per_job`` each, heaviest shard first to the lightest job with room
+    (longest-processing-time dealing: the jobs' weights differ by at most one shard's), so
+    that the jobs of a small machine end together. A job's shards never change a number:
+    each shard is its own file."""
     every = shards(cfg)
-    n = -(-len(every) // int(cfg["campaign"]["shards_per_job"]))
-    return [Job(j, tuple(every[j::n])) for j in range(n)]
+    per = int(cfg["campaign"]["shards_per_job"])
+    n = -(-len(every) // per)
+    dets = [d["faults"] for d in cfg["design"]["detectors"]]
+
+    def weight(sh: Shard) -> int:
+        return len(sh.runs) * sum(sh.case == FAULT_FREE or sh.case in f for f in dets)
+
+    dealt: list[list[Shard]] = [[] for _ in range(n)]
+    load = [0] * n
+    for sh in sorted(every, key=weight, reverse=True):  # stable: campaign order within ties
+        j = min((j for j in range(n) if len(dealt[j]) < per), key=lambda j: (load[j], j))
+        dealt[j].append(sh)
+        load[j] += weight(sh)
+    return [Job(j, tuple(dealt[j]), load[j]) for j in range(n)]
 
 
 def find_shard(cfg: Mapping[str, Any], shard_id: str) -> Shard:

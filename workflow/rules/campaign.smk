@@ -17,7 +17,15 @@ OUR_TABLE_IDS = [
 ]
 
 
-for job in campaign_jobs(config):
+CAMPAIGN_JOBS = campaign_jobs(config)
+# Costliest first (mexfdi.campaign.jobs deals them nearly even; where they are not, the last
+# job to start should not be the longest: one ran alone for 30 s).
+WEIGHT_RANK = {
+    j.id: rank for rank, j in enumerate(sorted(CAMPAIGN_JOBS, key=lambda j: j.weight))
+}
+
+
+for job in CAMPAIGN_JOBS:
 
     rule:
         name:
@@ -33,6 +41,7 @@ for job in campaign_jobs(config):
             f"results/logs/campaign/{job.id}.log",
         benchmark:
             f"results/benchmarks/campaign/{job.id}.tsv"
+        priority: WEIGHT_RANK[job.id]
         conda:
             CONDA_ENV
         resources:
