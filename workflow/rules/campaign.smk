@@ -18,8 +18,9 @@ OUR_TABLE_IDS = [
 
 
 CAMPAIGN_JOBS = campaign_jobs(config)
-# Costliest first (mexfdi.campaign.jobs deals them nearly even; where they are not, the last
-# job to start should not be the longest: one ran alone for 30 s).
+# On the critical path (priority above 0, see models.smk), costliest first
+# (mexfdi.campaign.jobs deals them nearly even; where they are not, the last job to start
+# should not be the longest: one ran alone for 30 s).
 WEIGHT_RANK = {
     j.id: rank for rank, j in enumerate(sorted(CAMPAIGN_JOBS, key=lambda j: j.weight))
 }
@@ -41,7 +42,7 @@ for job in CAMPAIGN_JOBS:
             f"results/logs/campaign/{job.id}.log",
         benchmark:
             f"results/benchmarks/campaign/{job.id}.tsv"
-        priority: WEIGHT_RANK[job.id]
+        priority: 1 + WEIGHT_RANK[job.id]
         conda:
             CONDA_ENV
         resources:

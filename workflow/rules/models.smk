@@ -1,8 +1,5 @@
 # Stage 2: order sweeps of the configured model sets, selection, the lecture's VAF table.
 MODELS = [m["name"] for m in config["ident"]["models"]]
-# The models the detectors are built on start the critical path (design, thresholds,
-# campaign): on a small machine they run first, the rest of the sweep fills the cores later.
-DETECTOR_MODELS = {d["model"] for d in config["design"]["detectors"]}
 
 
 rule model_sweep:
@@ -31,7 +28,7 @@ rule model_sweep:
         "results/benchmarks/models/{model}.tsv"
     wildcard_constraints:
         model="|".join(MODELS),
-    priority: lambda wildcards: 1 if wildcards.model in DETECTOR_MODELS else 0
+    priority: model_priority
     conda:
         CONDA_ENV
     resources:

@@ -49,6 +49,7 @@ rule thresholds:
         "results/logs/thresholds.log",
     benchmark:
         "results/benchmarks/thresholds.tsv"
+    priority: 1
     conda:
         CONDA_ENV
     shell:
