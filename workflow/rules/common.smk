@@ -37,16 +37,3 @@ rule resolved_config:
         text=mexfdi_config.canonical(config),
     run:
         mexfdi_config.write_resolved(json.loads(params.text), output[0])
-
-
-# Scheduling on a small machine (priority): the PEM sweeps, the longest jobs of the study,
-# start first; then the critical path (the detectors' models, design, thresholds, campaign);
-# the rest of the order sweep fills the cores in between.
-DETECTOR_MODELS = {d["model"] for d in config["design"]["detectors"]}
-PEM_MODELS = {m["name"] for m in config["ident"]["models"] if m["method"] == "pem"}
-
-
-def model_priority(wildcards):
-    if wildcards.model in PEM_MODELS:
-        return 2
-    return 1 if wildcards.model in DETECTOR_MODELS else 0

@@ -1,5 +1,10 @@
 # Stage 2: order sweeps of the configured model sets, selection, the lecture's VAF table.
 MODELS = [m["name"] for m in config["ident"]["models"]]
+# Scheduling on a small machine (priority): the PEM sweeps, the longest jobs of the study,
+# start first; then the critical path (the detectors' models, design, thresholds, campaign);
+# the rest of the order sweep fills the cores in between.
+DETECTOR_MODELS = {d["model"] for d in config["design"]["detectors"]}
+PEM_MODELS = {m["name"] for m in config["ident"]["models"] if m["method"] == "pem"}
 
 
 rule model_sweep:
@@ -28,7 +33,7 @@ rule model_sweep:
         "results/benchmarks/models/{model}.tsv"
     wildcard_constraints:
         model="|".join(MODELS),
-    priority: model_priority
+    priority: lambda w: 2 if w.model in PEM_MODELS else int(w.model in DETECTOR_MODELS)
     conda:
         CONDA_ENV
     resources:
