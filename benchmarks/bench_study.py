@@ -9,8 +9,9 @@ Usage (from the project root, with the project's environment active)::
 With ``--run`` the workflow runs from an empty ``results/`` in a temporary folder (``-d``), so
 a study already in the project is left alone, and its wall time is printed. Either way the
 ``benchmark:`` files of every job (``results/benchmarks/**.tsv``) are summed per stage: jobs,
-job-seconds (wall), CPU seconds and the largest peak RSS of a job. Start-up is measured in
-the same run: the wall time of a fresh interpreter importing what each stage's job imports
+job-seconds (wall) and the largest peak RSS of a job (their ``cpu_time`` is left out:
+Snakemake samples it, and here jobs of 20–40 s read about 15 s). Start-up is measured in the
+same run: the wall time of a fresh interpreter importing what each stage's job imports
 (``python -m mexfdi <stage>`` runs ``mexfdi.cli`` and then the stage's module), times the
 number of jobs of that stage; its share of the job-seconds is printed.
 """
@@ -50,7 +51,7 @@ def _stage(path: Path, bench: Path) -> str:
 
 
 def summarise(results: Path) -> dict[str, dict[str, float]]:
-    """Per stage: jobs, wall s, CPU s and the largest max_rss (MB) of its benchmark files."""
+    """Per stage: jobs, wall s and the largest max_rss (MB) of its benchmark files."""
     bench = results / "benchmarks"
     out: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
     for path in sorted(bench.rglob("*.tsv")):
@@ -59,7 +60,6 @@ def summarise(results: Path) -> dict[str, dict[str, float]]:
         st = out[_stage(path, bench)]
         st["jobs"] += 1
         st["wall_s"] += float(row["s"])
-        st["cpu_s"] += float(row["cpu_time"] or 0.0)
         st["max_rss_mb"] = max(st["max_rss_mb"], float(row["max_rss"] or 0.0))
     return out
 
@@ -99,19 +99,16 @@ def main() -> int:
         results, wall = run_study(args.cores, extra)
     stages = summarise(results)
     start = {s: startup_s(m) for s, m in STAGE_MODULES.items() if s in stages}
-    print(f"{'stage':<16}{'jobs':>6}{'job-s':>10}{'cpu-s':>10}{'start-up s':>12}"
-          f"{'max RSS MB':>12}")
+    print(f"{'stage':<16}{'jobs':>6}{'job-s':>10}{'start-up s':>12}{'max RSS MB':>12}")
     tot = defaultdict(float)
     for s, st in stages.items():
         up = start.get(s, 0.0) * st["jobs"]
         tot["jobs"] += st["jobs"]
         tot["wall_s"] += st["wall_s"]
-        tot["cpu_s"] += st["cpu_s"]
         tot["startup_s"] += up
-        print(f"{s:<16}{int(st['jobs']):>6}{st['wall_s']:>10.1f}{st['cpu_s']:>10.1f}{up:>12.1f}"
+        print(f"{s:<16}{int(st['jobs']):>6}{st['wall_s']:>10.1f}{up:>12.1f}"
               f"{st['max_rss_mb']:>12.0f}")
-    print(f"{'all':<16}{int(tot['jobs']):>6}{tot['wall_s']:>10.1f}{tot['cpu_s']:>10.1f}"
-          f"{tot['startup_s']:>12.1f}")
+    print(f"{'all':<16}{int(tot['jobs']):>6}{tot['wall_s']:>10.1f}{tot['startup_s']:>12.1f}")
     print(f"start-up share of the job-seconds: {tot['startup_s'] / tot['wall_s']:.1%}")
     if wall is not None:
         print(f"study wall time with -c{args.cores}: {wall:.1f} s ({results.parent})")

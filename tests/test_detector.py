@@ -14,6 +14,7 @@ from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.detector import (
     Detector,
     DetectorError,
+    _outcome,
     directional,
     directional_band,
     judge,
@@ -364,21 +365,8 @@ def _chain_reference(det: Detector, raw: np.ndarray, valid: np.ndarray, onset, t
     alarms = ev.persistent(raw, persistence)
     alarms[:, : det.burn_in] = False
     decisions = iso.isolate_signature(ev.trailing_count(alarms, det.window) > 0, det.signature)
-    alarms = alarms & valid[..., None]
-    decisions = np.where(valid, decisions, -1)
-    d = ev.detect(alarms.any(axis=2), onset, ts)
-    runs, n = decisions.shape
-    named = decisions >= 0
-    last = np.where(named.any(axis=1), n - 1 - np.argmax(named[:, ::-1], axis=1), -1)
-    decided = np.where(last >= 0, decisions[np.arange(runs), np.maximum(last, 0)], -1)
-    iso_t = np.full(runs, np.nan)
-    if onset is not None and truth is not None:
-        wrong = (decisions != truth) & valid
-        wrong[:, : onset + 1] = False
-        last_wrong = np.where(wrong.any(axis=1), n - 1 - np.argmax(wrong[:, ::-1], axis=1),
-                              onset)
-        iso_t = np.where((decided == truth) & d.detected, (last_wrong + 1 - onset) * ts, np.nan)
-    return d.false_alarm, d.detected, d.detection_time, decided, iso_t, d.first_alarm
+    o = _outcome(alarms, decisions, valid, onset, truth, ts)
+    return o.false_alarm, o.detected, o.detection_time, o.decided, o.isolation_time, o.first_alarm
 
 
 @pytest.mark.parametrize("persistence", [1, 3])

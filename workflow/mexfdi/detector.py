@@ -545,11 +545,21 @@ def judge(
             # The symptom memory (module notes): a residual that fired within the window counts.
             memory = ev.trailing_count(alarms, det.window) > 0
             decisions = iso.isolate_signature(memory, det.signature)
-    # A run is judged on its valid samples only. After it stops (NaN residuals) the symptom
-    # memory and the tests' filters still hold evidence from before it, and a decision read
-    # there would depend on how long the other runs of the array last (the array ends with
-    # the longest), so on how the runs were batched.
-    valid = ~np.isnan(channels[..., 0])
+    return _outcome(alarms, decisions, ~np.isnan(channels[..., 0]), onset, truth, ts)
+
+
+def _outcome(
+    alarms: NDArray[np.bool_], decisions: NDArray[np.int64], valid: NDArray[np.bool_],
+    onset: int | None, truth: int | None, ts: float,
+) -> Outcome:
+    """A run's outcome from its per-sample alarms (runs, samples, k) and decisions (runs,
+    samples), read on its valid samples ``valid`` (runs, samples) only.
+
+    After a run stops (NaN residuals) the symptom memory and the tests' filters still hold
+    evidence from before it, and a decision read there would depend on how long the other
+    runs of the array last (the array ends with the longest), so on how the runs were
+    batched.
+    """
     alarms = alarms & valid[..., None]
     decisions = np.where(valid, decisions, -1)
     d = ev.detect(alarms.any(axis=2), onset, ts)
