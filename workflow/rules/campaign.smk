@@ -18,7 +18,7 @@ OUR_TABLE_IDS = [
 
 
 CAMPAIGN_JOBS = campaign_jobs(config)
-# On the critical path (priority above 0, see models.smk), costliest first
+# After every other job that is ready (priorities: models.smk), costliest first
 # (mexfdi.campaign.jobs deals them nearly even; where they are not, the last job to start
 # should not be the longest: one ran alone for 30 s).
 WEIGHT_RANK = {
@@ -42,7 +42,7 @@ for job in CAMPAIGN_JOBS:
             f"results/logs/campaign/{job.id}.log",
         benchmark:
             f"results/benchmarks/campaign/{job.id}.tsv"
-        priority: 1 + WEIGHT_RANK[job.id]
+        priority: WEIGHT_RANK[job.id] - len(CAMPAIGN_JOBS)
         conda:
             CONDA_ENV
         resources:

@@ -21,7 +21,7 @@ rule design:
         "results/logs/design.log",
     benchmark:
         "results/benchmarks/design.tsv"
-    priority: 1
+    priority: 2
     conda:
         CONDA_ENV
     resources:

@@ -1,8 +1,9 @@
 # Stage 2: order sweeps of the configured model sets, selection, the lecture's VAF table.
 MODELS = [m["name"] for m in config["ident"]["models"]]
 # Scheduling on a small machine (priority): the PEM sweeps, the longest jobs of the study,
-# start first; then the critical path (the detectors' models, design, thresholds, campaign);
-# the rest of the order sweep fills the cores in between.
+# start first (3); then the critical path up to the campaign (the detectors' models, design,
+# thresholds: 2); then the rest of the order sweep (1), so that it does not trail the campaign
+# on one core; the campaign's jobs last, costliest first (below 0: campaign.smk).
 DETECTOR_MODELS = {d["model"] for d in config["design"]["detectors"]}
 PEM_MODELS = {m["name"] for m in config["ident"]["models"] if m["method"] == "pem"}
 
@@ -33,7 +34,7 @@ rule model_sweep:
         "results/benchmarks/models/{model}.tsv"
     wildcard_constraints:
         model="|".join(MODELS),
-    priority: lambda w: 2 if w.model in PEM_MODELS else int(w.model in DETECTOR_MODELS)
+    priority: lambda w: 3 if w.model in PEM_MODELS else 1 + (w.model in DETECTOR_MODELS)
     conda:
         CONDA_ENV
     resources:

@@ -25,7 +25,7 @@ rule thresholds_detector:
         "results/benchmarks/thresholds_{detector}.tsv"
     wildcard_constraints:
         detector="|".join(DETECTORS),
-    priority: 1
+    priority: 2
     conda:
         CONDA_ENV
     resources:
@@ -49,7 +49,7 @@ rule thresholds:
         "results/logs/thresholds.log",
     benchmark:
         "results/benchmarks/thresholds.tsv"
-    priority: 1
+    priority: 2
     conda:
         CONDA_ENV
     shell:
