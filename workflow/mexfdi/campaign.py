@@ -1,10 +1,12 @@
-"""The Monte-Carlo campaign: shards of (fault case × fault time × chunk of runs), each an
-independent job that simulates, generates residuals, judges every threshold setting and
-stores per-run outcomes (never traces) as Parquet.
+"""The Monte-Carlo campaign: shards of (fault case × fault time × chunk of runs), each
+simulated, its residuals generated and every threshold setting judged, ``batch_runs`` runs at
+a time, and its per-run outcomes (never traces) stored as a Parquet file; shards are dealt
+into independent jobs (:func:`jobs`).
 
-Run ``r`` of every cell uses the campaign stream's run-``r`` random numbers, so a cell's
-outcomes do not depend on how its runs are chunked, and the tables do not depend on the
-shard size or the number of cores.
+Run ``r`` of every cell uses the campaign stream's run-``r`` random numbers and is judged on
+its own valid samples, so a cell's outcomes do not depend on how its runs are chunked,
+batched or dealt, and the tables do not depend on the shard size, the jobs or the number of
+cores.
 """
 
 from __future__ import annotations
