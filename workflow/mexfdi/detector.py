@@ -406,17 +406,10 @@ def _signature_outcome(
         np.ascontiguousarray(raw, dtype=np.bool_), np.ascontiguousarray(valid), table,
         int(persistence), int(det.burn_in), int(det.window),
         -1 if onset is None else int(onset), -1 if truth is None else int(truth))
-    runs = raw.shape[0]
-    if onset is None:
-        return Outcome(first >= 0, np.zeros(runs, bool), np.full(runs, np.nan), decided,
-                       np.full(runs, np.nan), first)
-    detected = after >= 0
-    iso_t = np.full(runs, np.nan)
-    if truth is not None:
-        ok = (decided == truth) & detected
-        iso_t = np.where(ok, (last_wrong + 1 - onset) * ts, np.nan)
-    return Outcome((first >= 0) & (first <= onset), detected,
-                   np.where(detected, (after - onset) * ts, np.nan), decided, iso_t, first)
+    d = ev.detection(first, None if onset is None else after, onset, ts)
+    return Outcome(d.false_alarm, d.detected, d.detection_time, decided,
+                   _isolation_time(decided, d.detected, last_wrong, onset, truth, ts),
+                   d.first_alarm)
 
 
 @njit(cache=True)
@@ -567,14 +560,27 @@ def _outcome(
     named = decisions >= 0
     last = np.where(named.any(axis=1), n - 1 - np.argmax(named[:, ::-1], axis=1), -1)
     decided = np.where(last >= 0, decisions[np.arange(runs), np.maximum(last, 0)], -1)
-    iso_t = np.full(runs, np.nan)
+    last_wrong = None
     if onset is not None and truth is not None:
         wrong = (decisions != truth) & valid
         wrong[:, : onset + 1] = False  # the onset sample holds pre-fault data (see ev.detect)
-        # First sample after which the decision is right until the end of the valid data.
         last_wrong = np.where(
             wrong.any(axis=1), n - 1 - np.argmax(wrong[:, ::-1], axis=1), onset
         )
-        ok = (decided == truth) & d.detected
-        iso_t = np.where(ok, (last_wrong + 1 - onset) * ts, np.nan)
-    return Outcome(d.false_alarm, d.detected, d.detection_time, decided, iso_t, d.first_alarm)
+    return Outcome(d.false_alarm, d.detected, d.detection_time, decided,
+                   _isolation_time(decided, d.detected, last_wrong, onset, truth, ts),
+                   d.first_alarm)
+
+
+def _isolation_time(
+    decided: NDArray[np.int64], detected: NDArray[np.bool_], last_wrong: NDArray[np.int64] | None,
+    onset: int | None, truth: int | None, ts: float,
+) -> Arr:
+    """Per run, s: from the onset to the first sample after which the decision is the true
+    fault until the end of the valid data (``last_wrong``: the last sample after the onset
+    whose decision is not, the onset where none); NaN where the run is not detected, is
+    decided otherwise, or is fault-free."""
+    if onset is None or truth is None or last_wrong is None:
+        return np.full(decided.shape[0], np.nan)
+    ok = (decided == truth) & detected
+    return np.where(ok, (last_wrong + 1 - onset) * ts, np.nan)

@@ -282,16 +282,23 @@ def detect(alarm: NDArray[np.bool_], onset: int | None, ts: float) -> Detection:
     -------
     Detection
     """
-    first = first_true(alarm, 0)
-    runs = alarm.shape[0]
-    if onset is None:
-        fa = first >= 0
-        return Detection(fa, np.zeros(runs, bool), np.full(runs, np.nan), first)
     # Row ``onset`` still holds the state before the fault acted (the fault changes the plant
     # over the cycle that starts there), so an alarm at or before it is a false alarm and
     # never a detection: the earliest detection is one sample after the onset.
+    after = None if onset is None else first_true(alarm, onset + 1)
+    return detection(first_true(alarm, 0), after, onset, ts)
+
+
+def detection(
+    first: NDArray[np.int64], after: NDArray[np.int64] | None, onset: int | None, ts: float
+) -> Detection:
+    """Detection decisions from each run's first alarm ``first`` and its first alarm after
+    the onset sample ``after`` (shape (runs,), −1 where none; None for a fault-free run), as
+    :func:`detect` finds them (a compiled judge finds them in its own pass)."""
+    runs = first.shape[0]
+    if onset is None:
+        return Detection(first >= 0, np.zeros(runs, bool), np.full(runs, np.nan), first)
     fa = (first >= 0) & (first <= onset)
-    after = first_true(alarm, onset + 1)
     det = after >= 0
     dt = np.where(det, (after - onset) * ts, np.nan)
     return Detection(fa, det, dt, first)

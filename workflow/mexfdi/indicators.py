@@ -60,6 +60,7 @@ def indicator(x: NDArray[np.float64], kind: str) -> NDArray[np.float64]:
 
 #: Codes of :func:`sources`: a telemetry column as it is, and each kind of :data:`KINDS`.
 PLAIN, FROZEN, ZERO = 0, 1, 2
+_CODES = {"frozen": FROZEN, "zero": ZERO}
 
 
 def sources(
@@ -77,7 +78,7 @@ def sources(
         if n in index:
             out[n] = (index[n], PLAIN)
         elif p is not None and p[0] in index:
-            out[n] = (index[p[0]], KINDS.index(p[1]) + 1)
+            out[n] = (index[p[0]], _CODES[p[1]])
     return dict(sorted(out.items(), key=lambda kv: kv[1]))
 
 

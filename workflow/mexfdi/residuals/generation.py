@@ -28,6 +28,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from mexfdi import indicators
+from mexfdi.indicators import FROZEN, ZERO
 from mexfdi.residuals.observer import Observer, ResidualBank, ResidualError
 
 __all__ = ["observer_states", "observer_system", "residual_norms", "residuals"]
@@ -163,8 +164,8 @@ def _infer_n_valid(data, used):  # pragma: no cover - compiled
 def _gather(data, src, code, n_valid, z):  # pragma: no cover - compiled
     # z[t, k, r] = column k at data[r, t] inside the valid part, 0 after it (keeps the
     # recursion finite; those residuals become NaN). Column k is data[..., src[k]] as it is
-    # (code 0) or its indicator (code 1 frozen, 2 zero: mexfdi.indicators.indicator, NaN
-    # where the reading is NaN). Returns the first non-finite value inside a valid part as
+    # (code PLAIN) or its indicator (FROZEN, ZERO: mexfdi.indicators.indicator, NaN where
+    # the reading is NaN). Returns the first non-finite value inside a valid part as
     # (run, sample, k) or (-1, -1, -1).
     runs, samples = data.shape[0], data.shape[1]
     bad_r, bad_t, bad_k = -1, -1, -1
@@ -176,9 +177,9 @@ def _gather(data, src, code, n_valid, z):  # pragma: no cover - compiled
                 for r in range(r0, r1):
                     if t < n_valid[r]:
                         v = data[r, t, c]
-                        if kind == 1 and not np.isnan(v):
+                        if kind == FROZEN and not np.isnan(v):
                             v = 1.0 if t > 0 and v == data[r, t - 1, c] else 0.0
-                        elif kind == 2 and not np.isnan(v):
+                        elif kind == ZERO and not np.isnan(v):
                             v = 1.0 if v == 0.0 else 0.0
                         if not np.isfinite(v) and bad_r < 0:
                             bad_r, bad_t, bad_k = r, t, k
