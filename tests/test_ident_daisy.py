@@ -97,11 +97,18 @@ def test_robot_arm_orders_4_and_6(robot) -> None:
 def test_robot_arm_pem_refines_n4sid(robot) -> None:
     ui, yi, uv, yv = robot
     s = mi.n4sid(ui, yi, 4, block_rows=20)
-    p = mi.pem(ui, yi, s)
-    assert p.meta["cost"] < p.meta["initial_cost"]
-    # measured: prediction 94.9 -> 99.8, simulation 79.4 -> 95.0
+    # Run to the minimum: at the default 20 iterations the search may still be moving, and
+    # where it stops then depends on the machine's rounding.
+    p = mi.pem(ui, yi, s, max_iter=50)
+    assert p.meta["stop"] == "converged"
+    assert p.meta["cost"] < p.meta["initial_cost"] / 10  # measured 0.00372 -> 0.000137
+    # measured: prediction 94.9 -> 99.8 (the criterion PEM minimises), simulation
+    # 78.2 -> 91.8 at the minimum (24 iterations). The free run is not what PEM fits: an
+    # earlier machine read 79.4 -> 95.0 after 20 unconverged iterations.
     assert _pred(p, uv, yv)[0] > 99.0
-    assert _sim(p, uv, yv)[0] > 92.0
+    sim = _sim(p, uv, yv)[0]
+    assert sim > _sim(s, uv, yv)[0] + 10.0
+    assert sim > 90.0
 
 
 @pytest.fixture(scope="module")

@@ -179,3 +179,39 @@ def test_pickled_object_arrays_are_refused(model, tmp_path) -> None:
     with pytest.raises(ModelFileError):
         StateSpaceModel.load(tmp_path / "obj.npz")
     assert zipfile.is_zipfile(tmp_path / "obj.npz")
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 8, 13, 20, 41, 90])
+def test_compiled_state_recursion_is_numpys_loop_bit_for_bit(n) -> None:
+    # The compiled loop calls numpy's own dgemv as `x @ Ft` does, so it must round exactly
+    # as the numpy loop; a different BLAS build or call convention shows in the last bits of
+    # a long, slowly decaying recursion.
+    from mexfdi import blas
+    from mexfdi.ident.model import run_state_recursion, state_recursion_numpy
+
+    assert blas.gemv() is not None, "numpy's dgemv is not bound: the compiled loop is off"
+    rng = np.random.default_rng(n)
+    F = rng.standard_normal((n, n))
+    F *= 0.995 / np.max(np.abs(np.linalg.eigvals(F)))
+    W = rng.standard_normal((3000, 2 * n))[:, ::2]  # a strided drive term is copied first
+    x0 = rng.standard_normal(n)
+    ref = state_recursion_numpy(F, W, x0)
+    got = run_state_recursion(np.asfortranarray(F), W, x0)
+    assert got.shape == (3000, n)
+    np.testing.assert_array_equal(got.view(np.uint64), ref.view(np.uint64))
+
+
+def test_state_recursion_of_no_states_or_samples() -> None:
+    from mexfdi.ident.model import run_state_recursion
+
+    assert run_state_recursion(np.zeros((0, 0)), np.zeros((5, 0)), np.zeros(0)).shape == (5, 0)
+    assert run_state_recursion(np.eye(2), np.zeros((0, 2)), np.ones(2)).shape == (0, 2)
+
+
+def test_state_recursion_is_the_closed_form_of_a_scalar_system() -> None:
+    # x(t) = a^t x0 + Σ_{s<t} a^(t-1-s) w(s) with a = 1/2 and w = 1: x(t) = 2 - a^t (x0 = 1).
+    from mexfdi.ident.model import run_state_recursion
+
+    X = run_state_recursion(np.array([[0.5]]), np.ones((40, 1)), np.array([1.0]))
+    np.testing.assert_allclose(X[:, 0], 2.0 - 0.5 ** np.arange(40), rtol=0, atol=1e-15)
+

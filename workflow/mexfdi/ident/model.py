@@ -30,14 +30,16 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi import blas
 from mexfdi.fileio import atomic_open, read_npz
 
 from .errors import IdentificationError, ModelFileError
 from .initial_state import free_response
 
-__all__ = ["FILE_FORMAT", "StateSpaceModel", "run_state_recursion"]
+__all__ = ["FILE_FORMAT", "StateSpaceModel", "run_state_recursion", "state_recursion_numpy"]
 
 #: Tag stored in every model file, checked on load.
 FILE_FORMAT = "mexfdi.ident.StateSpaceModel/1"
@@ -49,6 +51,9 @@ def run_state_recursion(
     F: NDArray[np.float64], W: NDArray[np.float64], x0: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """States of ``x(t+1) = F x(t) + w(t)``.
+
+    Compiled with numpy's own ``dgemv`` (:mod:`mexfdi.blas`), so each step rounds as
+    :func:`state_recursion_numpy`'s; that loop runs where the library cannot be bound.
 
     Parameters
     ----------
@@ -62,17 +67,47 @@ def run_state_recursion(
     ndarray, shape (N, n)
         ``x(0) .. x(N-1)``.
     """
+    g = blas.gemv()
+    if g is None or W.shape[1] == 0:
+        return state_recursion_numpy(F, W, x0)
+    return _state_recursion(g, np.ascontiguousarray(F.T, dtype=np.float64),
+                            np.ascontiguousarray(W, dtype=np.float64),
+                            np.array(x0, dtype=np.float64))
+
+
+def state_recursion_numpy(
+    F: NDArray[np.float64], W: NDArray[np.float64], x0: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """:func:`run_state_recursion` as a numpy loop, one small GEMV per step (the reference
+    the compiled loop is tested against)."""
     N, n = W.shape
     X = np.empty((N, n))
     if n == 0:
         return X
-    # Row-vector form x^T(t+1) = x^T(t) F^T + w^T(t): one small GEMV per step; the drive
-    # term is computed for all samples at once by the caller.
+    # Row-vector form x^T(t+1) = x^T(t) F^T + w^T(t); the drive term is computed for all
+    # samples at once by the caller.
     Ft = np.ascontiguousarray(F.T)
     x = np.array(x0, dtype=np.float64)
     for t in range(N):
         X[t] = x
         x = x @ Ft + W[t]
+    return X
+
+
+@njit(cache=True)
+def _state_recursion(gemv, Ft, W, x0):  # pragma: no cover - compiled
+    # numpy's loop step for step: y = x @ Ft is numpy's own call (row-major, transposed
+    # dgemv, alpha 1, beta 0), then x = y + w(t) elementwise.
+    N, n = W.shape
+    X = np.empty((N, n))
+    x = x0.copy()
+    y = np.empty(n)
+    for t in range(N):
+        X[t] = x
+        gemv(blas.ROW_MAJOR, blas.TRANS, n, n, 1.0, Ft.ctypes.data, n, x.ctypes.data, 1, 0.0,
+             y.ctypes.data, 1)  # yᵀ = x(t)ᵀ Fᵀ
+        for i in range(n):
+            x[i] = y[i] + W[t, i]  # x(t+1) = F x(t) + w(t)
     return X
 
 
