@@ -20,11 +20,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from mexfdi import jobenv
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,9 +65,11 @@ def main() -> int:
         return 0
     rows = []
     for n in args.runs:
+        # In a campaign job's environment (mexfdi.jobenv).
         out = subprocess.run([sys.executable, __file__, "--results", str(args.results),
                               "--case", args.case, "--child", str(n)],
-                             capture_output=True, text=True, check=True)
+                             capture_output=True, text=True, check=True,
+                             env={**os.environ, **jobenv.ENVIRONMENT})
         r = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append((n, r))
         print(f"{args.case}, {n:5d} runs: {1e3 * r['cpu_s'] / n:7.1f} ms of CPU per run "

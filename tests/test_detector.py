@@ -369,9 +369,13 @@ def _chain_reference(det: Detector, raw: np.ndarray, valid: np.ndarray, onset, t
     return o.false_alarm, o.detected, o.detection_time, o.decided, o.isolation_time, o.first_alarm
 
 
+@pytest.mark.parametrize("contiguous", [False, True])
 @pytest.mark.parametrize("persistence", [1, 3])
 @pytest.mark.parametrize(("onset", "truth"), [(None, None), (120, 1), (120, None), (0, 2)])
-def test_compiled_signature_judge_equals_the_array_chain(persistence, onset, truth) -> None:
+def test_compiled_signature_judge_equals_the_array_chain(persistence, onset, truth,
+                                                         contiguous) -> None:
+    # The pass reads the alarms in their own layout: residual-major as the fancy index on
+    # the last axis leaves them (judge_cell's picked residuals), or C-ordered.
     rng = np.random.default_rng(persistence * 7 + (onset or 0))
     det = Detector("t", None, ("A", "B", "C"), (0, 1, 2, 3),  # type: ignore[arg-type]
                    np.array([[1, 1, 0, 0], [0, 1, 1, 0], [0, 0, 0, 1]], np.int8),
@@ -382,7 +386,10 @@ def test_compiled_signature_judge_equals_the_array_chain(persistence, onset, tru
     r[4, 50:] = np.nan
     ch = directional(r)
     band = ev.Band(np.array([-1.6, -1.4]), np.array([1.5, 1.7]))
-    out = judge(det, ch, band, onset, truth, 0.1, persistence)
+    picked = ch[..., list(det.selected)]
+    assert not picked.flags.c_contiguous
+    picked = np.ascontiguousarray(picked) if contiguous else picked
+    out = judge(det, ch, band, onset, truth, 0.1, persistence, picked=picked)
     raw = ev.outside(ch[..., list(det.selected)], *(
         getattr(directional_band(band), b)[list(det.selected)] for b in ("lower", "upper")))
     want = _chain_reference(det, raw, ~np.isnan(ch[..., 0]), onset, truth, 0.1, persistence)

@@ -155,9 +155,10 @@ def judge_cell(
     c = res.cell
     onset = Fault(c.fault, float(c.fault_time)).onset_sample(ts) if c.fault else None
     truth = det.faults.index(c.fault) if c.fault in det.faults else None
-    # Once for every setting, and C-ordered: numpy's fancy index on the last axis returns it
-    # residual-major, and every setting's alarms would inherit (and copy) that layout.
-    picked = np.ascontiguousarray(res.channels[..., list(det.selected)])
+    # Once for every setting. numpy's fancy index on the last axis returns it residual-major,
+    # which suits the settings' elementwise alarms: a (k,) threshold broadcast against a
+    # C-ordered (runs, samples, k) array would run k-long inner loops.
+    picked = res.channels[..., list(det.selected)]
     out = {
         name: judge(det, res.channels, b, onset, truth, ts, persistence,
                     res.activity.get(b.window) if isinstance(b, AdaptiveThreshold) else None,

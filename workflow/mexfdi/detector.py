@@ -402,8 +402,10 @@ def _signature_outcome(
     chain)."""
     if persistence < 1:
         raise ev.EvaluationError(f"persistence: must be >= 1, got {persistence!r}")
+    # ``raw`` in its own layout: the alarms of residuals picked by a fancy index are
+    # residual-major, and the pass reads them as k sequential streams.
     first, after, decided, last_wrong = _signature_pass(
-        np.ascontiguousarray(raw, dtype=np.bool_), np.ascontiguousarray(valid), table,
+        np.asarray(raw, dtype=np.bool_), np.ascontiguousarray(valid), table,
         int(persistence), int(det.burn_in), int(det.window),
         -1 if onset is None else int(onset), -1 if truth is None else int(truth))
     d = ev.detection(first, None if onset is None else after, onset, ts)

@@ -5,6 +5,7 @@
 import json
 
 from mexfdi import config as mexfdi_config
+from mexfdi import jobenv
 
 mexfdi_config.validate(config)
 validate(config, str(Path(workflow.basedir) / "config" / "schema.yaml"))
@@ -14,11 +15,13 @@ RESOLVED = "results/config.json"
 # the rule files). It holds the dependencies only: Snakemake builds it from a copy under
 # .snakemake/, where a relative path to the project means nothing, so every shell job finds
 # the library of this workflow's tree first on PYTHONPATH instead (the prefix keeps
-# Snakemake's default strict mode).
+# Snakemake's default strict mode). The prefix also sets the job environment of
+# mexfdi.jobenv (the C library's memory thresholds, so batches reuse their memory).
 CONDA_ENV = "../../envs/mexfdi.yaml"
 LIB = str(Path(workflow.basedir) / "workflow")
 shell.prefix(
     "set -euo pipefail; export PYTHONPATH={LIB:q}${{PYTHONPATH:+:$PYTHONPATH}}; "
+    + jobenv.exports().replace("{", "{{").replace("}", "}}")
 )
 # No rule declares threads: every job runs on one thread (the stages call
 # mexfdi.residuals.generation.residuals with its default threads=1, and Snakemake sets the BLAS thread
