@@ -437,20 +437,34 @@ def _signature_pass(raw, valid, table, persistence, burn_in, window, onset,
         held[:] = 0
         memory[:] = 0
         ring[:, :] = False
+        busy = 0  # Σ held + Σ memory: 0 when no residual is outside or remembered
         for t in range(n):
+            # Quiet sample: nothing outside now, in the persistence window (so the sample
+            # leaving it is not outside either) or in the memory (so the ring is all False):
+            # every count stays as it is and the symptom pattern is empty.
+            quiet = busy == 0
+            if quiet:
+                for j in range(k):
+                    if raw[r, t, j]:
+                        quiet = False
+                        break
             code = 0
             alarmed = False
-            slot = t % window
-            for j in range(k):
-                held[j] += raw[r, t, j]
-                if t >= persistence:
-                    held[j] -= raw[r, t - persistence, j]
-                on = held[j] >= persistence and t >= burn_in
-                memory[j] += on - ring[slot, j]  # the alarm of t - window leaves
-                ring[slot, j] = on
-                if memory[j] > 0:
-                    code |= 1 << j
-                alarmed = alarmed or on
+            if not quiet:
+                slot = t % window
+                for j in range(k):
+                    step = np.int64(raw[r, t, j])
+                    if t >= persistence:
+                        step -= raw[r, t - persistence, j]
+                    held[j] += step
+                    on = held[j] >= persistence and t >= burn_in
+                    change = np.int64(on) - ring[slot, j]  # the alarm of t - window leaves
+                    memory[j] += change
+                    ring[slot, j] = on
+                    busy += step + change
+                    if memory[j] > 0:
+                        code |= 1 << j
+                    alarmed = alarmed or on
             if not valid[r, t]:
                 continue
             if alarmed:
