@@ -108,16 +108,25 @@ def rates(
 
 
 def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
-    """Exact binomial confidence interval of a rate ``k/n``."""
-    # Imported here: scipy.stats costs about a second to import, and the jobs that only
-    # apply thresholds (the campaign's) never call this.
-    from scipy import stats
+    """Exact binomial confidence interval of a rate ``k/n``: the ``(1 ∓ level)/2`` quantiles
+    of Beta(k, n − k + 1) and Beta(k + 1, n − k).
+
+    References
+    ----------
+    C. J. Clopper and E. S. Pearson, "The use of confidence or fiducial limits illustrated in
+    the case of the binomial", *Biometrika* 26(4), 1934.
+    """
+    # The quantile is the inverse regularised incomplete beta function itself, the function
+    # scipy.stats.beta.ppf evaluates (tested equal bit for bit) without its argument handling,
+    # which cost 150 µs a call, and without importing scipy.stats (about a second), which the
+    # tables job paid at the very end of the study.
+    from scipy.special import betaincinv
 
     if n == 0:
         return float("nan"), float("nan")
     a = 1.0 - level
-    lo = 0.0 if k == 0 else float(stats.beta.ppf(a / 2, k, n - k + 1))
-    hi = 1.0 if k == n else float(stats.beta.ppf(1 - a / 2, k + 1, n - k))
+    lo = 0.0 if k == 0 else float(betaincinv(k, n - k + 1, a / 2))
+    hi = 1.0 if k == n else float(betaincinv(k + 1, n - k, 1 - a / 2))
     return lo, hi
 
 
