@@ -846,6 +846,23 @@ def test_determinism_and_batch_invariance(fault: str | None) -> None:
     assert not _same(a.data[0], a.data[1])
 
 
+
+def test_noise_is_each_runs_third_child_stream() -> None:
+    # The batch's noise array is filled in place run by run; each row must be what the run's
+    # own noise stream (the third child of its seed) gives as a fresh array.
+    from mexfdi.spacecraft.scenario import run_seed
+
+    cfg = make_config(short)
+    sc = Spacecraft.from_config(cfg)
+    scen = Scenario.from_config("campaign", cfg)
+    runs = [5, 0, 9]
+    d = draw(sc, scen, cfg["seed"], runs)
+    assert d.noise.shape == (3, sc.n_samples, 21)  # the columns of NOISE_COLUMNS
+    for i, r in enumerate(runs):
+        child = run_seed(cfg["seed"], scen.name, r).spawn(4)[2]
+        want = np.random.Generator(np.random.PCG64(child)).standard_normal(d.noise.shape[1:])
+        np.testing.assert_array_equal(d.noise[i], want)
+
 # --------------------------------------------------------------------------------------------
 # 9. Failure criteria
 # --------------------------------------------------------------------------------------------

@@ -124,9 +124,12 @@ class Draws:
     setpoint: Array
 
 
-def _one_run(sc: Spacecraft, scenario: Scenario, seed: np.random.SeedSequence) -> dict[str, Array]:
+def _one_run(sc: Spacecraft, scenario: Scenario, seed: np.random.SeedSequence,
+             noise: Array) -> dict[str, Array]:
     # Plant, sensor and excitation draws use separate child streams so that adding a draw to
-    # one never shifts the numbers of another.
+    # one never shifts the numbers of another. The noise, the one large draw, is written
+    # straight into its row of the batch's array (``noise``, (samples, 21)): the same numbers
+    # in the same order as a fresh array, without stacking 1.7 MB per run afterwards.
     plant_rng, sensor_rng, noise_rng, excite_rng = (
         np.random.Generator(np.random.PCG64(s)) for s in seed.spawn(4)
     )
@@ -173,8 +176,8 @@ def _one_run(sc: Spacecraft, scenario: Scenario, seed: np.random.SeedSequence) -
         "gyro_bias": gy.bias_sigma * sensor_rng.standard_normal(6),
         "gyro_scale": gy.scale_factor * sensor_rng.standard_normal(6),
         "star_bias": sc.star_tracker.bias * sensor_rng.standard_normal(3),
-        "noise": noise_rng.standard_normal((n, _NOISE_WIDTH)),
     }
+    noise_rng.standard_normal(out=noise)
     hold = max(1, round(scenario.prbs_hold_s / sc.ts))
     levels = excite_rng.choice(np.array([-1.0, 1.0]), size=(n // hold + 1, 3))
     out["prbs"] = scenario.prbs_torque_nm * np.repeat(levels, hold, axis=0)[:n]
@@ -203,5 +206,7 @@ def draw(sc: Spacecraft, scenario: Scenario, root_seed: int, runs: Sequence[int]
     -------
     Draws
     """
-    per_run = [_one_run(sc, scenario, run_seed(root_seed, scenario.name, r)) for r in runs]
-    return Draws(**{k: np.stack([d[k] for d in per_run]) for k in per_run[0]})
+    noise = np.empty((len(runs), sc.n_samples, _NOISE_WIDTH))
+    per_run = [_one_run(sc, scenario, run_seed(root_seed, scenario.name, r), noise[i])
+               for i, r in enumerate(runs)]
+    return Draws(**{k: np.stack([d[k] for d in per_run]) for k in per_run[0]}, noise=noise)
