@@ -495,6 +495,23 @@ def test_thruster_torque_geometry() -> None:
     assert np.all(np.linalg.norm(got, axis=1) > 0.3)  # every thruster has a lever arm
 
 
+def test_allocation_table_is_solved_once_per_geometry(base_sc: Spacecraft) -> None:
+    tpn = thr.torque_per_newton(base_sc.thrusters.positions, base_sc.thrusters.directions,
+                                base_sc.center_of_mass)
+    a = thr.allocation_table(tpn, base_sc.thrusters.force_n)
+    b = thr.allocation_table(tpn.copy(order="F"), base_sc.thrusters.force_n)
+    assert a is b  # the same geometry in another layout: the shared table
+    with pytest.raises(ValueError, match="read-only"):
+        a.positive[0, 0] = 1.0
+    # Another geometry or thrust is solved afresh.
+    c = thr.allocation_table(tpn, 2.0 * base_sc.thrusters.force_n)
+    assert c is not a
+    np.testing.assert_allclose(c.capacity, 2.0 * a.capacity, rtol=1e-9)
+    np.testing.assert_array_equal(c.torque, tpn * (2.0 * base_sc.thrusters.force_n))
+    with pytest.raises(ValueError, match="cannot produce"):
+        thr.allocation_table(np.abs(tpn), base_sc.thrusters.force_n)
+
+
 def test_allocation_gives_pure_torques(base_sc: Spacecraft) -> None:
     tau = thr.torque_per_newton(base_sc.thrusters.positions, base_sc.thrusters.directions,
                                 base_sc.center_of_mass) * base_sc.thrusters.force_n

@@ -27,6 +27,7 @@ References
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,6 +90,10 @@ class Allocation:
 def allocation_table(torque_per_n: Array, force_n: float) -> Allocation:
     """Solve the six axis allocation problems for one (nominal) geometry.
 
+    The simulator asks again for every batch of runs and the config check once per job:
+    each geometry is solved once per process (six linear programmes, about 10 ms) and its
+    table shared, with read-only arrays.
+
     Parameters
     ----------
     torque_per_n : ndarray, shape (8, 3)
@@ -106,7 +111,13 @@ def allocation_table(torque_per_n: Array, force_n: float) -> Allocation:
         If some axis cannot be given a pure torque of either sign (the thrusters do not
         positively span the torque space).
     """
-    tau = torque_per_n * force_n  # N·m per unit on-time fraction
+    a = np.ascontiguousarray(torque_per_n, dtype=np.float64)
+    return _solved_allocation(a.tobytes(), a.shape, float(force_n))
+
+
+@functools.lru_cache(maxsize=16)
+def _solved_allocation(raw: bytes, shape: tuple[int, ...], force_n: float) -> Allocation:
+    tau = np.frombuffer(raw).reshape(shape) * force_n  # N·m per unit on-time fraction
     rows = {1.0: np.zeros((3, 8)), -1.0: np.zeros((3, 8))}
     for axis in range(3):
         for sign, table in rows.items():
@@ -121,6 +132,8 @@ def allocation_table(torque_per_n: Array, force_n: float) -> Allocation:
             table[axis] = res.x
     pos, neg = rows[1.0], rows[-1.0]
     capacity = np.stack((1.0 / pos.max(axis=1), 1.0 / neg.max(axis=1)), axis=1)
+    for arr in (pos, neg, capacity, tau):
+        arr.setflags(write=False)
     return Allocation(positive=pos, negative=neg, capacity=capacity, torque=tau)
 
 
