@@ -181,3 +181,21 @@ def test_blocked_normal_equations_are_bitwise_the_chunked_ones(nl, with_d, N, ra
     ref_JtJ, ref_Jte = _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw)
     np.testing.assert_array_equal(JtJ, ref_JtJ)
     np.testing.assert_array_equal(Jte, ref_Jte)
+
+
+@pytest.mark.parametrize(("K", "n"), [(1, 1), (3, 2), (40, 6), (57, 13), (220, 20)])
+def test_compiled_sensitivity_block_is_numpys_loop_bit_for_bit(K, n) -> None:
+    # The compiled block calls numpy's own dgemm as `z @ Ft` does; a different BLAS build or
+    # convention shows in the last bits after a block of 32 chained products.
+    from mexfdi import blas
+    from mexfdi.ident.prediction_error import _sensitivity_block, _sensitivity_block_numpy
+
+    assert blas.gemm() is not None, "numpy's dgemm is not bound: the compiled block is off"
+    rng = np.random.default_rng(K * 100 + n)
+    Z0 = rng.standard_normal((33, K, n))
+    Ft = rng.standard_normal((n, n)) * 0.9 / np.sqrt(n)
+    Fc = rng.standard_normal((40, K, n))[4:36]  # a slice of a larger chunk, as in the PEM
+    want, got = Z0.copy(), Z0.copy()
+    _sensitivity_block_numpy(want, Ft, Fc)
+    _sensitivity_block(blas.gemm(), got, Ft, Fc)
+    np.testing.assert_array_equal(got.view(np.uint64), want.view(np.uint64))

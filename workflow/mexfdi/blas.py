@@ -3,17 +3,21 @@
 A compiled loop that multiplies through numba's ``np.dot`` calls scipy's BLAS, another build
 whose kernels may sum in another order than the library numpy's ``@`` calls; compiling a loop
 for speed would then change the last bits of whatever it computes (the identified models, and
-every table downstream of them). This module binds the CBLAS ``dgemv`` of the library numpy
-itself is linked with, found through numpy's extension module (``dlsym`` searches a library's
-dependencies), and keeps it only if it reproduces numpy's vector-matrix product ``x @ M`` bit
-for bit: :func:`gemv` is None otherwise (no such symbol, or another convention), and callers
-keep their numpy loop.
+every table downstream of them). This module binds the CBLAS ``dgemv`` and ``dgemm`` of the
+library numpy itself is linked with, found through numpy's extension module (``dlsym``
+searches a library's dependencies), and keeps each only if it reproduces numpy's own product
+bit for bit: :func:`gemv` or :func:`gemm` is None otherwise (no such symbol, or another
+convention), and callers keep their numpy loop.
 
 numpy's ``x @ M`` for a vector ``x`` (n,) and a C-ordered ``M`` (n, p) is the row-major,
-transposed ``dgemv`` with ``alpha = 1`` and ``beta = 0``; a compiled loop calls it as::
+transposed ``dgemv`` with ``alpha = 1`` and ``beta = 0``; its ``A @ M`` for C-ordered ``A``
+(m, n) and ``M`` (n, p) is the row-major ``dgemm`` of neither transposed. A compiled loop
+calls them as::
 
     gemv(ROW_MAJOR, TRANS, n, p, 1.0, M.ctypes.data, p, x.ctypes.data, 1, 0.0,
          y.ctypes.data, 1)
+    gemm(ROW_MAJOR, NO_TRANS, NO_TRANS, m, p, n, 1.0, A.ctypes.data, n, M.ctypes.data, p,
+         0.0, out.ctypes.data, p)
 
 References
 ----------
@@ -25,35 +29,39 @@ from __future__ import annotations
 
 import ctypes
 import functools
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numba import njit
 from numpy._core import _multiarray_umath
 
-__all__ = ["ROW_MAJOR", "TRANS", "gemv"]
+__all__ = ["NO_TRANS", "ROW_MAJOR", "TRANS", "gemm", "gemv"]
 
-#: CBLAS ``CblasRowMajor`` and ``CblasTrans``.
-ROW_MAJOR, TRANS = 101, 112
+#: CBLAS ``CblasRowMajor``, ``CblasNoTrans`` and ``CblasTrans``.
+ROW_MAJOR, NO_TRANS, TRANS = 101, 111, 112
 
-#: ``dgemv`` symbols of the libraries numpy ships with or is built against, with their integer
-#: width: numpy's wheels link scipy-openblas with 64-bit integers and suffixed names; a build
-#: against a system CBLAS has the plain name and 32-bit integers.
+#: Name prefix and suffix of the CBLAS symbols of the libraries numpy ships with or is built
+#: against, with their integer width: numpy's wheels link scipy-openblas with 64-bit integers
+#: and suffixed names; a build against a system CBLAS has the plain names and 32-bit integers.
 _SYMBOLS = (
-    ("scipy_cblas_dgemv64_", ctypes.c_int64),
-    ("cblas_dgemv64_", ctypes.c_int64),
-    ("cblas_dgemv", ctypes.c_int),
+    ("scipy_cblas_", "64_", ctypes.c_int64),
+    ("cblas_", "64_", ctypes.c_int64),
+    ("cblas_", "", ctypes.c_int),
 )
 
+#: Argument kinds of the two routines: e an enum (C int), i an integer of the library's width,
+#: d a double, p a pointer.
+_ARGS = {"dgemv": "eeiidpipidpi", "dgemm": "eeeiiidpipidpi"}
 
-def _bind(name: str, integer: type) -> Any | None:
+
+def _bind(routine: str, prefix: str, suffix: str, integer: type) -> Any | None:
     try:
-        f = getattr(ctypes.CDLL(_multiarray_umath.__file__), name)
+        f = getattr(ctypes.CDLL(_multiarray_umath.__file__), prefix + routine + suffix)
     except (OSError, AttributeError):
         return None
-    ptr, dbl, enum = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
-    f.argtypes = [enum, enum, integer, integer, dbl, ptr, integer, ptr, integer, dbl, ptr,
-                  integer]
+    kinds = {"e": ctypes.c_int, "i": integer, "d": ctypes.c_double, "p": ctypes.c_void_p}
+    f.argtypes = [kinds[c] for c in _ARGS[routine]]
     f.restype = None
     return f
 
@@ -66,17 +74,39 @@ def _matvec(g, M, x):  # pragma: no cover - compiled
     return y
 
 
-def _reproduces_numpy(g: Any) -> bool:
-    """``g`` gives numpy's ``x @ M`` bit for bit on products of several shapes (summation
-    order differs between kernels from a few terms on, so the sizes span the kernels'
-    unrolling)."""
-    for n, p in ((1, 1), (3, 2), (7, 7), (13, 20), (33, 17)):
-        # Entries with full mantissas, so a different summation order shows in the last bits.
-        M = np.sin(np.arange(1.0, n * p + 1.0)).reshape(n, p) * 1e3
-        x = np.cos(np.arange(1.0, n + 1.0)) / 7.0
-        if not np.array_equal(_matvec(g, M, x).view(np.uint64), (x @ M).view(np.uint64)):
+@njit(cache=True)
+def _matmat(g, A, M):  # pragma: no cover - compiled
+    m, n = A.shape
+    p = M.shape[1]
+    out = np.empty((m, p))
+    g(ROW_MAJOR, NO_TRANS, NO_TRANS, m, p, n, 1.0, A.ctypes.data, n, M.ctypes.data, p, 0.0,
+      out.ctypes.data, p)
+    return out
+
+
+def _full_mantissas(shape: tuple[int, ...], phase: float) -> np.ndarray:
+    # Entries with full mantissas, so a different summation order shows in the last bits.
+    return np.sin(np.arange(1.0, np.prod(shape) + 1.0) + phase).reshape(shape) * 1e3
+
+
+def _reproduces(compiled: Callable[[Any, np.ndarray, np.ndarray], np.ndarray], g: Any,
+                shapes: tuple[tuple[tuple[int, ...], tuple[int, ...]], ...]) -> bool:
+    """``compiled(g, a, b)`` equals numpy's ``a @ b`` bit for bit on operands of the given
+    shapes (summation order differs between kernels from a few terms on, so the sizes span
+    the kernels' unrolling)."""
+    for sa, sb in shapes:
+        a, b = _full_mantissas(sa, 0.0), _full_mantissas(sb, 0.5) / 7.0
+        if compiled(g, a, b).tobytes() != (a @ b).tobytes():
             return False
     return True
+
+
+def _first_reproducing(routine: str, check: Callable[[Any], bool]) -> Any | None:
+    for prefix, suffix, integer in _SYMBOLS:
+        g = _bind(routine, prefix, suffix, integer)
+        if g is not None and check(g):
+            return g
+    return None
 
 
 @functools.cache
@@ -84,8 +114,17 @@ def gemv() -> Any | None:
     """numpy's CBLAS ``dgemv`` as a ctypes function a compiled function can take as an
     argument, or None when it cannot be found or does not reproduce ``x @ M`` (module notes).
     """
-    for name, integer in _SYMBOLS:
-        g = _bind(name, integer)
-        if g is not None and _reproduces_numpy(g):
-            return g
-    return None
+    shapes = (((1,), (1, 1)), ((3,), (3, 2)), ((7,), (7, 7)), ((13,), (13, 20)),
+              ((33,), (33, 17)))
+    return _first_reproducing(
+        "dgemv", lambda g: _reproduces(lambda g, x, M: _matvec(g, M, x), g, shapes))
+
+
+@functools.cache
+def gemm() -> Any | None:
+    """numpy's CBLAS ``dgemm`` as a ctypes function a compiled function can take as an
+    argument, or None when it cannot be found or does not reproduce ``A @ M`` (module notes).
+    """
+    shapes = (((1, 1), (1, 1)), ((3, 2), (2, 2)), ((10, 4), (4, 4)), ((57, 13), (13, 13)),
+              ((220, 20), (20, 20)), ((5, 40), (40, 9)))
+    return _first_reproducing("dgemm", lambda g: _reproduces(_matmat, g, shapes))

@@ -45,7 +45,10 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
+
+from mexfdi import blas
 
 from .equation_error import ArxModel
 from .errors import IdentificationError, IoData, as_io_data, check_order
@@ -204,6 +207,7 @@ def _normal_equations(
     Zb = np.empty((_BLOCK + 1, K, n))
     Zb[0] = dx0
     Pb = np.empty((_BLOCK, K, nl))
+    gemm = blas.gemm()
     for t0 in range(0, N, _CHUNK):
         Tc = min(_CHUNK, N - t0)
         if Tc < Mw3.shape[1]:
@@ -212,9 +216,10 @@ def _normal_equations(
         G = np.matmul(S[t0 : t0 + Tc, : n + m], out, out=Gb[:Tc]).reshape(Tc, K, nl)
         for b0 in range(0, Tc, _BLOCK):
             Tb = min(_BLOCK, Tc - b0)
-            for z, z_next, f in zip(Zb[:Tb], Zb[1 : Tb + 1], Fc[b0 : b0 + Tb], strict=True):
-                np.matmul(z, Ft, out=z_next)
-                z_next += f
+            if gemm is None:
+                _sensitivity_block_numpy(Zb, Ft, Fc[b0 : b0 + Tb])
+            else:
+                _sensitivity_block(gemm, Zb, Ft, Fc[b0 : b0 + Tb])
             psi = np.matmul(Zb[:Tb], Ct, out=Pb[:Tb])  # (Tb, K, l)
             psi += G[b0 : b0 + Tb]
             np.negative(psi, out=psi)
@@ -224,6 +229,31 @@ def _normal_equations(
         JtJ += Mw @ Mw.T
         Jte += Mw @ Ew[t0 : t0 + Tc].reshape(-1)
     return JtJ, Jte
+
+
+def _sensitivity_block_numpy(Zb: Arr, Ft: Arr, Fc: Arr) -> None:
+    """``∂x̂(t+1) = ∂x̂(t) Fᵀ + f(t)`` over a block, in place: ``Zb[0]`` (K, n) holds the
+    block's first ``∂x̂``, ``Zb[1 : T + 1]`` receives the next ones for the forcing ``Fc``
+    (T, K, n). The reference of :func:`_sensitivity_block`."""
+    for z, z_next, f in zip(Zb[: len(Fc)], Zb[1 : len(Fc) + 1], Fc, strict=True):
+        np.matmul(z, Ft, out=z_next)
+        z_next += f
+
+
+@njit(cache=True)
+def _sensitivity_block(gemm, Zb, Ft, Fc):  # pragma: no cover - compiled
+    # _sensitivity_block_numpy step for step: each z @ Ft is numpy's own dgemm call (row
+    # major, neither transposed, alpha 1, beta 0) on the contiguous (K, n) slices of Zb, then
+    # the forcing added elementwise; a Python step cost about 5 µs besides its product.
+    T, K, n = Fc.shape
+    size = K * n * Zb.itemsize
+    for i in range(T):
+        gemm(blas.ROW_MAJOR, blas.NO_TRANS, blas.NO_TRANS, K, n, n, 1.0,
+             Zb.ctypes.data + i * size, n, Ft.ctypes.data, n, 0.0,
+             Zb.ctypes.data + (i + 1) * size, n)  # ∂x̂(t+1) = ∂x̂(t) Fᵀ
+        for a in range(K):
+            for b in range(n):
+                Zb[i + 1, a, b] += Fc[i, a, b]  # + f(t)
 
 
 @dataclass(frozen=True, eq=False)
