@@ -117,7 +117,7 @@ def gemv() -> Any | None:
     shapes = (((1,), (1, 1)), ((3,), (3, 2)), ((7,), (7, 7)), ((13,), (13, 20)),
               ((33,), (33, 17)))
     return _first_reproducing(
-        "dgemv", lambda g: _reproduces(lambda g, x, M: _matvec(g, M, x), g, shapes))
+        "dgemv", lambda g: _reproduces(lambda f, x, M: _matvec(f, M, x), g, shapes))
 
 
 @functools.cache
