@@ -214,4 +214,3 @@ def test_state_recursion_is_the_closed_form_of_a_scalar_system() -> None:
 
     X = run_state_recursion(np.array([[0.5]]), np.ones((40, 1)), np.array([1.0]))
     np.testing.assert_allclose(X[:, 0], 2.0 - 0.5 ** np.arange(40), rtol=0, atol=1e-15)
-

@@ -13,4 +13,3 @@ def test_exports_set_the_environment_in_a_shell() -> None:
     got = dict(line.split("=", 1) for line in out.splitlines() if "=" in line)
     for k, v in jobenv.ENVIRONMENT.items():
         assert got[k] == v
-

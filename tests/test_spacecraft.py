@@ -863,7 +863,6 @@ def test_determinism_and_batch_invariance(fault: str | None) -> None:
     assert not _same(a.data[0], a.data[1])
 
 
-
 def test_noise_is_each_runs_third_child_stream() -> None:
     # The batch's noise array is filled in place run by run; each row must be what the run's
     # own noise stream (the third child of its seed) gives as a fresh array.
@@ -879,6 +878,7 @@ def test_noise_is_each_runs_third_child_stream() -> None:
         child = run_seed(cfg["seed"], scen.name, r).spawn(4)[2]
         want = np.random.Generator(np.random.PCG64(child)).standard_normal(d.noise.shape[1:])
         np.testing.assert_array_equal(d.noise[i], want)
+
 
 # --------------------------------------------------------------------------------------------
 # 9. Failure criteria

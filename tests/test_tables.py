@@ -84,7 +84,6 @@ def test_clopper_pearson_against_definition() -> None:
     assert metrics.clopper_pearson(0, 10)[1] == pytest.approx(1 - 0.025 ** (1 / 10))
 
 
-
 @pytest.mark.parametrize("n", [1, 2, 7, 10, 50, 100, 1000])
 def test_clopper_pearson_is_scipys_beta_quantile_bit_for_bit(n) -> None:
     # The tables' interval columns were written from scipy.stats.beta.ppf; the inverse
@@ -96,6 +95,7 @@ def test_clopper_pearson_is_scipys_beta_quantile_bit_for_bit(n) -> None:
         want_lo = 0.0 if k == 0 else float(stats.beta.ppf(a / 2, k, n - k + 1))
         want_hi = 1.0 if k == n else float(stats.beta.ppf(1 - a / 2, k + 1, n - k))
         assert (lo, hi) == (want_lo, want_hi), (k, n)
+
 
 def test_single_run_row_uses_the_first_run() -> None:
     outcomes = [_o("Thruster2Open", 100.0, 1, ok=False), _o("Thruster2Open", 100.0, 0, ok=False)]
