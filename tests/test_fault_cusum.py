@@ -186,6 +186,85 @@ def test_compiled_recursion_matches_the_numpy_reference() -> None:
     assert np.isnan(fast[1, 90:]).all()
 
 
+
+def _cusum_one_sum_at_a_time(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):
+    """The recursion in plain Python floats, every sample through every step and every
+    product summed over its terms in order, one output after another: the rounding the
+    compiled loop must keep bit for bit (it interleaves the sums and skips samples at rest)."""
+    runs, n, k = z.shape
+    ns, m = Ao.shape[0], du.shape[2]
+    g = np.full((runs, n), np.nan)
+    for r in range(runs):
+        e, mz, mp, s = [0.0] * ns, [0.0] * k, [0.0] * k, 0.0
+        for t in range(n):
+            if not valid[r, t]:
+                continue
+            if t < start:
+                mz = [lam * mz[j] + (1.0 - lam) * float(z[r, t, j]) for j in range(k)]
+                g[r, t] = 0.0
+                continue
+            q = []
+            for j in range(k):
+                acc = 0.0
+                for i in range(ns):
+                    acc += float(Co[j, i]) * e[i]
+                for i in range(m):
+                    acc += float(Do[j, i]) * float(du[r, t, i])
+                q.append(acc)
+            W = Ws[binned[r, t]]
+            inc = 0.0
+            for j in range(k):
+                p = 0.0
+                for i in range(k):
+                    p += float(W[j, i]) * q[i]
+                zt, pt = float(z[r, t, j]) - mz[j], p - mp[j]
+                inc += pt * zt - 0.5 * pt * pt
+                mz[j] = lam * mz[j] + (1.0 - lam) * float(z[r, t, j])
+                mp[j] = lam * mp[j] + (1.0 - lam) * p
+            s += inc
+            fresh = s <= 0.0
+            if fresh:
+                s, mp = 0.0, [0.0] * k
+            en = []
+            for i in range(ns):
+                acc = 0.0
+                if not fresh:
+                    for c in range(ns):
+                        acc += float(Ao[i, c]) * e[c]
+                for c in range(m):
+                    acc += float(Bo[i, c]) * float(du[r, t, c])
+                en.append(acc)
+            e = en
+            g[r, t] = s
+    return g
+
+
+@pytest.mark.parametrize("pulses", [0.1, 0.95])  # stuck closed: sparse; stuck open: dense
+def test_compiled_recursion_keeps_every_sums_rounding(pulses) -> None:
+    # A feedthrough D, signed zeros in the input change, a run that stops and one that starts
+    # invalid, long stretches at rest and restarts: the compiled loop must give the bits of
+    # the one-sum-at-a-time recursion (the campaign's tables depend on them).
+    rng = np.random.default_rng(int(pulses * 100))
+    runs, n, k, ns, m = 3, 400, 3, 5, 4
+    Ao = rng.standard_normal((ns, ns))
+    Ao *= 0.9 / np.abs(np.linalg.eigvals(Ao)).max()
+    Bo, Co = rng.standard_normal((ns, m)), rng.standard_normal((k, ns))
+    Do = rng.standard_normal((k, m)) * (rng.random((k, m)) < 0.5)
+    Ws = rng.standard_normal((4, k, k))
+    binned = rng.integers(0, 4, (runs, n))
+    du = np.where(rng.random((runs, n, 1)) < pulses, rng.standard_normal((runs, n, m)), 0.0)
+    du[rng.random((runs, n)) < 0.05, 1] = -0.0
+    du[:, 150:220] = 0.0  # a quiet stretch: the test comes to rest
+    z = rng.standard_normal((runs, n, k))
+    z[:, 250:300] += 2.0 * du[:, 250:300, :k]  # evidence: the statistic leaves zero
+    valid = np.ones((runs, n), bool)
+    valid[1, 320:] = False
+    valid[2, :7] = False
+    args = (z, du, valid, binned, Ws, Ao, Bo, Co, Do, 0.95, 10)
+    got, want = _cusum(*args), _cusum_one_sum_at_a_time(*args)
+    assert np.nanmax(want) > 1.0 and np.sum(want[:, 10:] == 0.0) > 50
+    np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+
 def test_a_bias_along_the_signature_is_not_integrated() -> None:
     # Thruster 2 on all through, a fault-free residual biased by 0.8 of the steady signature:
     # without the bias removal the log-likelihood ratio climbs without bound; with it, the

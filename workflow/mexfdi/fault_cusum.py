@@ -200,12 +200,20 @@ def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):  # pragma: no 
     # Per run, the recursion of the module notes with explicit loops (no temporaries: the
     # campaign runs it for every fault on every run). z (R, N, k) whitened residuals; du
     # (R, N, m) the fault's input change; binned (R, N) the whitening bin; Ws (bins, k, k).
+    # Every product is summed over its terms in order, term by term into its own
+    # accumulator: the outputs' sums are interleaved (output index innermost, over the
+    # transposed matrices), so LLVM runs them side by side instead of one chain after
+    # another, and each output's bits are those of its own sum.
     runs, n, k = z.shape
     ns, m = Ao.shape[0], du.shape[2]
+    AoT, BoT = np.ascontiguousarray(Ao.T), np.ascontiguousarray(Bo.T)
+    CoT, DoT = np.ascontiguousarray(Co.T), np.ascontiguousarray(Do.T)
+    WsT = np.ascontiguousarray(Ws.transpose(0, 2, 1))
     g = np.full((runs, n), np.nan)
     e = np.zeros(ns)
     en = np.zeros(ns)
     q = np.zeros(k)
+    p = np.zeros(k)
     mz = np.zeros(k)
     mp = np.zeros(k)
     for r in range(runs):
@@ -213,49 +221,66 @@ def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):  # pragma: no 
         mz[:] = 0.0
         mp[:] = 0.0
         s = 0.0
+        # At rest: just restarted (s = 0, m_ψ = 0) with e = 0. A sample of no input change
+        # then leaves the test at rest (ψ = 0 exactly, so g stays 0: a stuck-closed valve
+        # between its pulses); only the residuals' bias filter moves.
+        rest = True
         for t in range(n):
             if not valid[r, t]:
                 continue
-            if t < start:
+            idle = True
+            for c in range(m):
+                if du[r, t, c] != 0.0:
+                    idle = False
+                    break
+            if t < start or (rest and idle):
                 for j in range(k):
                     mz[j] = lam * mz[j] + (1.0 - lam) * z[r, t, j]
                 g[r, t] = 0.0
                 continue
             # q = Co e + Do Δu (the signature before whitening)
-            for j in range(k):
-                acc = 0.0
-                for i in range(ns):
-                    acc += Co[j, i] * e[i]
-                for i in range(m):
-                    acc += Do[j, i] * du[r, t, i]
-                q[j] = acc
-            W = Ws[binned[r, t]]
+            q[:] = 0.0
+            for i in range(ns):
+                ei = e[i]
+                for j in range(k):
+                    q[j] += CoT[i, j] * ei
+            for i in range(m):
+                di = du[r, t, i]
+                for j in range(k):
+                    q[j] += DoT[i, j] * di
+            # ψ̃ = W_b q, then its bias removed
+            WT = WsT[binned[r, t]]
+            p[:] = 0.0
+            for i in range(k):
+                qi = q[i]
+                for j in range(k):
+                    p[j] += WT[i, j] * qi
             inc = 0.0
             for j in range(k):
-                p = 0.0  # ψ̃_j = (W_b q)_j, then its bias removed
-                for i in range(k):
-                    p += W[j, i] * q[i]
                 zt = z[r, t, j] - mz[j]  # z̃ = z − m_z(t−1)
-                pt = p - mp[j]  # ψ̃ = ψ − m_ψ(t−1)
+                pt = p[j] - mp[j]  # ψ̃ = ψ − m_ψ(t−1)
                 inc += pt * zt - 0.5 * pt * pt  # ψ̃ᵀz̃ − ½ ψ̃ᵀψ̃
                 mz[j] = lam * mz[j] + (1.0 - lam) * z[r, t, j]
-                mp[j] = lam * mp[j] + (1.0 - lam) * p
+                mp[j] = lam * mp[j] + (1.0 - lam) * p[j]
             s += inc
             fresh = s <= 0.0
             if fresh:
                 # restart: the onset is now, its signature is zero before it
                 s = 0.0
-                for j in range(k):
-                    mp[j] = 0.0
-            for i in range(ns):
-                acc = 0.0
-                if not fresh:
-                    for c in range(ns):
-                        acc += Ao[i, c] * e[c]
-                for c in range(m):
-                    acc += Bo[i, c] * du[r, t, c]
-                en[i] = acc  # e ← Ao e + Bo Δu (from e = 0 after a restart)
-            e[:] = en
+                mp[:] = 0.0
+            # e ← Ao e + Bo Δu (from e = 0 after a restart)
+            en[:] = 0.0
+            if not fresh:
+                for c in range(ns):
+                    ec = e[c]
+                    for i in range(ns):
+                        en[i] += AoT[c, i] * ec
+            for c in range(m):
+                dc = du[r, t, c]
+                for i in range(ns):
+                    en[i] += BoT[c, i] * dc
+            e, en = en, e
+            rest = fresh and idle
             g[r, t] = s
     return g
 
