@@ -52,20 +52,22 @@ def _one_pole(z: Arr, lam: float, clip: float) -> Arr:
     # scipy.signal.lfilter: the campaign's jobs would import scipy.signal (≈ 1 s each) for
     # this alone. The same two products summed in the same order as lfilter's transposed
     # direct form, so the same bits (tested against it). min/max are exact, so the bound
-    # gives the bits of np.clip.
+    # gives the bits of np.clip. The k components run side by side (component innermost):
+    # k independent recursions instead of one long chain at a time, in the arrays' order.
     runs, n, k = z.shape
     out = np.empty_like(z)
+    m = np.zeros(k)
     b = 1.0 - lam
     for r in range(runs):
-        for j in range(k):
-            m = 0.0
-            for t in range(n):
+        m[:] = 0.0
+        for t in range(n):
+            for j in range(k):
                 x = z[r, t, j]
                 if np.isnan(x):
                     x = 0.0  # no evidence after a stop (residuals are finite before it)
                 x = min(max(x, -clip), clip)
-                m = b * x + lam * m  # m(t) = (1 − λ) z(t) + λ m(t−1)
-                out[r, t, j] = m
+                m[j] = b * x + lam * m[j]  # m(t) = (1 − λ) z(t) + λ m(t−1)
+                out[r, t, j] = m[j]
     return out
 
 
