@@ -85,6 +85,56 @@ def test_resolved_config_round_trips_through_the_cli(tmp_path: Path) -> None:
     assert (tmp_path / "again.json").read_text() == out.read_text()
 
 
+def test_a_stamped_resolved_config_is_validated_once(tmp_path: Path, monkeypatch) -> None:
+    # The workflow's stages read results/config.json: its stamp says write_resolved validated
+    # this very content under this schema and validator, so load does not check it again.
+    cfg = cfg_with(_tiny_floats)
+    path = tmp_path / "config.json"
+    config.write_resolved(cfg, path)
+    assert config.stamp_path(path) == tmp_path / "config.json.validated"
+    assert config.stamp_path(path).read_text().strip() == config.validation_digest(cfg)
+
+    def validated_again(_cfg: Any) -> None:
+        raise AssertionError("a stamped resolved config was validated again")
+
+    monkeypatch.setattr(config, "validate", validated_again)
+    assert config.load(path) == cfg
+    # Merged with another file it is a new config: validated.
+    other = tmp_path / "other.yaml"
+    other.write_text("seed: 7\n")
+    with pytest.raises(AssertionError, match="validated again"):
+        config.load(path, other)
+
+
+def test_an_edited_resolved_config_is_validated_despite_its_stamp(tmp_path: Path) -> None:
+    path = tmp_path / "config.json"
+    config.write_resolved(_base(), path)
+    edited = json.loads(path.read_text())
+    edited["ts"] = -0.1
+    path.write_text(json.dumps(edited))
+    with pytest.raises(ConfigError, match=r"'ts'.*-0\.1"):
+        config.load(path)
+    # A stamp that is not the digest (damaged, or of an older validator) vouches for nothing.
+    config.stamp_path(path).write_text("0" * 64 + "\n")
+    with pytest.raises(ConfigError, match=r"'ts'.*-0\.1"):
+        config.load(path)
+    config.stamp_path(path).write_bytes(b"\xff\xfe")
+    with pytest.raises(ConfigError, match=r"'ts'.*-0\.1"):
+        config.load(path)
+
+
+def test_the_validation_digest_covers_the_schema_and_the_content(tmp_path: Path,
+                                                               monkeypatch) -> None:
+    cfg = _base()
+    digest = config.validation_digest(cfg)
+    assert config.validation_digest(copy.deepcopy(cfg)) == digest
+    assert config.validation_digest(cfg_with(lambda c: c.update(seed=c["seed"] + 1))) != digest
+    schema = tmp_path / "schema.yaml"
+    schema.write_text(config.SCHEMA_PATH.read_text() + "\n# another schema\n")
+    monkeypatch.setattr(config, "SCHEMA_PATH", schema)
+    assert config.validation_digest(cfg) != digest
+
+
 def test_a_json_config_that_is_not_json_names_the_file(tmp_path: Path) -> None:
     bad = tmp_path / "config.json"
     bad.write_text('{"ts": 0.1,')

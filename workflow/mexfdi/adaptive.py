@@ -15,7 +15,6 @@ from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import optimize
 
 from mexfdi.evaluation import Arr, EvaluationError
 from mexfdi.setting_fields import JsonSetting
@@ -95,6 +94,10 @@ def fit_adaptive(r_h: ArrayLike, a: ArrayLike, th: float, window: int) -> Adapti
     window : int
         Recorded with the threshold so the same activity is computed when it is applied.
     """
+    # Imported here: only the tuning fits the threshold, and scipy.optimize takes about
+    # 0.35 s to import in every job.
+    from scipy import optimize
+
     r = np.asarray(r_h, dtype=np.float64)
     av = np.asarray(a, dtype=np.float64).reshape(-1)
     flat = r.reshape(-1, r.shape[2])

@@ -19,9 +19,8 @@ import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import jsonschema
 import numpy as np
 import yaml
 
@@ -31,6 +30,9 @@ from mexfdi.spacecraft.faults import Fault, FaultError, all_actuator
 from mexfdi.spacecraft.params import Flexible, Thrusters
 from mexfdi.spacecraft.thrusters import allocation_table, torque_per_newton
 from mexfdi.telemetry import first_offence
+
+if TYPE_CHECKING:
+    import jsonschema
 
 #: The schema shipped with the workflow.
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "config" / "schema.yaml"
@@ -59,7 +61,10 @@ def load_schema(path: str | os.PathLike[str] = SCHEMA_PATH) -> dict[str, Any]:
 
 @functools.cache
 def _validator(path: str) -> jsonschema.Draft202012Validator:
-    # Parsing the schema's YAML dominates a validation: once per process.
+    # Parsing the schema's YAML dominates a validation: once per process. Imported here: a
+    # stage reading a stamped resolved config (load) never validates it again.
+    import jsonschema
+
     return jsonschema.Draft202012Validator(load_schema(path))
 
 
@@ -105,7 +110,11 @@ def load(*paths: str | os.PathLike[str]) -> dict[str, Any]:
     """Load and merge YAML/JSON config files (later files override), then validate.
 
     Files ending in ``.json`` (the resolved ``results/config.json``) are read as JSON, the
-    others as YAML (:func:`read`).
+    others as YAML (:func:`read`). A single file whose stamp (:func:`stamp_path`, written by
+    :func:`write_resolved`) is the digest of its content under this validator and schema
+    (:func:`validation_digest`) has been validated already and is not checked again: every
+    stage of the workflow reads such a file. Any other content, an edit of the file included,
+    is validated.
 
     Raises
     ------
@@ -117,8 +126,32 @@ def load(*paths: str | os.PathLike[str]) -> dict[str, Any]:
         if not isinstance(part, dict):
             raise ConfigError(f"config file {os.fspath(p)!r} must hold a mapping, got {part!r}")
         cfg = merge(cfg, part)
-    validate(cfg)
+    if not (len(paths) == 1 and _stamped(paths[0], cfg)):
+        validate(cfg)
     return cfg
+
+
+def stamp_path(path: str | os.PathLike[str]) -> Path:
+    """The validation stamp beside a resolved config: ``<path>.validated``."""
+    p = Path(path)
+    return p.with_name(p.name + ".validated")
+
+
+def validation_digest(cfg: Mapping[str, Any]) -> str:
+    """SHA-256 of a config's canonical form together with the schema and the source of this
+    module (the validator): a stamp of it vouches for this content under these checks only."""
+    h = hashlib.sha256()
+    for part in (SCHEMA_PATH.read_bytes(), Path(__file__).read_bytes(), canonical(cfg).encode()):
+        h.update(hashlib.sha256(part).digest())
+    return h.hexdigest()
+
+
+def _stamped(path: str | os.PathLike[str], cfg: Mapping[str, Any]) -> bool:
+    try:
+        text = stamp_path(path).read_text(encoding="ascii")
+    except (OSError, UnicodeDecodeError):
+        return False
+    return text.strip() == validation_digest(cfg)
 
 
 def validate(cfg: Mapping[str, Any]) -> None:
@@ -718,6 +751,8 @@ def canonical(cfg: Mapping[str, Any]) -> str:
 
 
 def write_resolved(cfg: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
-    """Validate and write the merged config as JSON, atomically."""
+    """Validate and write the merged config as JSON, atomically, and its validation stamp
+    beside it (:func:`stamp_path`), so that :func:`load` does not validate it again."""
     validate(cfg)
     write_text(path, json.dumps(cfg, indent=1, sort_keys=True, allow_nan=False))
+    write_text(stamp_path(path), validation_digest(cfg) + "\n")

@@ -16,7 +16,6 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
-from scipy import optimize
 
 from mexfdi.evaluation import Arr, EvaluationError, fault_free_samples
 from mexfdi.residuals.whitening import whitening
@@ -45,6 +44,8 @@ def cusum_threshold(arl: float, k: float = 0.5) -> float:
         raise EvaluationError(f"arl: must be > 2 samples, got {arl!r}")
     if not k > 0.0:
         raise EvaluationError(f"k: must be > 0, got {k!r}")
+    from scipy import optimize  # here: only the tuning sets h (a 0.35 s import for every job)
+
     return float(optimize.brentq(lambda h: siegmund_arl(h, k) - 2.0 * arl, 0.0, 200.0))
 
 

@@ -32,6 +32,8 @@ rule resolved_config:
     """The merged, validated config every stage reads; rewritten when the config changes."""
     output:
         RESOLVED,
+        # Its validation stamp: the stages' jobs read RESOLVED without validating it again.
+        str(mexfdi_config.stamp_path(RESOLVED)),
     log:
         "results/logs/config.log",
     benchmark:

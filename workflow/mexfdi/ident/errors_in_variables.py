@@ -46,7 +46,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import optimize
 
 from .equation_error import ArxModel
 from .errors import IdentificationError, as_io_data, check_order
@@ -149,6 +148,8 @@ def _frisch_miso(
         if sy < 0:
             return np.inf
         return _mismatch(th, sy, s * w, n, m, P @ th, lags)
+
+    from scipy import optimize  # here: the other estimators' jobs need not import it
 
     ss = np.linspace(0.0, s_max, grid + 1)[:-1]
     vals = np.array([crit(s) for s in ss])

@@ -32,7 +32,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import linprog
 
 Array = NDArray[np.float64]
 
@@ -117,6 +116,10 @@ def allocation_table(torque_per_n: Array, force_n: float) -> Allocation:
 
 @functools.lru_cache(maxsize=16)
 def _solved_allocation(raw: bytes, shape: tuple[int, ...], force_n: float) -> Allocation:
+    # Imported here: only a job that simulates or validates a config solves the programmes,
+    # and scipy.optimize takes about 0.35 s to import.
+    from scipy.optimize import linprog
+
     tau = np.frombuffer(raw).reshape(shape) * force_n  # N·m per unit on-time fraction
     rows = {1.0: np.zeros((3, 8)), -1.0: np.zeros((3, 8))}
     for axis in range(3):
