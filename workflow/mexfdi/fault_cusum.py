@@ -195,15 +195,24 @@ def bins(mode: ArrayLike, edges: ArrayLike, modes: Sequence[int]) -> NDArray[np.
     return out
 
 
+@njit(cache=True, inline="always")
+def _add_product(out, MT, x):  # pragma: no cover - compiled
+    # out += M x for M given as its transpose MT (len(x), len(out)): each out[j] gets its
+    # terms M[j, 0] x[0], M[j, 1] x[1], … in order, every output's sum side by side.
+    for i in range(x.size):
+        xi = x[i]
+        for j in range(out.size):
+            out[j] += MT[i, j] * xi
+
+
 @njit(cache=True)
 def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):  # pragma: no cover
     # Per run, the recursion of the module notes with explicit loops (no temporaries: the
     # campaign runs it for every fault on every run). z (R, N, k) whitened residuals; du
     # (R, N, m) the fault's input change; binned (R, N) the whitening bin; Ws (bins, k, k).
-    # Every product is summed over its terms in order, term by term into its own
-    # accumulator: the outputs' sums are interleaved (output index innermost, over the
-    # transposed matrices), so LLVM runs them side by side instead of one chain after
-    # another, and each output's bits are those of its own sum.
+    # Every product is summed over its terms in order (_add_product): the outputs' sums run
+    # side by side instead of one chain after another, and each output keeps the bits of its
+    # own sum.
     runs, n, k = z.shape
     ns, m = Ao.shape[0], du.shape[2]
     AoT, BoT = np.ascontiguousarray(Ao.T), np.ascontiguousarray(Bo.T)
@@ -240,21 +249,11 @@ def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):  # pragma: no 
                 continue
             # q = Co e + Do Δu (the signature before whitening)
             q[:] = 0.0
-            for i in range(ns):
-                ei = e[i]
-                for j in range(k):
-                    q[j] += CoT[i, j] * ei
-            for i in range(m):
-                di = du[r, t, i]
-                for j in range(k):
-                    q[j] += DoT[i, j] * di
+            _add_product(q, CoT, e)
+            _add_product(q, DoT, du[r, t])
             # ψ̃ = W_b q, then its bias removed
-            WT = WsT[binned[r, t]]
             p[:] = 0.0
-            for i in range(k):
-                qi = q[i]
-                for j in range(k):
-                    p[j] += WT[i, j] * qi
+            _add_product(p, WsT[binned[r, t]], q)
             inc = 0.0
             for j in range(k):
                 zt = z[r, t, j] - mz[j]  # z̃ = z − m_z(t−1)
@@ -271,14 +270,8 @@ def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):  # pragma: no 
             # e ← Ao e + Bo Δu (from e = 0 after a restart)
             en[:] = 0.0
             if not fresh:
-                for c in range(ns):
-                    ec = e[c]
-                    for i in range(ns):
-                        en[i] += AoT[c, i] * ec
-            for c in range(m):
-                dc = du[r, t, c]
-                for i in range(ns):
-                    en[i] += BoT[c, i] * dc
+                _add_product(en, AoT, e)
+            _add_product(en, BoT, du[r, t])
             e, en = en, e
             rest = fresh and idle
             g[r, t] = s
