@@ -89,9 +89,9 @@ class Allocation:
 def allocation_table(torque_per_n: Array, force_n: float) -> Allocation:
     """Solve the six axis allocation problems for one (nominal) geometry.
 
-    The simulator asks again for every batch of runs and the config check once per job:
-    each geometry is solved once per process (six linear programmes, about 10 ms) and its
-    table shared, with read-only arrays.
+    The simulator asks again for every batch of runs, after the config check asked when the
+    config was validated: each geometry is solved once per process (six linear programmes,
+    about 10 ms) and its table shared, with read-only arrays.
 
     Parameters
     ----------
