@@ -77,7 +77,8 @@ def test_judge_wrong_isolation_and_fault_free() -> None:
 
 
 def test_judge_with_the_selected_channels_given_is_the_same_judge() -> None:
-    # A cell judged under many settings copies channels[..., selected] once and passes it.
+    # A cell judged under many settings copies channels[..., selected] and reads the valid
+    # samples once, and passes them.
     rng = np.random.default_rng(4)
     det = _detector([[1, 0, 1], [0, 1, 1]], selected=(0, 3, 1), window=3)
     ch = directional(rng.standard_normal((4, 200, 2)))
@@ -88,9 +89,17 @@ def test_judge_with_the_selected_channels_given_is_the_same_judge() -> None:
                                   np.array([0.5, 0.3]), 0.2, 10)]
     for s in settings:
         a = judge(det, ch, s, 100, 1, 0.1, 2, activity=act)
-        b = judge(det, ch, s, 100, 1, 0.1, 2, activity=act, picked=ch[..., [0, 3, 1]])
+        b = judge(det, ch, s, 100, 1, 0.1, 2, activity=act, picked=ch[..., [0, 3, 1]],
+                  valid=~np.isnan(ch[..., 0]))
         for f in fields(a):
             np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name))
+        # the valid samples are the ones read: a run declared shorter is judged shorter
+        c = judge(det, ch[:, :120], s, 100, 1, 0.1, 2, activity=act[:, :120])
+        cut = np.ones((4, 200), dtype=bool)
+        cut[:, 120:] = False
+        d = judge(det, ch, s, 100, 1, 0.1, 2, activity=act, valid=cut)
+        for f in fields(a):
+            np.testing.assert_array_equal(getattr(c, f.name), getattr(d, f.name))
 
 
 def test_a_run_that_stops_is_judged_as_if_its_array_ended_there() -> None:

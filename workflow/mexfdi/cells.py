@@ -159,10 +159,11 @@ def judge_cell(
     # which suits the settings' elementwise alarms: a (k,) threshold broadcast against a
     # C-ordered (runs, samples, k) array would run k-long inner loops.
     picked = res.channels[..., list(det.selected)]
+    valid = ~np.isnan(res.channels[..., 0])
     out = {
         name: judge(det, res.channels, b, onset, truth, ts, persistence,
                     res.activity.get(b.window) if isinstance(b, AdaptiveThreshold) else None,
-                    res.mode, res.data, picked)
+                    res.mode, res.data, picked, valid)
         for name, b in settings.items()
     }
     cpu = (time.process_time() - t0) / (len(c.runs) * max(1, len(settings)))

@@ -24,6 +24,7 @@ import json
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +107,13 @@ class Detector:
             raise DetectorError(
                 f"isolation: expected one of {iso.ISOLATION_METHODS}, got {self.isolation!r}"
             )
+
+    @cached_property
+    def signature_table(self) -> NDArray[np.int64] | None:
+        """The decision of signature isolation for every alarm pattern of the selected
+        residuals (:func:`mexfdi.isolation.signature_table`), None under voting or beyond
+        the table's residuals; built once, since every setting of every cell reads it."""
+        return iso.signature_table(self.signature) if self.isolation == "signature" else None
 
     def voting_map(self) -> NDArray[np.int64]:
         """Fault decided when selected residual ``j`` wins the vote: the most specific fault
@@ -492,6 +500,7 @@ def judge(
     mode: NDArray[np.int64] | None = None,
     data: Arr | None = None,
     picked: Arr | None = None,
+    valid: NDArray[np.bool_] | None = None,
 ) -> Outcome:
     """Alarms, detection and isolation for one fault case.
 
@@ -522,11 +531,16 @@ def judge(
         on-times drive its signatures.
     picked : ndarray, shape (runs, samples, len(det.selected)), optional
         ``channels[..., det.selected]`` when the caller has it (:func:`channel_alarms`).
+    valid : ndarray of bool, shape (runs, samples), optional
+        ``~isnan(channels[..., 0])``, the samples read, when the caller has it (a strided
+        pass over ``channels`` that every setting of a cell would repeat).
 
     Returns
     -------
     Outcome
     """
+    if valid is None:
+        valid = ~np.isnan(channels[..., 0])
     if isinstance(setting, Matched | FaultCusum):
         alarms, decisions = _test_decisions(det, setting, channels, persistence, mode, data,
                                             ts)
@@ -534,10 +548,9 @@ def judge(
         sel = list(det.selected)
         r = channels[..., sel] if picked is None else picked
         raw = channel_alarms(setting, channels, activity, sel, r)
-        table = iso.signature_table(det.signature) if det.isolation == "signature" else None
+        table = det.signature_table
         if table is not None:
-            return _signature_outcome(raw, ~np.isnan(channels[..., 0]), table, det, onset,
-                                      truth, ts, persistence)
+            return _signature_outcome(raw, valid, table, det, onset, truth, ts, persistence)
         alarms = ev.persistent(raw, persistence)
         alarms[:, : det.burn_in] = False
         if det.isolation == "voting":
@@ -554,7 +567,7 @@ def judge(
             # The symptom memory (module notes): a residual that fired within the window counts.
             memory = ev.trailing_count(alarms, det.window) > 0
             decisions = iso.isolate_signature(memory, det.signature)
-    return _outcome(alarms, decisions, ~np.isnan(channels[..., 0]), onset, truth, ts)
+    return _outcome(alarms, decisions, valid, onset, truth, ts)
 
 
 def _outcome(
