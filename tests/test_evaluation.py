@@ -37,6 +37,33 @@ def test_sigma_band_by_hand_and_nan_rows_ignored() -> None:
     assert "2.000" in b.describe()
 
 
+def test_a_grid_of_bands_reads_the_residuals_once_and_gives_each_bands_bits() -> None:
+    # The tuning builds its dozens of candidates from one pass over the fault-free samples;
+    # each must be the band built alone, bit for bit (the trade-off tables are compared
+    # byte for byte), and the formula of the module notes on numpy's own statistics.
+    rng = np.random.default_rng(11)
+    r = rng.standard_normal((3, 400, 4)) * [1.0, 0.1, 3.0, 0.01] + [0.5, -2.0, 0.0, 1e-3]
+    r[1, 300:] = np.nan
+    flat = r.reshape(-1, 4)[~np.isnan(r.reshape(-1, 4)).any(axis=1)]
+    lo, hi = flat.min(axis=0), flat.max(axis=0)
+    m, s = flat.mean(axis=0), flat.std(axis=0, ddof=1)
+    ths = np.round(np.arange(0.0, 1.0 + 0.025, 0.05), 6)
+    for th, b in zip(ths, ev.th_bands(r, ths), strict=True):
+        one = ev.th_band(r, float(th))
+        for got in (b, one):
+            assert got.lower.tobytes() == (lo - th * np.abs(lo)).tobytes()
+            assert got.upper.tobytes() == (hi + th * np.abs(hi)).tobytes()
+            assert got.parameter == float(th)
+    for sigma, b in zip((1.0, 2.5, 6.0), ev.sigma_bands(r, (1.0, 2.5, 6.0)), strict=True):
+        assert b.lower.tobytes() == (m - sigma * s).tobytes()
+        assert b.upper.tobytes() == (m + sigma * s).tobytes()
+        assert b.lower.tobytes() == ev.sigma_band(r, sigma).lower.tobytes()
+    # Every parameter is checked before the residuals are read; no parameter, nothing read.
+    with pytest.raises(ev.EvaluationError, match=r"th: .*-0\.5"):
+        ev.th_bands(np.full((1, 5, 1), np.nan), [0.1, -0.5])
+    assert ev.sigma_bands(np.full((1, 5, 1), np.nan), []) == []
+
+
 def test_sigma_band_false_alarm_frequency_matches_normal_tail() -> None:
     rng = np.random.default_rng(7)
     sigma = 2.316

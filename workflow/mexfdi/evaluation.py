@@ -31,6 +31,7 @@ fault-free extreme — everywhere.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -136,11 +137,20 @@ def th_band(r_h: ArrayLike, th: float) -> Band:
     -------
     Band
     """
-    if not (np.isfinite(th) and th >= 0.0):
-        raise EvaluationError(f"th: must be a finite number >= 0, got {th!r}")
+    return th_bands(r_h, [th])[0]
+
+
+def th_bands(r_h: ArrayLike, ths: Sequence[float]) -> list[Band]:
+    """:func:`th_band` for each of ``ths``, the fault-free min/max read once (a tuning grid
+    scores dozens of candidates from the same residuals)."""
+    for th in ths:
+        if not (np.isfinite(th) and th >= 0.0):
+            raise EvaluationError(f"th: must be a finite number >= 0, got {th!r}")
+    if not len(ths):
+        return []
     flat = fault_free_samples(r_h)
     lo, hi = flat.min(axis=0), flat.max(axis=0)
-    return Band(lo - th * np.abs(lo), hi + th * np.abs(hi), "th", float(th))
+    return [Band(lo - th * np.abs(lo), hi + th * np.abs(hi), "th", float(th)) for th in ths]
 
 
 def sigma_band(r_h: ArrayLike, sigma: float) -> Band:
@@ -152,11 +162,20 @@ def sigma_band(r_h: ArrayLike, sigma: float) -> Band:
     sigma : float
         > 0.
     """
-    if not (np.isfinite(sigma) and sigma > 0.0):
-        raise EvaluationError(f"sigma: must be a finite number > 0, got {sigma!r}")
+    return sigma_bands(r_h, [sigma])[0]
+
+
+def sigma_bands(r_h: ArrayLike, sigmas: Sequence[float]) -> list[Band]:
+    """:func:`sigma_band` for each of ``sigmas``, the fault-free mean and standard deviation
+    read once."""
+    for sigma in sigmas:
+        if not (np.isfinite(sigma) and sigma > 0.0):
+            raise EvaluationError(f"sigma: must be a finite number > 0, got {sigma!r}")
+    if not len(sigmas):
+        return []
     flat = fault_free_samples(r_h)
     m, s = flat.mean(axis=0), flat.std(axis=0, ddof=1)
-    return Band(m - sigma * s, m + sigma * s, "sigma", float(sigma))
+    return [Band(m - sigma * s, m + sigma * s, "sigma", float(sigma)) for sigma in sigmas]
 
 
 def outside(r: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> NDArray[np.bool_]:

@@ -57,12 +57,13 @@ TRADEOFF_COLUMNS = (
 )
 
 
-def band(kind: str, r_ff: np.ndarray, p: float) -> ev.Band:
-    """``th`` or ``σ`` band of parameter ``p`` from fault-free residual components."""
+def bands(kind: str, r_ff: np.ndarray, values: Sequence[float]) -> list[ev.Band]:
+    """``th`` or ``σ`` bands of parameters ``values`` from fault-free residual components
+    (:func:`mexfdi.evaluation.th_bands`, :func:`~mexfdi.evaluation.sigma_bands`)."""
     if kind == "th":
-        return ev.th_band(r_ff, p)
+        return ev.th_bands(r_ff, values)
     if kind == "sigma":
-        return ev.sigma_band(r_ff, p)
+        return ev.sigma_bands(r_ff, values)
     raise ev.EvaluationError(f"band kind: expected 'th' or 'sigma', got {kind!r}")
 
 
@@ -135,12 +136,11 @@ def tune(
     fa_target: float, persistence: int = 1,
 ) -> Tuned:
     """Score every candidate on ``cells``, choose, and validate the choice on ``check``."""
-    r_ff = ev.fault_free_samples(r_ff)  # once, not per candidate: the bands read its samples
-    bands = {f"{p:g}": band(kind, r_ff, float(p)) for p in values}
-    scores = score_settings(det, cells, bands, ts, persistence)
+    candidates = {f"{p:g}": b for p, b in zip(values, bands(kind, r_ff, values), strict=True)}
+    scores = score_settings(det, cells, candidates, ts, persistence)
     rows = tuple({"parameter": float(p), **_rates_row(scores[f"{p:g}"])} for p in values)
     best = choose(rows, fa_target)
-    chosen = band(kind, r_ff, best)
+    chosen = next(b for b in candidates.values() if b.parameter == best)
     val = score_settings(det, check, {"chosen": chosen}, ts, persistence)["chosen"]
     return Tuned(kind, best, chosen, rows, val)
 
@@ -290,8 +290,9 @@ def fitted_settings(
     tc, ts = cfg["tuning"], float(cfg["ts"])
     out: dict[str, Setting] = {}
     for kind in ("sigma", "th"):
-        for p in tc["fixed"].get(det.name, {}).get(kind, []):
-            out[f"{kind}{p:g}"] = band(kind, r_ff, float(p))
+        fixed = [float(p) for p in tc["fixed"].get(det.name, {}).get(kind, [])]
+        out.update({f"{kind}{p:g}": b for p, b in zip(fixed, bands(kind, r_ff, fixed),
+                                                       strict=True)})
     out["cusum"] = Cusum.fit(r_ff, float(tc["cusum"]["arl_samples"]), float(tc["cusum"]["k"]))
     out["chi2"] = Chi2.fit(r_ff, float(tc["chi2"]["arl_samples"]),
                            float(tc["chi2"]["symptom_sigma"]))
