@@ -50,6 +50,42 @@ def test_chi2_false_alarm_rate() -> None:
     assert abs(freq - 1 / 500) < 4 * sd
 
 
+@pytest.mark.parametrize("k", [1, 6, 24])
+def test_chi2_alarms_are_the_statistic_of_the_nan_free_residuals_bit_for_bit(k) -> None:
+    # The alarms' one-pass centring must give numpy's chain exactly: the statistic of
+    # np.nan_to_num(r) (NaN → 0, ±inf → ±max), false on samples with a NaN component, and
+    # the symptoms of the standardised selected directions; on a strided view, as the
+    # campaign passes the first half of its directional channels.
+    rng = np.random.default_rng(8)
+    ch = rng.standard_normal((3, 500, 2 * k)) * 2.0
+    ch[1, 300:] = np.nan
+    ch[0, 10, 0], ch[2, 20, k - 1], ch[0, 30, 0] = np.inf, -np.inf, -0.0
+    ch[2, 40, 0] = np.nan  # one component of one sample
+    ch[..., k:] = -ch[..., :k]
+    r = ch[..., :k]
+    test = Chi2.fit(rng.standard_normal((2, 4000, k)) * 1.5 + 0.3, 200.0, 0.8)
+    sel = np.array([0, k, k - 1, 2 * k - 1])
+    with np.errstate(over="ignore", invalid="ignore"):
+        want = chi2_statistic(np.nan_to_num(r), test.mean, test.W) > test.threshold
+        want &= ~np.isnan(r).any(axis=2, keepdims=True)
+        z = np.where(sel < k, 1.0, -1.0) * (r[..., sel % k] - test.mean[sel % k])
+        want = want & (z / test.std[sel % k] > test.symptom_sigma)
+        got = test.alarms(r, sel)
+    assert got.dtype == bool and got.shape == (3, 500, 4)
+    np.testing.assert_array_equal(got, want)
+    assert want.any() and not got[1, 300:].any() and not got[2, 40].any()
+
+
+@pytest.mark.parametrize("dof", [1, 2, 3, 6, 12, 24, 48])
+def test_chi2_threshold_is_scipys_chi2_quantile_bit_for_bit(dof) -> None:
+    # thresholds.json's χ² thresholds were written from scipy.stats.chi2.isf; the inverse
+    # survival function it evaluates must give the same bits, or every χ² alarm could move.
+    from scipy import stats
+
+    for arl in (1.5, 10.0, 500.0, 1e4, 1e5, 123456.7, 1e7):
+        assert chi2_threshold(dof, arl) == float(stats.chi2.isf(1.0 / arl, dof)), (dof, arl)
+
+
 def test_cusum_and_chi2_round_trip_and_checked_fields() -> None:
     r = np.random.default_rng(0).standard_normal((1, 500, 3))
     for test in (Cusum.fit(r, 1e3), Chi2.fit(r, 1e3, 1.5)):

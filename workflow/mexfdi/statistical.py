@@ -156,13 +156,14 @@ class Cusum(JsonSetting):
 
 def chi2_threshold(dof: int, arl: float) -> float:
     """Threshold of ``zᵀz`` (χ²(dof) when fault-free) giving one false alarm per ``arl`` samples."""
-    # Imported here: scipy.stats costs about a second to import, and the jobs that only
-    # apply thresholds (the campaign's) never fit one.
-    from scipy import stats
+    # The upper quantile is the inverse of the χ² survival function itself, the function
+    # scipy.stats.chi2.isf evaluates (tested equal bit for bit), without importing
+    # scipy.stats (1.5-2 s, paid by each thresholds job for this one number).
+    from scipy.special import chdtri
 
     if not arl > 1.0:
         raise EvaluationError(f"arl: must be > 1 sample, got {arl!r}")
-    return float(stats.chi2.isf(1.0 / arl, dof))
+    return float(chdtri(dof, 1.0 / arl))
 
 
 def chi2_statistic(r: ArrayLike, mean: ArrayLike, W: ArrayLike) -> Arr:
@@ -179,8 +180,37 @@ def chi2_statistic(r: ArrayLike, mean: ArrayLike, W: ArrayLike) -> Arr:
     -------
     ndarray, shape (runs, samples, 1)
     """
-    e = (np.asarray(r, dtype=np.float64) - mean) @ np.asarray(W).T
+    return _squared_norm(np.asarray(r, dtype=np.float64) - mean, W)
+
+
+def _squared_norm(d: Arr, W: ArrayLike) -> Arr:
+    # ‖W d_t‖² per sample of centred residuals d (runs, samples, k) → (runs, samples, 1)
+    e = d @ np.asarray(W).T
     return np.sum(e * e, axis=2, keepdims=True)
+
+
+@njit(cache=True)
+def _centred(r, mean):  # pragma: no cover - compiled
+    # np.nan_to_num(r) - mean (NaN → 0, ±inf → ±max, then the subtraction, the same two
+    # roundings) and the samples where any component is NaN, in one pass over a strided r
+    # instead of numpy's copy, three masks, three masked writes, a subtraction and an any.
+    runs, n, k = r.shape
+    big = np.finfo(np.float64).max
+    d = np.empty((runs, n, k))
+    stopped = np.zeros((runs, n, 1), dtype=np.bool_)
+    for i in range(runs):
+        for t in range(n):
+            for j in range(k):
+                v = r[i, t, j]
+                if v != v:
+                    v = 0.0
+                    stopped[i, t, 0] = True
+                elif v == np.inf:
+                    v = big
+                elif v == -np.inf:
+                    v = -big
+                d[i, t, j] = v - mean[j]
+    return d, stopped
 
 
 @dataclass(frozen=True)
@@ -229,8 +259,10 @@ class Chi2(JsonSetting):
         component; the symptoms only the selected ones)."""
         k = r.shape[-1]
         sel = np.arange(2 * k) if selected is None else np.asarray(selected, dtype=np.int64)
-        test = chi2_statistic(np.nan_to_num(r), self.mean, self.W) > self.threshold
-        test &= ~np.isnan(r).any(axis=2, keepdims=True)
+        # The statistic of chi2_statistic on NaN-free residuals, false where one is NaN.
+        d, stopped = _centred(np.asarray(r, dtype=np.float64), self.mean)
+        test = _squared_norm(d, self.W) > self.threshold
+        test &= ~stopped
         c = sel % k
         # a directional residual's sign: + for r, − for −r (mexfdi.detector.directional)
         sign = np.where(sel < k, 1.0, -1.0)
