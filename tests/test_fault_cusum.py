@@ -25,6 +25,7 @@ from mexfdi.residuals.generation import residuals
 from mexfdi.residuals.observer import Observer, ResidualBank
 from mexfdi.schedule import ModeSchedule
 from mexfdi.setting_fields import SettingFieldError
+from mexfdi.spacecraft.faults import Fault
 
 TS = 0.1
 TORQUES = ("torque.applied_x", "torque.applied_y", "torque.applied_z")
@@ -63,6 +64,51 @@ def test_input_change_is_the_command_the_valve_ignores() -> None:
     # Faulty or not, the true on-time is the recorded one plus the change: 0 or the cycle.
     np.testing.assert_allclose(d + closed[..., 4], 0.0)
     np.testing.assert_allclose(d + opened[..., 4], TS)
+
+
+def _input_change_numpy(fault, inputs, x, tau, ts):
+    # input_change as numpy column arrays, the definition its one compiled pass must keep
+    f = Fault(fault, 0.0)
+    opened, out = f.mode == "Open", np.zeros((*x.shape[:2], len(inputs)))
+    recorded = x[..., signals.index(f"cpse.duration{f.index + 1}")]
+    duty = np.nan_to_num(recorded) / ts
+    for i, col in enumerate(inputs):
+        if col not in f.input_columns:
+            continue
+        if col.startswith("torque.applied_"):
+            out[..., i] = float(tau["xyz".index(col[-1])]) * (1.0 - duty if opened else -duty)
+        else:
+            v = np.nan_to_num(x[..., signals.index(col)])
+            full = ts if col.startswith("cpse.duration") else 1.0
+            out[..., i] = full - v if opened else -v
+    out[np.isnan(recorded)] = 0.0
+    return out
+
+
+@pytest.mark.parametrize("fault", ["Thruster2Open", "Thruster2Closed", "Thruster4Open",
+                                   "Thruster4Closed"])
+def test_input_change_is_its_numpy_definition_bit_for_bit(fault) -> None:
+    # Random commands with a stopped run, NaN, ±inf and −0.0 in the recorded columns.
+    rng = np.random.default_rng(12)
+    data = rng.standard_normal((4, 300, len(signals.COLUMNS)))
+    for k in (2, 4):
+        d = signals.index(f"cpse.duration{k}")
+        data[..., d] = np.abs(data[..., d]) * 0.05
+        data[0, 5, d], data[1, 6, d], data[2, 7, d] = np.inf, -np.inf, -0.0
+    cols = (*TORQUES, "thruster.t2", "cpse.duration2", "cpse.flag4", "gyro.g1", "thruster.t4",
+            "cpse.duration4")
+    for c in cols:
+        j = signals.index(c)
+        data[3, 9, j], data[3, 11, j], data[3, 12, j], data[2, 13, j] = (np.nan, np.inf,
+                                                                         -np.inf, -0.0)
+        data[:, 250:260, j] = 0.0  # a valve off between pulses: −0.0 where it is negated
+    data[1, 200:] = np.nan
+    tau = np.array([0.3, -0.2, 0.0])
+    with np.errstate(over="ignore", invalid="ignore"):
+        want = _input_change_numpy(fault, cols, data, tau, TS)
+        got = input_change(fault, cols, data, tau, TS)
+    assert got.tobytes() == want.tobytes()
+    assert np.isinf(want).any() and np.signbit(want[want == 0.0]).any()
 
 
 def test_input_change_refuses_what_it_cannot_judge() -> None:

@@ -112,26 +112,55 @@ def input_change(
         raise FaultCusumError(f"fault cusum: {fault} is not an actuator fault")
     k = f.index + 1
     x = np.asarray(data, dtype=np.float64)
-    opened = f.mode == "Open"
-    out = np.zeros((*x.shape[:2], len(inputs)))
-    recorded = x[..., signals.index(f"cpse.duration{k}")]
-    duty = np.nan_to_num(recorded) / ts
     carrying = [i for i, col in enumerate(inputs) if col in f.input_columns]
     if not carrying:
         raise FaultCusumError(f"fault cusum: no input of the bank carries {fault} (inputs "
                               f"{list(inputs)}; one of {list(f.input_columns)} would)")
-    for i in carrying:
-        col = inputs[i]
-        if col.startswith("torque.applied_"):
-            # applied = Σ_j d_j/Ts τ_j: open adds (1 − d/Ts) τ, closed removes d/Ts τ
-            out[..., i] = float(np.asarray(tau)["xyz".index(col[-1])]) * (
-                1.0 - duty if opened else -duty)
-        else:
-            v = np.nan_to_num(x[..., signals.index(col)])
-            full = ts if col.startswith("cpse.duration") else 1.0
-            out[..., i] = full - v if opened else -v
-    out[np.isnan(recorded)] = 0.0  # the run has stopped: no command, no change
+    # Per carrying input: its column (-1: a torque, from the duty) and the factor or full
+    # value of its change (the torque's τ component, the full command of a drive column).
+    src = np.array([-1 if inputs[i].startswith("torque.applied_") else signals.index(inputs[i])
+                    for i in carrying], dtype=np.int64)
+    scale = np.array([
+        float(np.asarray(tau)["xyz".index(inputs[i][-1])]) if j < 0
+        else ts if inputs[i].startswith("cpse.duration") else 1.0
+        for i, j in zip(carrying, src, strict=True)])
+    out = np.zeros((*x.shape[:2], len(inputs)))
+    _input_change(x, signals.index(f"cpse.duration{k}"), np.array(carrying, dtype=np.int64),
+                  src, scale, f.mode == "Open", float(ts), out)
     return out
+
+
+@njit(cache=True)
+def _input_change(x, duration, carrying, src, scale, opened, ts, out):  # pragma: no cover
+    # One pass over the samples instead of numpy's column arrays; the same roundings:
+    # nan_to_num (NaN → 0, ±inf → ±max) of the recorded values, then the change. `out`
+    # comes zeroed: a stopped run's samples (recorded duration NaN) stay 0.
+    big = np.finfo(np.float64).max
+    runs, n = x.shape[0], x.shape[1]
+    for r in range(runs):
+        for t in range(n):
+            rec = x[r, t, duration]
+            if rec != rec:
+                continue  # the run has stopped: no command, no change
+            if rec == np.inf:
+                rec = big
+            elif rec == -np.inf:
+                rec = -big
+            duty = rec / ts
+            for c in range(carrying.size):
+                if src[c] < 0:
+                    # applied = Σ_j d_j/Ts τ_j: open adds (1 − d/Ts) τ, closed removes d/Ts τ
+                    out[r, t, carrying[c]] = scale[c] * (1.0 - duty if opened else -duty)
+                else:
+                    v = x[r, t, src[c]]
+                    if v != v:
+                        v = 0.0
+                    elif v == np.inf:
+                        v = big
+                    elif v == -np.inf:
+                        v = -big
+                    # the drive as the faulty valve makes it (full on, or off) minus recorded
+                    out[r, t, carrying[c]] = scale[c] - v if opened else -v
 
 
 @dataclass(frozen=True)
