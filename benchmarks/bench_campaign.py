@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def one_batch(results: Path, case: str, runs: int) -> dict[str, float]:
     """CPU seconds and peak RSS (MB) of one shard of ``runs`` runs, in this process."""
     from mexfdi import config
-    from mexfdi.campaign import FAULT_FREE, Shard, read_thresholds, run_shard
+    from mexfdi.campaign import FAULT_FREE, Shard, read_thresholds, run_shards
     from mexfdi.detector import Detector
 
     cfg = config.load(results / "config.json")
@@ -48,7 +48,7 @@ def one_batch(results: Path, case: str, runs: int) -> dict[str, float]:
                           {d.name: [] for d in detectors})
     t_fault = 0.0 if case == FAULT_FREE else float(cfg["campaign"]["fault_times"][0])
     t0 = time.process_time()
-    run_shard(cfg, detectors, doc, Shard(case, t_fault, 0, tuple(range(runs))))
+    run_shards(cfg, detectors, doc, [Shard(case, t_fault, 0, tuple(range(runs)))])
     cpu = time.process_time() - t0
     return {"cpu_s": cpu, "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import copy
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
 from mexfdi import config
-from mexfdi.cells import dormant, first_action, scenario, simulate_cell
+from mexfdi.cells import cell_draws, dormant, first_action, scenario, simulate_cell
 
 
 def test_dormant_runs_are_exactly_the_runs_the_fault_never_touched() -> None:
@@ -31,6 +32,27 @@ def test_dormant_runs_are_exactly_the_runs_the_fault_never_touched() -> None:
         seen |= set(asleep.tolist())
     assert seen == {True, False}  # both kinds of run occur
     assert not dormant(free, ts).any()
+
+
+def test_fault_cases_sharing_one_draw_of_their_runs_simulate_as_if_drawn_alone() -> None:
+    # The campaign draws a batch of runs once for every shard of a job and the tuning once
+    # for every fault cell: each cell must be the cell simulated from its own draws, bit for
+    # bit, and the draws must come out as they went in (the simulator only reads them).
+    cfg = copy.deepcopy(config.load("config/config.yaml"))
+    cfg["n_samples"] = 3000
+    scen = scenario(cfg, "campaign")
+    runs = (3, 4, 7)
+    shared = cell_draws(cfg, scen, runs)
+    before = {f.name: getattr(shared, f.name).copy() for f in fields(shared)}
+    for fault, t in ((None, None), ("Thruster2Open", 100.0), ("Gyro1Drift", 50.0),
+                     ("Thruster4Closed", 200.0)):
+        alone = simulate_cell(cfg, scen, fault, t, runs)
+        together = simulate_cell(cfg, scen, fault, t, runs, shared)
+        for f in fields(alone.sim):
+            a, b = getattr(alone.sim, f.name), getattr(together.sim, f.name)
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), (fault, f.name)
+    for name, value in before.items():
+        assert value.tobytes() == getattr(shared, name).tobytes(), name
 
 
 def test_a_closed_valve_first_acts_when_first_commanded() -> None:

@@ -28,7 +28,14 @@ import pyarrow.parquet as pq
 from mexfdi import evaluation as ev
 from mexfdi import signals, telemetry_checks
 from mexfdi.adaptive import AdaptiveThreshold
-from mexfdi.cells import OUTCOME_COLUMNS, judge_cell, outcome_rows, scenario, simulate_cell
+from mexfdi.cells import (
+    OUTCOME_COLUMNS,
+    cell_draws,
+    judge_cell,
+    outcome_rows,
+    scenario,
+    simulate_cell,
+)
 from mexfdi.config import ConfigError
 from mexfdi.detector import Detector, Setting, load_configured
 from mexfdi.fault_cusum import FaultCusum
@@ -38,6 +45,8 @@ from mexfdi.setting_fields import SettingFieldError, check_fields
 from mexfdi.statistical import Chi2, Cusum
 
 if TYPE_CHECKING:
+    from mexfdi.spacecraft import Scenario
+    from mexfdi.spacecraft.scenario import Draws
     from mexfdi.tuning import DetectorThresholds
 
 log = logging.getLogger(__name__)
@@ -300,52 +309,81 @@ def read_thresholds(
     return doc
 
 
-def run_shard(
+def run_shards(
     cfg: Mapping[str, Any], detectors: Sequence[Detector], thresholds: Mapping[str, Any],
-    shard: Shard,
-) -> tuple[list[dict[str, Any]], float]:
-    """Simulate and judge one shard, ``campaign.batch_runs`` runs at a time.
+    todo: Sequence[Shard],
+) -> list[tuple[list[dict[str, Any]], float]]:
+    """Simulate and judge shards, ``campaign.batch_runs`` runs at a time.
 
     Runs are independent (each draws its own random numbers, and every residual and
     decision is per run), so batching changes no outcome; it bounds a job's memory, which
     would otherwise grow with the shard (telemetry and residuals of 100 gyro runs are about
     2 GB), and keeps the arrays a size the machine reuses instead of faulting in afresh.
+    A run's random draws do not depend on the fault (:func:`mexfdi.cells.cell_draws`), so
+    the batches are taken in turn across the shards: the shards of a batch of runs (the
+    fault cases and times of a job) share its draws, drawn once, and one batch's draws are
+    held at a time.
 
     Returns
     -------
-    rows : list of dict
-        One per (detector, setting, run) in that order, columns :data:`CAMPAIGN_COLUMNS`.
-    wall_s : float
-        Wall time of the shard, s.
+    list of (rows, wall_s)
+        Per shard, in order: one row per (detector, setting, run) in that order, columns
+        :data:`CAMPAIGN_COLUMNS`; and its wall time, s (its share of the shared draws
+        included).
     """
-    t0 = time.perf_counter()
     ts = float(cfg["ts"])
-    fault = None if shard.case == FAULT_FREE else shard.case
     size = int(cfg["campaign"]["batch_runs"])
-    judged = [(det, settings(thresholds[det.name])) for det in detectors
-              if fault is None or fault in det.faults]
-    rows: list[dict[str, Any]] = []
-    for i in range(0, len(shard.runs), size):
-        cell = simulate_cell(cfg, scenario(cfg, "campaign"), fault,
-                             shard.fault_time if fault else None, shard.runs[i : i + size])
-        sim = cell.sim
-        dist = sim.data[..., list(signals.indices("disturbance"))]
-        mag = np.where(np.isnan(dist).any(axis=2), -np.inf,
-                       np.linalg.norm(np.nan_to_num(dist), axis=2))
-        extra = {
-            "max_disturbance_time": np.argmax(mag, axis=1) * ts,
-            "simulation_time": (sim.n_valid - 1) * ts,
-        }
-        for det, sets in judged:
-            out, _, cpu = judge_cell(det, cell, sets, ts, int(cfg["tuning"]["persistence"]))
-            for row in outcome_rows(det, cell, out, cpu, ts):
-                j = cell.runs.index(row["run"])
-                row.update({k: float(v[j]) for k, v in extra.items()})
-                rows.append(row)
-    # The rows of a shard judged at once: by detector, setting, run.
-    order = {key: k for k, key in enumerate((d.name, name) for d, ss in judged for name in ss)}
-    rows.sort(key=lambda r: (order[r["detector"], r["setting"]], r["run"]))
-    return rows, time.perf_counter() - t0
+    scen = scenario(cfg, "campaign")
+    judged = [[(det, settings(thresholds[det.name])) for det in detectors
+               if sh.case == FAULT_FREE or sh.case in det.faults] for sh in todo]
+    batches: dict[tuple[int, ...], list[int]] = {}
+    for k, sh in enumerate(todo):
+        for i in range(0, len(sh.runs), size):
+            batches.setdefault(tuple(sh.runs[i : i + size]), []).append(k)
+    rows: list[list[dict[str, Any]]] = [[] for _ in todo]
+    wall = [0.0] * len(todo)
+    for runs, ks in batches.items():
+        t0 = time.perf_counter()
+        draws = cell_draws(cfg, scen, runs)
+        for k in ks:
+            wall[k] += (time.perf_counter() - t0) / len(ks)
+        for k in ks:
+            t0 = time.perf_counter()
+            rows[k].extend(_batch_rows(cfg, judged[k], todo[k], scen, runs, draws, ts))
+            wall[k] += time.perf_counter() - t0
+    out = []
+    for part, judges, w in zip(rows, judged, wall, strict=True):
+        # The rows of a shard judged at once: by detector, setting, run.
+        order = {key: i for i, key in enumerate((d.name, name) for d, ss in judges
+                                                for name in ss)}
+        part.sort(key=lambda r: (order[r["detector"], r["setting"]], r["run"]))
+        out.append((part, w))
+    return out
+
+
+def _batch_rows(
+    cfg: Mapping[str, Any], judged: Sequence[tuple[Detector, Mapping[str, Setting]]],
+    shard: Shard, scen: Scenario, runs: tuple[int, ...], draws: Draws, ts: float,
+) -> list[dict[str, Any]]:
+    """The outcome rows of one batch of a shard's runs, simulated from ``draws``."""
+    fault = None if shard.case == FAULT_FREE else shard.case
+    cell = simulate_cell(cfg, scen, fault, shard.fault_time if fault else None, runs, draws)
+    sim = cell.sim
+    dist = sim.data[..., list(signals.indices("disturbance"))]
+    mag = np.where(np.isnan(dist).any(axis=2), -np.inf,
+                   np.linalg.norm(np.nan_to_num(dist), axis=2))
+    extra = {
+        "max_disturbance_time": np.argmax(mag, axis=1) * ts,
+        "simulation_time": (sim.n_valid - 1) * ts,
+    }
+    rows = []
+    for det, sets in judged:
+        out, _, cpu = judge_cell(det, cell, sets, ts, int(cfg["tuning"]["persistence"]))
+        for row in outcome_rows(det, cell, out, cpu, ts):
+            j = cell.runs.index(row["run"])
+            row.update({k: float(v[j]) for k, v in extra.items()})
+            rows.append(row)
+    return rows
 
 
 def shard_stage(
@@ -370,8 +408,7 @@ def shard_stage(
     doc = read_thresholds(thresholds, {d.name: () for d in dets},
                           {d.name: d.bank.n_components for d in dets})
     done = []
-    for shard in todo:
-        rows, wall = run_shard(cfg, dets, doc, shard)
+    for shard, (rows, wall) in zip(todo, run_shards(cfg, dets, doc, todo), strict=True):
         done.append((shard, rows, wall))
         log.info("shard %s: %d runs, %d outcome rows in %.2f s", shard.id, len(shard.runs),
                  len(rows), wall)

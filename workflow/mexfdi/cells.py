@@ -22,6 +22,7 @@ from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.config import check_simulation
 from mexfdi.detector import Detector, Outcome, Setting, judge
 from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
+from mexfdi.spacecraft.scenario import Draws, draw
 
 #: Columns of a per-run outcome row, in order.
 OUTCOME_COLUMNS = (
@@ -53,15 +54,23 @@ class Cell:
 
 def simulate_cell(
     cfg: Mapping[str, Any], scen: Scenario, fault: str | None, fault_time: float | None,
-    runs: Sequence[int],
+    runs: Sequence[int], draws: Draws | None = None,
 ) -> Cell:
-    """Simulate the runs of one cell."""
+    """Simulate the runs of one cell; ``draws`` (:func:`cell_draws` of the same runs), when
+    the caller shares them between the fault cases of these runs."""
     sc = Spacecraft.from_config(dict(cfg))
     f = Fault(fault, float(fault_time)) if fault is not None else None
-    sim = simulate(sc, scen, int(cfg["seed"]), list(runs), f)
+    sim = simulate(sc, scen, int(cfg["seed"]), list(runs), f, draws)
     check_simulation(cfg, sim.data, sim.n_valid,
                      f"scenario {scen.name!r}, fault {fault} at {fault_time} s")
     return Cell(fault, fault_time, tuple(int(r) for r in runs), sim)
+
+
+def cell_draws(cfg: Mapping[str, Any], scen: Scenario, runs: Sequence[int]) -> Draws:
+    """The random draws of ``runs`` of ``scen``, which every fault case of those runs shares:
+    a run's draws depend on the root seed, the scenario's stream and the run index alone
+    (:func:`mexfdi.spacecraft.scenario.draw`), and the simulator only reads them."""
+    return draw(Spacecraft.from_config(dict(cfg)), scen, int(cfg["seed"]), list(runs))
 
 
 def first_action(cell: Cell, ts: float) -> np.ndarray:

@@ -31,6 +31,7 @@ from mexfdi.adaptive import fit_adaptive
 from mexfdi.cells import (
     Cell,
     CellResiduals,
+    cell_draws,
     cell_residuals,
     judge_cell,
     scenario,
@@ -241,8 +242,9 @@ def _cells(cfg: Mapping[str, Any], scen: Scenario, free: Cell, runs: Sequence[in
     """``free`` and a simulated cell per (fault, campaign fault time)."""
     plan = [(f, t) for f in faults for t in cfg["campaign"]["fault_times"]]
     out = [free]
+    draws = cell_draws(cfg, scen, runs)  # the same runs in every cell
     for i, (f, t) in enumerate(plan, 1):
-        out.append(simulate_cell(cfg, scen, f, t, runs))
+        out.append(simulate_cell(cfg, scen, f, t, runs, draws))
         # A periodic line: the tuning simulates many cells before it can report.
         log.info("%s: simulated cell %d/%d (%s at %s s, %d runs)", scen.name, i, len(plan), f, t,
                  len(runs))
