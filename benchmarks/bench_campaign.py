@@ -9,9 +9,11 @@ Usage (from the project root, on a finished study: its config, detectors and thr
 For each number of runs, a fresh process runs one shard of that many runs of the case (at
 the first campaign fault time; ``None`` for fault-free) as a campaign job does, without the
 files: it simulates them ``campaign.batch_runs`` at a time, generates the residuals of every
-detector that has the fault and judges every threshold setting of ``thresholds.json``. It
-prints the process CPU time per run (ms, amortised over the shard) and the process's peak
-RSS (flat in the runs: the batches bound it). The ratio of the largest shard's time to the
+detector that has the fault and judges every threshold setting of ``thresholds.json``. With
+``--times K`` the job has a shard at each of the first K fault times, which share their
+runs' random draws as a campaign job's shards do. It prints the process CPU time per run
+(ms, amortised over the job's runs) and the process's peak RSS (flat in the runs: the
+batches bound it). The ratio of the largest shard's time to the
 smallest's, over the ratio of their runs, is the linearity figure (1.00: cost proportional to
 the runs).
 """
@@ -32,8 +34,9 @@ from mexfdi import jobenv
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def one_batch(results: Path, case: str, runs: int) -> dict[str, float]:
-    """CPU seconds and peak RSS (MB) of one shard of ``runs`` runs, in this process."""
+def one_batch(results: Path, case: str, runs: int, times: int = 1) -> dict[str, float]:
+    """CPU seconds and peak RSS (MB) of a job of one shard of ``runs`` runs at each of the
+    first ``times`` fault times, in this process."""
     from mexfdi import config
     from mexfdi.campaign import FAULT_FREE, Shard, read_thresholds, run_shards
     from mexfdi.detector import Detector
@@ -46,9 +49,10 @@ def one_batch(results: Path, case: str, runs: int) -> dict[str, float]:
                  for d in cfg["design"]["detectors"] if case == FAULT_FREE or case in d["faults"]]
     doc = read_thresholds(results / "tuning" / "thresholds.json",
                           {d.name: [] for d in detectors})
-    t_fault = 0.0 if case == FAULT_FREE else float(cfg["campaign"]["fault_times"][0])
+    t_faults = [0.0] if case == FAULT_FREE else cfg["campaign"]["fault_times"][:times]
     t0 = time.process_time()
-    run_shards(cfg, detectors, doc, [Shard(case, t_fault, 0, tuple(range(runs)))])
+    run_shards(cfg, detectors, doc,
+               [Shard(case, float(t), 0, tuple(range(runs))) for t in t_faults])
     cpu = time.process_time() - t0
     return {"cpu_s": cpu, "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
@@ -58,22 +62,26 @@ def main() -> int:
     ap.add_argument("--results", type=Path, default=ROOT / "results")
     ap.add_argument("--case", default="Thruster2Closed")
     ap.add_argument("--runs", type=int, nargs="+", default=[10, 100])
+    ap.add_argument("--times", type=int, default=1,
+                    help="shards at the first TIMES fault times, sharing their draws")
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(one_batch(args.results, args.case, args.child)))
+        print(json.dumps(one_batch(args.results, args.case, args.child, args.times)))
         return 0
+    shards = 1 if args.case == "None" else args.times
     rows = []
     for n in args.runs:
         # In a campaign job's environment (mexfdi.jobenv).
         out = subprocess.run([sys.executable, __file__, "--results", str(args.results),
-                              "--case", args.case, "--child", str(n)],
+                              "--case", args.case, "--times", str(args.times),
+                              "--child", str(n)],
                              capture_output=True, text=True, check=True,
                              env={**os.environ, **jobenv.ENVIRONMENT})
         r = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append((n, r))
-        print(f"{args.case}, {n:5d} runs: {1e3 * r['cpu_s'] / n:7.1f} ms of CPU per run "
-              f"(simulate, residuals, every setting); peak RSS "
+        print(f"{args.case}, {shards} x {n:5d} runs: {1e3 * r['cpu_s'] / (n * shards):7.1f} ms "
+              f"of CPU per run (simulate, residuals, every setting); peak RSS "
               f"{r['max_rss_mb']:.0f} MB")
     (n0, r0), (n1, r1) = rows[0], rows[-1]
     if n1 != n0:
