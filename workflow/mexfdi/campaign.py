@@ -345,8 +345,9 @@ def run_shards(
     for runs, ks in batches.items():
         t0 = time.perf_counter()
         draws = cell_draws(cfg, scen, runs)
+        share = (time.perf_counter() - t0) / len(ks)
         for k in ks:
-            wall[k] += (time.perf_counter() - t0) / len(ks)
+            wall[k] += share
         for k in ks:
             t0 = time.perf_counter()
             rows[k].extend(_batch_rows(cfg, judged[k], todo[k], scen, runs, draws, ts))

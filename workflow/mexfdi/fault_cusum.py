@@ -130,35 +130,36 @@ def input_change(
     return out
 
 
+@njit(cache=True, inline="always")
+def _nan_to_num(v):  # pragma: no cover - compiled
+    # np.nan_to_num of one value: NaN → 0, ±inf → ± the largest finite float64.
+    if v != v:
+        return 0.0
+    if v == np.inf:
+        return np.finfo(np.float64).max
+    if v == -np.inf:
+        return -np.finfo(np.float64).max
+    return v
+
+
 @njit(cache=True)
 def _input_change(x, duration, carrying, src, scale, opened, ts, out):  # pragma: no cover
     # One pass over the samples instead of numpy's column arrays; the same roundings:
-    # nan_to_num (NaN → 0, ±inf → ±max) of the recorded values, then the change. `out`
-    # comes zeroed: a stopped run's samples (recorded duration NaN) stay 0.
-    big = np.finfo(np.float64).max
+    # nan_to_num of the recorded values, then the change. `out` comes zeroed: a stopped
+    # run's samples (recorded duration NaN) stay 0.
     runs, n = x.shape[0], x.shape[1]
     for r in range(runs):
         for t in range(n):
             rec = x[r, t, duration]
             if rec != rec:
                 continue  # the run has stopped: no command, no change
-            if rec == np.inf:
-                rec = big
-            elif rec == -np.inf:
-                rec = -big
-            duty = rec / ts
+            duty = _nan_to_num(rec) / ts
             for c in range(carrying.size):
                 if src[c] < 0:
                     # applied = Σ_j d_j/Ts τ_j: open adds (1 − d/Ts) τ, closed removes d/Ts τ
                     out[r, t, carrying[c]] = scale[c] * (1.0 - duty if opened else -duty)
                 else:
-                    v = x[r, t, src[c]]
-                    if v != v:
-                        v = 0.0
-                    elif v == np.inf:
-                        v = big
-                    elif v == -np.inf:
-                        v = -big
+                    v = _nan_to_num(x[r, t, src[c]])
                     # the drive as the faulty valve makes it (full on, or off) minus recorded
                     out[r, t, carrying[c]] = scale[c] - v if opened else -v
 
