@@ -135,3 +135,36 @@ def test_a_job_with_a_bad_shard_writes_none_of_its_files(tmp_path, capsys) -> No
     assert status == 2
     assert "2 shards for 1 outcome files" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.parquet"))
+
+
+def test_a_jobs_faulty_shards_resumed_from_one_fault_free_base_judge_as_alone(study) -> None:
+    """A fat job's faulty shards start at their onsets from a fault-free base simulated for
+    them (their onsets sum past a run), or from its fault-free shard's cell; a thin job
+    simulates its one shard from sample 0. Every outcome row is the same but the CPU time."""
+    from mexfdi import config as cfgmod
+    from mexfdi.campaign import FAULT_FREE, _fault_free_base, read_thresholds, run_shards
+    from mexfdi.campaign import shards as campaign_shards
+    from mexfdi.detector import load_configured
+
+    res = study / "results"
+    cfg = cfgmod.load(res / "config.json")
+    dets = [load_configured(cfg, res / "design" / f"{d['name']}.json")
+            for d in cfg["design"]["detectors"]]
+    doc = read_thresholds(res / "tuning" / "thresholds.json")
+    every = [s for s in campaign_shards(cfg) if s.chunk == 0]
+    faulty = [s for s in every if s.case != FAULT_FREE]
+    scen = scenario(cfg, "campaign")
+    draws = cell_draws(cfg, scen, every[0].runs)
+    # The paths exercised: a base for the faulty shards alone, none for a thin job.
+    assert _fault_free_base(cfg, scen, faulty, every[0].runs, draws) is not None
+    assert _fault_free_base(cfg, scen, faulty[-1:], every[0].runs, draws) is None
+
+    def rows(part):
+        # repr: NaN (an undetected run's times) equals NaN, and -0.0 is not 0.0.
+        return [{k: repr(v) for k, v in r.items() if k != "cpu_time_s"} for r in part]
+
+    for job in (faulty, every):
+        together = run_shards(cfg, dets, doc, job)
+        for sh, (part, _) in zip(job, together, strict=True):
+            (alone, _), = run_shards(cfg, dets, doc, [sh])
+            assert rows(part) == rows(alone), sh.id

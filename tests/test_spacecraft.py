@@ -712,6 +712,85 @@ def test_fault_identical_before_onset(campaign_short: dict[str, Any], name: str)
     assert not _same(bad.data[:, k0:], ok.data[:, k0:])
 
 
+def tight_attitude(cfg: dict[str, Any]) -> None:
+    """The short runs under a 0.01° depointing limit: of runs 0–7, fault-free, 1 stops at
+    sample 56, 3 at 1472, 5 never, the others between (checked where it matters)."""
+    short(cfg)
+    cfg["failure"]["attitude_deg"] = 0.01
+
+
+#: Onsets about the fault-free stops of the tight runs: the sample run 1 stops at (5.6 s),
+#: the one after it (5.7 s), and two that most runs never reach.
+RESUME_ONSETS_S = (5.6, 5.7, 30.0, 100.0)
+
+
+@functools.cache
+def _tight_batch() -> tuple[dict[str, Any], Any, Any, Any]:
+    cfg = make_config(tight_attitude)
+    sc = Spacecraft.from_config(cfg)
+    scen = Scenario.from_config("campaign", cfg)
+    d = draw(sc, scen, cfg["seed"], range(8))
+    onsets = [Fault("Gyro1Null", t).onset_sample(sc.ts) for t in RESUME_ONSETS_S]
+    free = simulate(sc, scen, cfg["seed"], range(8), draws=d, save_at=onsets)
+    return cfg, sc, scen, free
+
+
+def test_saving_state_changes_no_run() -> None:
+    cfg, sc, scen, free = _tight_batch()
+    plain = simulate(sc, scen, cfg["seed"], range(8))
+    for i in range(8):
+        for x, y in zip(_run_fields(free, i), _run_fields(plain, i), strict=True):
+            assert _same(x, y)
+    assert free.criterion == plain.criterion
+    assert plain.checkpoints is None
+    assert free.checkpoints.samples == (56, 57, 300, 1000)
+    assert free.checkpoints.state.shape[:2] == (8, 4)
+    # The tight limit stops run 1 at sample 56 and lets run 5 fly (what the next test needs).
+    assert free.n_valid[1] == 57 and free.n_valid[5] == 1500
+
+
+@pytest.mark.parametrize("onset_s", RESUME_ONSETS_S)
+@pytest.mark.parametrize("name", LECTURE_FAULTS)
+def test_resumed_fault_case_is_the_whole_run(name: str, onset_s: float) -> None:
+    """A fault case resumed at its onset from the fault-free batch's saved state equals the
+    case simulated from sample 0, bit for bit: runs that pass the onset (resumed), runs that
+    stopped just before it (copied whole) or on its sample, on a subset of the batch's runs
+    in another order."""
+    cfg, sc, scen, free = _tight_batch()
+    runs = [7, 3, 1, 5]
+    fault = Fault(name, onset_s)
+    whole = simulate(sc, scen, cfg["seed"], runs, fault)
+    resumed = simulate(sc, scen, cfg["seed"], runs, fault, resume=free)
+    for i in range(len(runs)):
+        for x, y in zip(_run_fields(resumed, i), _run_fields(whole, i), strict=True):
+            assert _same(x, y)
+    assert resumed.criterion == whole.criterion
+    k0 = fault.onset_sample(sc.ts)
+    stopped = free.n_valid[runs] <= k0
+    assert stopped.any() == (k0 >= 57) and not stopped.all()
+
+
+def test_resume_errors_name_what_is_missing() -> None:
+    cfg, sc, scen, free = _tight_batch()
+    seed = cfg["seed"]
+    with pytest.raises(ValueError, match="no state saved at sample 400"):
+        simulate(sc, scen, seed, [0], Fault("Gyro1Null", 40.0), resume=free)
+    with pytest.raises(ValueError, match="run 9 is not in the fault-free batch"):
+        simulate(sc, scen, seed, [9], Fault("Gyro1Null", 30.0), resume=free)
+    with pytest.raises(ValueError, match="scenario 'campaign', seed"):
+        simulate(sc, dataclasses.replace(scen, name="other"), seed, [0],
+                 Fault("Gyro1Null", 30.0), resume=free)
+    with pytest.raises(ValueError, match="only a fault case resumes"):
+        simulate(sc, scen, seed, [0], resume=free)
+    with pytest.raises(ValueError, match="saved no state"):
+        simulate(sc, scen, seed, [0], Fault("Gyro1Null", 30.0),
+                 resume=simulate(sc, scen, seed, [0]))
+    with pytest.raises(ValueError, match="only a fault-free batch saves"):
+        simulate(sc, scen, seed, [0], Fault("Gyro1Null", 30.0), save_at=[300])
+    with pytest.raises(ValueError, match=r"save_at: samples must lie in \[0, 1500\)"):
+        simulate(sc, scen, seed, [0], save_at=[1500])
+
+
 @pytest.mark.parametrize("name", [f for f in LECTURE_FAULTS if f.startswith("Thruster")])
 def test_thruster_fault_impulse_on_plant(name: str) -> None:
     """The stuck valve's extra (Open) or missing (Closed) impulse over the onset cycle."""

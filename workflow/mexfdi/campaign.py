@@ -30,6 +30,7 @@ from mexfdi import signals, telemetry_checks
 from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.cells import (
     OUTCOME_COLUMNS,
+    Cell,
     cell_draws,
     judge_cell,
     outcome_rows,
@@ -42,6 +43,7 @@ from mexfdi.fault_cusum import FaultCusum
 from mexfdi.fileio import atomic_path, reading, write_text
 from mexfdi.matched import Matched
 from mexfdi.setting_fields import SettingFieldError, check_fields
+from mexfdi.spacecraft import Fault
 from mexfdi.statistical import Chi2, Cusum
 
 if TYPE_CHECKING:
@@ -322,7 +324,8 @@ def run_shards(
     A run's random draws do not depend on the fault (:func:`mexfdi.cells.cell_draws`), so
     the batches are taken in turn across the shards: the shards of a batch of runs (the
     fault cases and times of a job) share its draws, drawn once, and one batch's draws are
-    held at a time.
+    held at a time. Nor does a run before its fault's onset: the batch's faulty shards
+    resume at their onsets from its fault-free runs (:func:`_fault_free_base`).
 
     Returns
     -------
@@ -345,12 +348,16 @@ def run_shards(
     for runs, ks in batches.items():
         t0 = time.perf_counter()
         draws = cell_draws(cfg, scen, runs)
+        base = _fault_free_base(cfg, scen, [todo[k] for k in ks], runs, draws)
         share = (time.perf_counter() - t0) / len(ks)
         for k in ks:
             wall[k] += share
         for k in ks:
             t0 = time.perf_counter()
-            rows[k].extend(_batch_rows(cfg, judged[k], todo[k], scen, runs, draws, ts))
+            sh = todo[k]
+            cell = (simulate_cell(cfg, scen, sh.case, sh.fault_time, runs, draws, resume=base)
+                    if sh.case != FAULT_FREE else base)
+            rows[k].extend(_batch_rows(cfg, judged[k], cell, ts))
             wall[k] += time.perf_counter() - t0
     out = []
     for part, judges, w in zip(rows, judged, wall, strict=True):
@@ -362,13 +369,28 @@ def run_shards(
     return out
 
 
+def _fault_free_base(
+    cfg: Mapping[str, Any], scen: Scenario, shards: Sequence[Shard], runs: tuple[int, ...],
+    draws: Draws,
+) -> Cell | None:
+    """The fault-free cell of a batch of runs, its runs' state saved at the onsets of the
+    batch's faulty ``shards``: the cell of its fault-free shard, or one simulated for the
+    faulty shards alone where it spares samples. It costs a whole run's and spares each
+    faulty shard those before its onset, so it pays where their onsets sum past a run (the
+    many shards of a fat job, not the one shard of a thin one); None where it does not."""
+    cases = [(sh.case, sh.fault_time) for sh in shards if sh.case != FAULT_FREE]
+    ts = float(cfg["ts"])
+    spared = sum(Fault(c, t).onset_sample(ts) for c, t in cases)
+    if len(cases) == len(shards) and spared <= int(cfg["n_samples"]):
+        return None
+    return simulate_cell(cfg, scen, None, None, runs, draws, save_for=cases)
+
+
 def _batch_rows(
     cfg: Mapping[str, Any], judged: Sequence[tuple[Detector, Mapping[str, Setting]]],
-    shard: Shard, scen: Scenario, runs: tuple[int, ...], draws: Draws, ts: float,
+    cell: Cell, ts: float,
 ) -> list[dict[str, Any]]:
-    """The outcome rows of one batch of a shard's runs, simulated from ``draws``."""
-    fault = None if shard.case == FAULT_FREE else shard.case
-    cell = simulate_cell(cfg, scen, fault, shard.fault_time if fault else None, runs, draws)
+    """The outcome rows of one batch of a shard's runs, simulated in ``cell``."""
     sim = cell.sim
     dist = sim.data[..., list(signals.indices("disturbance"))]
     mag = np.where(np.isnan(dist).any(axis=2), -np.inf,

@@ -54,13 +54,37 @@ class Cell:
 
 def simulate_cell(
     cfg: Mapping[str, Any], scen: Scenario, fault: str | None, fault_time: float | None,
-    runs: Sequence[int], draws: Draws | None = None,
+    runs: Sequence[int], draws: Draws | None = None, *,
+    save_for: Sequence[tuple[str, float]] = (), resume: Cell | None = None,
 ) -> Cell:
-    """Simulate the runs of one cell; ``draws`` (:func:`cell_draws` of the same runs), when
-    the caller shares them between the fault cases of these runs."""
+    """Simulate the runs of one cell.
+
+    Parameters
+    ----------
+    cfg : mapping
+        The resolved config.
+    scen : Scenario
+    fault : str or None
+        Fault case, None for fault-free.
+    fault_time : float or None
+        s.
+    runs : sequence of int
+    draws : Draws, optional
+        :func:`cell_draws` of the same runs, when the caller shares them between the fault
+        cases of these runs.
+    save_for : sequence of (fault, fault time), optional
+        The fault cases of these runs to come, which a fault-free cell saves its runs' state
+        for, at their onsets.
+    resume : Cell, optional
+        A fault-free cell of the same scenario holding these runs, saved for this case: the
+        faulty runs start at the onset from its state and take their samples before it from
+        there (:func:`mexfdi.spacecraft.simulate`), the same numbers as from sample 0.
+    """
     sc = Spacecraft.from_config(dict(cfg))
     f = Fault(fault, float(fault_time)) if fault is not None else None
-    sim = simulate(sc, scen, int(cfg["seed"]), list(runs), f, draws)
+    sim = simulate(sc, scen, int(cfg["seed"]), list(runs), f, draws,
+                   save_at=[Fault(c, float(t)).onset_sample(sc.ts) for c, t in save_for],
+                   resume=None if resume is None else resume.sim)
     check_simulation(cfg, sim.data, sim.n_valid,
                      f"scenario {scen.name!r}, fault {fault} at {fault_time} s")
     return Cell(fault, fault_time, tuple(int(r) for r in runs), sim)

@@ -218,11 +218,15 @@ def thresholds_stage(
     """
     tc = cfg["tuning"]
     first, n, n_free = int(tc["first_run"]), int(tc["runs"]), int(tc["fault_free_runs"])
-    # The fault-free cells are the same plants for every detector: simulated once.
+    # The fault-free cells are the same plants for every detector: simulated once, saving
+    # the runs' state at every fault case's onset, where its faulty cells start.
     tune_scen, val_scen = scenario(cfg, "tune"), scenario(cfg, "tune", "tune-validation")
     val_runs = range(int(tc["validation_runs"]))
-    free = simulate_cell(cfg, tune_scen, None, None, range(first, first + n_free))
-    free_val = simulate_cell(cfg, val_scen, None, None, val_runs)
+    cases = [(f, t) for det in detectors for f in det.faults
+             for t in cfg["campaign"]["fault_times"]]
+    free = simulate_cell(cfg, tune_scen, None, None, range(first, first + n_free),
+                         save_for=cases)
+    free_val = simulate_cell(cfg, val_scen, None, None, val_runs, save_for=cases)
     windows = [round(float(tc["adaptive"]["window_s"]) / float(cfg["ts"]))]
     out = {}
     for det in detectors:
@@ -239,12 +243,14 @@ def thresholds_stage(
 
 def _cells(cfg: Mapping[str, Any], scen: Scenario, free: Cell, runs: Sequence[int],
            faults: Sequence[str]) -> list[Cell]:
-    """``free`` and a simulated cell per (fault, campaign fault time)."""
+    """``free`` and a cell per (fault, campaign fault time), resumed from ``free`` where it
+    holds the runs."""
     plan = [(f, t) for f in faults for t in cfg["campaign"]["fault_times"]]
     out = [free]
     draws = cell_draws(cfg, scen, runs)  # the same runs in every cell
+    base = free if set(runs) <= set(free.runs) else None
     for i, (f, t) in enumerate(plan, 1):
-        out.append(simulate_cell(cfg, scen, f, t, runs, draws))
+        out.append(simulate_cell(cfg, scen, f, t, runs, draws, resume=base))
         # A periodic line: the tuning simulates many cells before it can report.
         log.info("%s: simulated cell %d/%d (%s at %s s, %d runs)", scen.name, i, len(plan), f, t,
                  len(runs))

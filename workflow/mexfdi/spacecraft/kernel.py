@@ -31,6 +31,34 @@ OPEN, CLOSED = 0, 1
 NULL, DRIFT, CONST = 0, 1, 2
 # Saturation modes (params.SATURATION_MODES).
 SCALE, CLIP, LEAST_SQUARES = 0, 1, 2
+#: Slots of a run's saved state before its arrays: the torque monitor's duty sum, the rate
+#: monitor's count, the frozen gyro reading (Const) and the running maxima of depointing and
+#: rate. The arrays follow (:func:`_exchange`): the plant state (``n``), the gyro bias walk
+#: and quantiser angles (6 + 6), the estimator's last rates (3), quaternion (4) and star fix
+#: (4), the PID integrator (3), the disturbance-estimate walk (3), the valves' impulse
+#: carries (8) and the torque monitor's window.
+_SCALARS = 5
+_ARRAYS = 6 + 6 + 3 + 4 + 4 + 3 + 3 + 8
+
+
+def state_size(n_states: int, fail_window: int) -> int:
+    """Length of a run's saved state (a row of :func:`run_batch`'s ``state_in`` and
+    ``state_out``) for a plant of ``n_states`` states and a torque-monitor window of
+    ``fail_window`` samples: everything a run carries from one sample to the next."""
+    return _SCALARS + n_states + _ARRAYS + fail_window
+
+
+@njit(cache=True, inline="always")
+def _exchange(st, save, carried):  # pragma: no cover - compiled
+    # The run's carried arrays into (save) or out of its state row ``st``, after the scalars.
+    o = _SCALARS
+    for a in carried:
+        for i in range(a.size):
+            if save:
+                st[o + i] = a[i]
+            else:
+                a[i] = st[o + i]
+        o += a.size
 
 
 @njit(cache=True, inline="always")
@@ -246,6 +274,10 @@ def run_batch(
     fail_t,
     max_dep,
     max_rate,
+    k_start,
+    state_in,
+    k_save,
+    state_out,
 ):  # pragma: no cover - compiled; exercised through simulate()
     """Simulate runs ``0…R−1`` of a batch in place (inputs as prepared by ``simulate``).
 
@@ -259,6 +291,14 @@ def run_batch(
     ``max_rate``. SI units throughout except the telemetry row (deg, deg/s as catalogued).
     ``saturation`` is a code of ``params.SATURATION_MODES``; ``fail_window`` the Torque
     monitor's window in samples.
+
+    Checkpoints: run ``r`` starts at sample ``k_start[r]``, from its initial state at 0 and
+    from the state ``state_in[r]`` after it (the state saved before that sample of a run of
+    the same draws), or is left alone where ``k_start[r] < 0``; its outputs before the start
+    are the caller's. Its state before each sample of ``k_save`` (sorted, distinct) that it
+    reaches is saved to ``state_out[r, i]``. State rows are :func:`state_size` long; a resumed
+    run is the uninterrupted run bit for bit, since it carries the same numbers into the same
+    operations.
     """
     R, N = noise.shape[0], noise.shape[1]
     m = c1.size
@@ -280,6 +320,8 @@ def run_batch(
         off[7],
     )
     for r in range(R):
+        if k_start[r] < 0:
+            continue
         s = np.zeros(n)
         s[0] = 1.0
         k1, k2, k3, k4, tmp = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
@@ -315,7 +357,22 @@ def run_batch(
         n_valid[r] = N
         max_dep[r] = 0.0
         max_rate[r] = 0.0
-        for k in range(N):
+        carried = (s, bias, angle, prev, q_est, q_star, integ, dist_err, carry, duty_hist)
+        if k_start[r] > 0:
+            st = state_in[r]
+            duty_sum, rate_count, frozen = st[0], int(st[1]), st[2]
+            max_dep[r], max_rate[r] = st[3], st[4]
+            _exchange(st, False, carried)
+        i_save = 0
+        while i_save < k_save.size and k_save[i_save] < k_start[r]:
+            i_save += 1
+        for k in range(k_start[r], N):
+            if i_save < k_save.size and k_save[i_save] == k:
+                st = state_out[r, i_save]
+                st[0], st[1], st[2], st[3], st[4] = (duty_sum, rate_count, frozen, max_dep[r],
+                                                     max_rate[r])
+                _exchange(st, True, carried)
+                i_save += 1
             nz = noise[r, k]
             burning = burn0 <= k < burn1
             # The centre of mass migrates as propellant drains: the engine torque changes

@@ -84,6 +84,9 @@ class SimulationResult:
         True body rate, rad/s.
     runs : tuple of int
         Global run indices.
+    checkpoints : Checkpoints or None
+        The runs' state before the samples ``save_at`` of :func:`simulate`, for fault cases
+        of the same runs to resume from.
     """
 
     time: Array
@@ -96,6 +99,7 @@ class SimulationResult:
     q_true: Array
     omega_true: Array
     runs: tuple[int, ...]
+    checkpoints: Checkpoints | None = None
 
     def to_telemetry(self, metadata: dict[str, str]) -> telemetry.Telemetry:
         """The telemetry part, for writing: a view of :attr:`data` (already NaN after each
@@ -105,6 +109,38 @@ class SimulationResult:
                                    dict(metadata))
 
 
+@dataclass(frozen=True)
+class Checkpoints:
+    """A fault-free batch's state before some samples, where its fault cases part from it.
+
+    Before its onset a faulty run is the fault-free run of the same draws bit for bit
+    (common random numbers: the fault is not part of a run's seed), so a fault case of
+    these runs need only simulate from its onset on (:func:`simulate`'s ``resume``).
+
+    Attributes
+    ----------
+    scenario : str
+        The scenario's stream key.
+    root_seed : int
+    runs : tuple of int
+        Global run indices, in the batch's order.
+    samples : tuple of int
+        Sample indices, ascending.
+    state : ndarray, shape (runs, samples, size)
+        Each run's state before each sample (:func:`mexfdi.spacecraft.kernel.state_size`
+        long); meaningless where the run had stopped.
+    outputs : _Outputs
+        The fault-free batch's arrays in the kernel's units, for the samples before an onset.
+    """
+
+    scenario: str
+    root_seed: int
+    runs: tuple[int, ...]
+    samples: tuple[int, ...]
+    state: Array
+    outputs: _Outputs
+
+
 def simulate(
     sc: Spacecraft,
     scenario: Scenario,
@@ -112,6 +148,9 @@ def simulate(
     runs: Sequence[int],
     fault: Fault | None = None,
     draws: Draws | None = None,
+    *,
+    save_at: Sequence[int] = (),
+    resume: SimulationResult | None = None,
 ) -> SimulationResult:
     """Simulate a batch of runs of one scenario, optionally with one fault.
 
@@ -126,21 +165,45 @@ def simulate(
     draws : Draws, optional
         Pre-computed :func:`~mexfdi.spacecraft.scenario.draw` output for these runs (to share
         one set of draws between fault cases).
+    save_at : sequence of int, optional
+        Samples before which a fault-free batch saves its runs' state
+        (:attr:`SimulationResult.checkpoints`): the onsets of the fault cases to come.
+    resume : SimulationResult, optional
+        A fault-free batch of the same scenario and root seed holding these runs, with its
+        state saved at the fault's onset sample (and simulated on the same spacecraft and
+        draws: the caller's part). Each run then starts at the onset from that state and
+        takes its samples before it from there, or is copied whole where it had stopped
+        before the onset; the result is the batch simulated from sample 0, bit for bit.
 
     Returns
     -------
     SimulationResult
+
+    Raises
+    ------
+    ValueError
+        ``save_at`` with a fault or outside the samples; ``resume`` without a fault, of
+        another scenario or seed, without these runs or without a state at the onset.
     """
     runs = tuple(int(r) for r in runs)
     if fault is not None:
         fault.check_horizon(sc.ts, sc.n_samples)
-    d = draws if draws is not None else draw(sc, scenario, root_seed, runs)
     N, ts = sc.n_samples, sc.ts
+    fail_window = round(sc.failure.torque_window_s / ts)
+    size = kernel.state_size(7 + 2 * sc.flexible.delta.shape[1], fail_window)
+    k_save = _save_samples(save_at, fault, N)
+    if resume is None:
+        k_start, state_in = np.zeros(len(runs), dtype=np.int64), np.empty((len(runs), size))
+    else:
+        rows, k_start, state_in = _resume_points(resume.checkpoints, scenario, root_seed, runs,
+                                                 fault, ts)
+    d = draws if draws is not None else draw(sc, scenario, root_seed, runs)
     fl = sc.flexible
     body = Body(d.J, fl.delta, fl.omega, fl.zeta)
     tau_nom, table, tau_on = _thruster_torques(sc, d)
     comp, idx, mode, k_fault = _fault_codes(fault, ts, N)
     out = _Outputs.empty(len(runs), N)
+    state_out = np.full((len(runs), k_save.size, size), np.nan)
     ctrl, gy, st, de, fa = (
         sc.controller,
         sc.gyro,
@@ -159,12 +222,55 @@ def simulate(
         de.noise, de.bias_walk, d.engine_torque, d.engine_growth, burn0, burn1,
         d.noise, d.prbs, d.setpoint,
         fa.attitude, fa.burn_rate if scenario.manoeuvres else fa.rate, fa.burn_rate,
-        round(fa.rate_persistence_s / ts), fa.torque_duty, round(fa.torque_window_s / ts),
+        round(fa.rate_persistence_s / ts), fa.torque_duty, fail_window,
         comp, idx, mode, k_fault, sc.gyro_drift_rate,
         _OFFSETS, out.data, out.q_hist, out.w_hist, out.n_valid, out.crit, out.fail_t,
-        out.max_dep, out.max_rate,
+        out.max_dep, out.max_rate, k_start, state_in, k_save, state_out,
     )
-    return out.result(ts, runs)
+    if resume is not None:
+        out.take_before(resume.checkpoints.outputs, rows, k_start, k_fault)
+    ck = (Checkpoints(scenario.name, int(root_seed), runs, tuple(int(k) for k in k_save),
+                      state_out, out) if k_save.size else None)
+    return out.result(ts, runs, ck)
+
+
+def _save_samples(save_at: Sequence[int], fault: Fault | None, N: int) -> NDArray[np.int64]:
+    """The kernel's ``k_save``: the distinct samples of ``save_at``, ascending."""
+    k_save = np.array(sorted({int(k) for k in save_at}), dtype=np.int64)
+    if k_save.size and fault is not None:
+        raise ValueError(f"save_at: a run with fault {fault.name} is no other case's before "
+                         "its onset; only a fault-free batch saves its state")
+    if k_save.size and not 0 <= k_save[0] <= k_save[-1] < N:
+        raise ValueError(f"save_at: samples must lie in [0, {N}), got {list(save_at)}")
+    return k_save
+
+
+def _resume_points(
+    ck: Checkpoints | None, scenario: Scenario, root_seed: int, runs: tuple[int, ...],
+    fault: Fault | None, ts: float,
+) -> tuple[list[int], NDArray[np.int64], Array]:
+    """Where a fault case resumed from ``ck`` starts: each run's row in ``ck``, and the
+    kernel's ``k_start`` and ``state_in`` (the fault's onset sample where the fault-free run
+    reached it, −1 where it had stopped before: copied whole)."""
+    if fault is None:
+        raise ValueError("resume: only a fault case resumes from a fault-free batch")
+    if ck is None:
+        raise ValueError("resume: the fault-free batch saved no state (simulate it with "
+                         "save_at)")
+    if (ck.scenario, ck.root_seed) != (scenario.name, int(root_seed)):
+        raise ValueError(f"resume: the fault-free batch is of scenario {ck.scenario!r}, seed "
+                         f"{ck.root_seed}, not {scenario.name!r}, seed {root_seed}")
+    k0 = fault.onset_sample(ts)
+    if k0 not in ck.samples:
+        raise ValueError(f"resume: no state saved at sample {k0}, the onset of {fault.name} "
+                         f"at {fault.onset_s:g} s (saved at {list(ck.samples)})")
+    where = {r: i for i, r in enumerate(ck.runs)}
+    missing = [r for r in runs if r not in where]
+    if missing:
+        raise ValueError(f"resume: run {missing[0]} is not in the fault-free batch")
+    rows = [where[r] for r in runs]
+    k_start = np.where(ck.outputs.n_valid[rows] > k0, k0, -1).astype(np.int64)
+    return rows, k_start, ck.state[rows, ck.samples.index(k0)]
 
 
 def nominal_torques(sc: Spacecraft) -> Array:
@@ -247,7 +353,24 @@ class _Outputs:
             max_rate=np.zeros(R),
         )
 
-    def result(self, ts: float, runs: tuple[int, ...]) -> SimulationResult:
+    def take_before(self, base: _Outputs, rows: Sequence[int], k_start: NDArray[np.int64],
+                    k0: int) -> None:
+        """Fill what a resumed batch did not simulate from the fault-free batch ``base``,
+        whose row ``rows[i]`` is this batch's run ``i``: each run's samples before the onset
+        ``k0``, and the whole of a run that had stopped before it (``k_start < 0``)."""
+        for i, j in enumerate(rows):
+            # A run stopped before k0 is NaN there already, as this batch's result will make it.
+            for mine, theirs in ((self.data, base.data), (self.q_hist, base.q_hist),
+                                 (self.w_hist, base.w_hist)):
+                mine[i, :k0] = theirs[j, :k0]
+            if k_start[i] < 0:
+                for mine, theirs in ((self.n_valid, base.n_valid), (self.crit, base.crit),
+                                     (self.fail_t, base.fail_t), (self.max_dep, base.max_dep),
+                                     (self.max_rate, base.max_rate)):
+                    mine[i] = theirs[j]
+
+    def result(self, ts: float, runs: tuple[int, ...],
+               checkpoints: Checkpoints | None = None) -> SimulationResult:
         """The filled arrays as a result, in the units of :class:`SimulationResult`: NaN
         after each run's stop, and read-only (the telemetry view shares them)."""
         for r, n in enumerate(self.n_valid):
@@ -266,4 +389,5 @@ class _Outputs:
             q_true=self.q_hist,
             omega_true=self.w_hist,
             runs=runs,
+            checkpoints=checkpoints,
         )
