@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import io
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -83,6 +84,22 @@ def test_resolved_config_round_trips_through_the_cli(tmp_path: Path) -> None:
     # And a stage reading it accepts it (no "'1e-05' is not of type 'number'").
     assert cli.main(["config", "--config", str(out), "--out", str(tmp_path / "again.json")]) == 0
     assert (tmp_path / "again.json").read_text() == out.read_text()
+
+
+def test_resolved_config_from_standard_input(tmp_path: Path, monkeypatch,
+                                             capsys: pytest.CaptureFixture) -> None:
+    # The workflow's config job pipes Snakemake's merged config in as canonical JSON.
+    cfg = cfg_with(_tiny_floats)
+    out = tmp_path / "results" / "config.json"
+    monkeypatch.setattr("sys.stdin", io.TextIOWrapper(io.BytesIO(
+        config.canonical(cfg).encode())))
+    assert cli.main(["config", "--config", "-", "--out", str(out)]) == 0
+    assert config.load(out) == cfg
+    monkeypatch.setattr("sys.stdin", io.TextIOWrapper(io.BytesIO(b'{"seed": 1,')))
+    assert cli.main(["config", "--config", "-", "--out", str(tmp_path / "bad.json")]) == 2
+    err = capsys.readouterr().err
+    assert "the config on standard input is not valid JSON" in err, err
+    assert not (tmp_path / "bad.json").exists()
 
 
 def test_a_stamped_resolved_config_is_validated_once(tmp_path: Path, monkeypatch) -> None:

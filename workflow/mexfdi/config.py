@@ -17,6 +17,7 @@ import itertools
 import json
 import math
 import os
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -79,7 +80,8 @@ def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any
 
 
 def read(path: str | os.PathLike[str]) -> Any:
-    """The content of one config file: JSON for ``*.json``, YAML otherwise.
+    """The content of one config file: JSON for ``*.json`` and for ``-`` (standard input:
+    the workflow passes its merged config so), YAML otherwise.
 
     JSON is parsed as JSON, never as YAML: PyYAML reads YAML 1.1, where the JSON number
     ``1e-05`` (no dot in the mantissa) is a string, so a YAML loader would not give back what
@@ -91,19 +93,22 @@ def read(path: str | os.PathLike[str]) -> Any:
         Naming the file, when it cannot be read or parsed.
     """
     name = os.fspath(path)
+    what = "the config on standard input" if name == "-" else f"config file {name!r}"
     try:
+        if name == "-":
+            return json.loads(sys.stdin.buffer.read().decode("utf-8"))
         with open(path, encoding="utf-8") as f:
             if Path(name).suffix.lower() == ".json":
                 return json.load(f)
             return yaml.safe_load(f)
     except OSError as exc:
-        raise ConfigError(f"cannot read config file {name!r}: {exc}") from exc
+        raise ConfigError(f"cannot read {what}: {exc}") from exc
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"config file {name!r} is not UTF-8 text: {exc}") from exc
+        raise ConfigError(f"{what} is not UTF-8 text: {exc}") from exc
     except json.JSONDecodeError as exc:
-        raise ConfigError(f"config file {name!r} is not valid JSON: {exc}") from exc
+        raise ConfigError(f"{what} is not valid JSON: {exc}") from exc
     except (yaml.YAMLError, RecursionError) as exc:
-        raise ConfigError(f"config file {name!r} is not valid YAML: {exc}") from exc
+        raise ConfigError(f"{what} is not valid YAML: {exc}") from exc
 
 
 def load(*paths: str | os.PathLike[str]) -> dict[str, Any]:

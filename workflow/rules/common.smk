@@ -2,8 +2,6 @@
 # (config/schema.yaml) and the rules across keys (positive-definite inertia, a stable loop at
 # ts, fault times inside the horizon, ...) with one-line messages naming the key and value;
 # Snakemake's validator then checks the same schema.
-import json
-
 from mexfdi import config as mexfdi_config
 from mexfdi import jobenv
 
@@ -31,14 +29,19 @@ shell.prefix(
 rule resolved_config:
     """The merged, validated config every stage reads; rewritten when the config changes."""
     output:
-        RESOLVED,
+        cfg=RESOLVED,
         # Its validation stamp: the stages' jobs read RESOLVED without validating it again.
-        str(mexfdi_config.stamp_path(RESOLVED)),
+        stamp=str(mexfdi_config.stamp_path(RESOLVED)),
     log:
         "results/logs/config.log",
     benchmark:
         "results/benchmarks/config.tsv"
+    conda:
+        CONDA_ENV
     params:
+        # A shell job, not a run: block, which Snakemake would run in a second Snakemake
+        # process that loads the whole workflow again (about 5 s before the first stage).
         text=mexfdi_config.canonical(config),
-    run:
-        mexfdi_config.write_resolved(json.loads(params.text), output[0])
+    shell:
+        "printf '%s' {params.text:q} | python -m mexfdi config --config - --out {output.cfg}"
+        " 2> {log}"
