@@ -1,6 +1,6 @@
 # Merged over config/config.yaml by the SLURM profile (workflow/profiles/slurm): many small
 # campaign jobs for a cluster (one shard of 10 runs each) instead of the local default's few,
-# fat ones (five cells each). The tables depend on neither (tests/test_workflow.py runs the
+# fat ones (fifteen cells each). The tables depend on neither (tests/test_workflow.py runs the
 # study both ways).
 campaign:
   shard_size: 10

@@ -189,8 +189,10 @@ campaign:
   fault_times: [100.0, 300.0, 500.0, 750.0]
   runs: 100
   shard_size: 100             # runs per shard (an outcome file): one cell per shard here
-  shards_per_job: 5           # shards per Snakemake job: few, fat jobs on a small machine;
-                              # config/cluster.yaml (the SLURM profile) makes both small
+  shards_per_job: 15          # shards per Snakemake job: few, fat jobs on a small machine
+                              # (two here: a job's shards share its start-up and each batch's
+                              # draws and fault-free runs); config/cluster.yaml (the SLURM
+                              # profile) makes both small
   batch_runs: 25              # runs simulated and judged at once: a job's memory (~7 MB a
                               # run) whatever the shard; no result depends on it
 
