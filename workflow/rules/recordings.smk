@@ -20,6 +20,10 @@ rule recordings:
         "results/logs/recordings.log",
     benchmark:
         "results/benchmarks/recordings.tsv"
+    # After the campaign's jobs (campaign.smk): on a small machine they then start together
+    # and end together, and this job runs beside the tables job at the end instead of
+    # holding back a campaign job by its length.
+    priority: -len(CAMPAIGN_JOBS) - 1
     conda:
         CONDA_ENV
     resources:
