@@ -16,7 +16,14 @@ from scipy import stats
 
 import mexfdi.ident as mi
 from mexfdi.residuals.bankfile import FILE_FORMAT, ResidualFileError, load_bank, save_bank
-from mexfdi.residuals.generation import observer_states, observer_system, residual_norms, residuals
+from mexfdi.residuals.generation import (
+    observer_states,
+    observer_system,
+    residual_checkpoints,
+    residual_norms,
+    residuals,
+    resumed_residuals,
+)
 from mexfdi.residuals.observer import Observer, ResidualBank, ResidualError
 from mexfdi.residuals.structured import (
     dedicated_input_bank,
@@ -316,6 +323,54 @@ def bank() -> ResidualBank:
     o2 = Observer.from_model(random_innovation(2, 1, 2, rng), name="r2", inputs=ins[1:],
                              outputs=outs, x0=[1.0, -1.0])
     return ResidualBank((o1, o2), scheme="custom")
+
+
+@pytest.mark.parametrize("directional", [False, True])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_resumed_residuals_are_the_whole_runs(bank, directional: bool, threads: int) -> None:
+    """Residuals of a fault case resumed at its onset from the fault-free runs' saved
+    observer states equal the case's residuals from sample 0, bit for bit: runs that stop
+    before the onset (the fault-free run, whole), on its sample and after it, a subset of
+    the runs in another order, with offsets, whitening, a non-zero x0 and a Hessenberg
+    basis (order 3)."""
+    rng = np.random.default_rng(7)
+    ins, outs = columns_for(2, 2)
+    cols = ins + outs
+    runs, N, k0 = 6, 400, 150
+    free = rng.normal(size=(runs, N, 4))
+    nv_free = np.array([N, 120, k0, N, 300, k0 + 1])
+    faulty = free.copy()
+    faulty[:, k0:] += rng.normal(size=(runs, N - k0, 4))  # the fault acts from the onset
+    nv_faulty = np.where(nv_free > k0, [N, 0, 0, 260, N, k0 + 1], nv_free)
+    for d, nv in ((free, nv_free), (faulty, nv_faulty)):
+        for r, n in enumerate(nv):
+            d[r, n:] = np.nan
+    faulty[nv_free <= k0] = free[nv_free <= k0]  # stopped before the onset: never faulty
+    ck = residual_checkpoints(bank, free, [k0, 50, 999], cols, nv_free, threads=threads,
+                              directional=directional)
+    whole_free = residuals(bank, free, cols, nv_free, directional=directional)
+    assert ck.residuals.tobytes() == whole_free.tobytes() and ck.samples == (50, k0, 999)
+    rows = [4, 1, 5, 2, 0]
+    whole = residuals(bank, faulty[rows], cols, nv_faulty[rows], directional=directional)
+    resumed = resumed_residuals(ck, faulty[rows], k0, rows, cols, nv_faulty[rows],
+                                threads=threads)
+    assert resumed.shape == whole.shape and resumed.tobytes() == whole.tobytes()
+    # And the fault does show after the onset.
+    assert not np.array_equal(whole[0, k0:], ck.residuals[4, k0:], equal_nan=True)
+
+
+def test_resumed_residuals_errors(bank) -> None:
+    ins, outs = columns_for(2, 2)
+    data = np.zeros((3, 100, 4))
+    ck = residual_checkpoints(bank, data, [40], ins + outs)
+    with pytest.raises(ResidualError, match="no observer state saved at sample 30"):
+        resumed_residuals(ck, data, 30, [0, 1, 2], ins + outs)
+    with pytest.raises(ResidualError, match=r"rows: one run of the fault-free batch per run"):
+        resumed_residuals(ck, data, 40, [0, 1], ins + outs)
+    with pytest.raises(ResidualError, match=r"rows: .*got \[0, 1, 3\]"):
+        resumed_residuals(ck, data, 40, [0, 1, 3], ins + outs)
+    with pytest.raises(ResidualError, match="save_at: samples must be >= 0"):
+        residual_checkpoints(bank, data, [-1], ins + outs)
 
 
 def test_bank_file_round_trip(bank, tmp_path) -> None:

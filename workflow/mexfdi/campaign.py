@@ -31,8 +31,12 @@ from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.cells import (
     OUTCOME_COLUMNS,
     Cell,
+    CellResiduals,
+    activity_windows,
     cell_draws,
+    cell_residuals,
     judge_cell,
+    onsets,
     outcome_rows,
     scenario,
     simulate_cell,
@@ -43,7 +47,6 @@ from mexfdi.fault_cusum import FaultCusum
 from mexfdi.fileio import atomic_path, reading, write_text
 from mexfdi.matched import Matched
 from mexfdi.setting_fields import SettingFieldError, check_fields
-from mexfdi.spacecraft import Fault
 from mexfdi.statistical import Chi2, Cusum
 
 if TYPE_CHECKING:
@@ -325,7 +328,8 @@ def run_shards(
     the batches are taken in turn across the shards: the shards of a batch of runs (the
     fault cases and times of a job) share its draws, drawn once, and one batch's draws are
     held at a time. Nor does a run before its fault's onset: the batch's faulty shards
-    resume at their onsets from its fault-free runs (:func:`_fault_free_base`).
+    resume at their onsets from its fault-free runs (:func:`_fault_free_base`), and so do
+    their residuals from the fault-free runs' (:func:`_residual_bases`).
 
     Returns
     -------
@@ -348,7 +352,9 @@ def run_shards(
     for runs, ks in batches.items():
         t0 = time.perf_counter()
         draws = cell_draws(cfg, scen, runs)
-        base = _fault_free_base(cfg, scen, [todo[k] for k in ks], runs, draws)
+        batch = [todo[k] for k in ks]
+        base = _fault_free_base(cfg, scen, batch, runs, draws)
+        bases = _residual_bases(cfg, detectors, thresholds, batch, base)
         share = (time.perf_counter() - t0) / len(ks)
         for k in ks:
             wall[k] += share
@@ -357,7 +363,7 @@ def run_shards(
             sh = todo[k]
             cell = (simulate_cell(cfg, scen, sh.case, sh.fault_time, runs, draws, resume=base)
                     if sh.case != FAULT_FREE else base)
-            rows[k].extend(_batch_rows(cfg, judged[k], cell, ts))
+            rows[k].extend(_batch_rows(cfg, judged[k], cell, ts, bases))
             wall[k] += time.perf_counter() - t0
     out = []
     for part, judges, w in zip(rows, judged, wall, strict=True):
@@ -379,18 +385,56 @@ def _fault_free_base(
     faulty shard those before its onset, so it pays where their onsets sum past a run (the
     many shards of a fat job, not the one shard of a thin one); None where it does not."""
     cases = [(sh.case, sh.fault_time) for sh in shards if sh.case != FAULT_FREE]
-    ts = float(cfg["ts"])
-    spared = sum(Fault(c, t).onset_sample(ts) for c, t in cases)
-    if len(cases) == len(shards) and spared <= int(cfg["n_samples"]):
+    if not _pays(cfg, cases, len(cases) < len(shards)):
         return None
     return simulate_cell(cfg, scen, None, None, runs, draws, save_for=cases)
 
 
+def _pays(cfg: Mapping[str, Any], cases: Sequence[tuple[str, float]], own: bool) -> bool:
+    """Whether a fault-free base for the fault ``cases`` spares work: a whole run's worth
+    against the samples before every onset, unless the batch's fault-free shard is the
+    base (``own``) and costs nothing more."""
+    return own or sum(onsets(cases, float(cfg["ts"]))) > int(cfg["n_samples"])
+
+
+@dataclass(frozen=True)
+class _ResidualBase:
+    """A detector's residuals of a batch's fault-free base, saved for its faulty shards,
+    and the process time they took, s."""
+
+    residuals: CellResiduals
+    cpu_s: float
+
+
+def _residual_bases(
+    cfg: Mapping[str, Any], detectors: Sequence[Detector], thresholds: Mapping[str, Any],
+    shards: Sequence[Shard], base: Cell | None,
+) -> dict[str, _ResidualBase]:
+    """Per detector, the residuals of the batch's fault-free ``base`` with the observers'
+    states saved at the onsets of the faulty ``shards`` it judges, where that pays as the
+    base does (:func:`_pays`): the fault-free shard's own residuals, or residuals for the
+    faulty shards alone."""
+    if base is None:
+        return {}
+    own = any(sh.case == FAULT_FREE for sh in shards)
+    out = {}
+    for det in detectors:
+        cases = [(sh.case, sh.fault_time) for sh in shards if sh.case in det.faults]
+        if _pays(cfg, cases, own):
+            t0 = time.process_time()
+            res = cell_residuals(det, base, activity_windows(settings(thresholds[det.name])),
+                                 save_for=cases, ts=float(cfg["ts"]))
+            out[det.name] = _ResidualBase(res, time.process_time() - t0)
+    return out
+
+
 def _batch_rows(
     cfg: Mapping[str, Any], judged: Sequence[tuple[Detector, Mapping[str, Setting]]],
-    cell: Cell, ts: float,
+    cell: Cell, ts: float, bases: Mapping[str, _ResidualBase],
 ) -> list[dict[str, Any]]:
-    """The outcome rows of one batch of a shard's runs, simulated in ``cell``."""
+    """The outcome rows of one batch of a shard's runs, simulated in ``cell``; each
+    detector's residuals resumed from its base in ``bases`` where it has one (the base's own
+    for the fault-free shard)."""
     sim = cell.sim
     dist = sim.data[..., list(signals.indices("disturbance"))]
     mag = np.where(np.isnan(dist).any(axis=2), -np.inf,
@@ -401,7 +445,17 @@ def _batch_rows(
     }
     rows = []
     for det, sets in judged:
-        out, _, cpu = judge_cell(det, cell, sets, ts, int(cfg["tuning"]["persistence"]))
+        t0 = time.process_time()
+        base = bases.get(det.name)
+        if cell.fault is None and base is not None:
+            res, res_cpu = base.residuals, base.cpu_s
+        else:
+            res = cell_residuals(det, cell, activity_windows(sets),
+                                 resume=None if base is None else base.residuals, ts=ts)
+            res_cpu = time.process_time() - t0
+        out, _, cpu = judge_cell(det, res, sets, ts, int(cfg["tuning"]["persistence"]))
+        # judge_cell times the judging alone when given the residuals.
+        cpu += res_cpu / (len(cell.runs) * max(1, len(sets)))
         for row in outcome_rows(det, cell, out, cpu, ts):
             j = cell.runs.index(row["run"])
             row.update({k: float(v[j]) for k, v in extra.items()})

@@ -21,6 +21,7 @@ from mexfdi import signals
 from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.config import check_simulation
 from mexfdi.detector import Detector, Outcome, Setting, judge
+from mexfdi.residuals.generation import Checkpoints, resumed_residuals
 from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
 from mexfdi.spacecraft.scenario import Draws, draw
 
@@ -83,11 +84,16 @@ def simulate_cell(
     sc = Spacecraft.from_config(dict(cfg))
     f = Fault(fault, float(fault_time)) if fault is not None else None
     sim = simulate(sc, scen, int(cfg["seed"]), list(runs), f, draws,
-                   save_at=[Fault(c, float(t)).onset_sample(sc.ts) for c, t in save_for],
+                   save_at=onsets(save_for, sc.ts),
                    resume=None if resume is None else resume.sim)
     check_simulation(cfg, sim.data, sim.n_valid,
                      f"scenario {scen.name!r}, fault {fault} at {fault_time} s")
     return Cell(fault, fault_time, tuple(int(r) for r in runs), sim)
+
+
+def onsets(cases: Sequence[tuple[str, float]], ts: float) -> list[int]:
+    """The onset sample of each (fault, fault time) case."""
+    return [Fault(c, float(t)).onset_sample(ts) for c, t in cases]
 
 
 def cell_draws(cfg: Mapping[str, Any], scen: Scenario, runs: Sequence[int]) -> Draws:
@@ -144,6 +150,9 @@ class CellResiduals:
         Input activity per window (samples), for adaptive thresholds.
     data : ndarray, shape (runs, samples, signals)
         The telemetry (catalogue order), for the actuator-fault CUSUM's signatures.
+    checkpoints : Checkpoints or None
+        A fault-free cell's residuals with the observers' states saved at the onsets of the
+        fault cases to come (:func:`cell_residuals`' ``save_for``).
     """
 
     cell: Cell
@@ -151,17 +160,79 @@ class CellResiduals:
     mode: np.ndarray
     activity: Mapping[int, np.ndarray]
     data: np.ndarray
+    checkpoints: Checkpoints | None = None
 
     @property
     def fault(self) -> str | None:
         return self.cell.fault
 
 
-def cell_residuals(det: Detector, cell: Cell, windows: Sequence[int] = ()) -> CellResiduals:
-    """The residuals of a cell for ``det``, with the input activity over ``windows``."""
+def cell_residuals(
+    det: Detector, cell: Cell, windows: Sequence[int] = (), *,
+    save_for: Sequence[tuple[str, float]] = (), resume: CellResiduals | None = None,
+    ts: float | None = None,
+) -> CellResiduals:
+    """The residuals of a cell for ``det``, with the input activity over ``windows``.
+
+    Parameters
+    ----------
+    det : Detector
+    cell : Cell
+    windows : sequence of int
+        Activity windows, samples.
+    save_for : sequence of (fault, fault time), optional
+        The fault cases of these runs to come (``cell`` fault-free): the observers' states
+        are saved at their onsets (:attr:`CellResiduals.checkpoints`).
+    resume : CellResiduals, optional
+        ``det``'s residuals of a fault-free cell holding these runs, saved for this cell's
+        case: the observers start at its onset from their states there and the residuals
+        before it are taken from there, the same numbers as from sample 0.
+    ts : float, optional
+        Sample time, s: needed with ``save_for`` and ``resume``.
+
+    Raises
+    ------
+    ValueError
+        ``save_for`` or ``resume`` without ``ts``, ``resume`` of another bank, without
+        checkpoints or without these runs.
+    """
     tel = cell.sim.to_telemetry({})
-    return CellResiduals(cell, det.channels(tel), tel.flight_mode(),
-                         {int(w): det.activity(tel, int(w)) for w in windows}, tel.data)
+    if (save_for or resume is not None) and ts is None:
+        raise ValueError("cell_residuals: save_for and resume need the sample time ts")
+    ck = None
+    if save_for:
+        ck = det.channel_checkpoints(tel, onsets(save_for, ts))
+        channels = ck.residuals
+    elif resume is not None:
+        channels = resumed_residuals(_resume_base(det, resume), tel,
+                                     Fault(cell.fault, float(cell.fault_time)).onset_sample(ts),
+                                     _rows(resume.cell, cell))
+    else:
+        channels = det.channels(tel)
+    return CellResiduals(cell, channels, tel.flight_mode(),
+                         {int(w): det.activity(tel, int(w)) for w in windows}, tel.data, ck)
+
+
+def _resume_base(det: Detector, resume: CellResiduals) -> Checkpoints:
+    ck = resume.checkpoints
+    if ck is None or ck.bank is not det.bank:
+        raise ValueError(f"cell_residuals: resume holds no saved states of detector "
+                         f"{det.name!r}'s bank")
+    return ck
+
+
+def _rows(base: Cell, cell: Cell) -> list[int]:
+    """The row of ``base`` holding each run of ``cell``."""
+    where = {r: i for i, r in enumerate(base.runs)}
+    missing = [r for r in cell.runs if r not in where]
+    if missing:
+        raise ValueError(f"cell_residuals: run {missing[0]} is not in the fault-free cell")
+    return [where[r] for r in cell.runs]
+
+
+def activity_windows(settings: Mapping[str, Setting]) -> list[int]:
+    """The input-activity windows (samples) the adaptive settings among ``settings`` read."""
+    return sorted({b.window for b in settings.values() if isinstance(b, AdaptiveThreshold)})
 
 
 def judge_cell(
@@ -180,7 +251,7 @@ def judge_cell(
         judging per run and setting, s.
     """
     t0 = time.process_time()
-    windows = sorted({b.window for b in settings.values() if isinstance(b, AdaptiveThreshold)})
+    windows = activity_windows(settings)
     res = cell if isinstance(cell, CellResiduals) else cell_residuals(det, cell, windows)
     missing = [w for w in windows if w not in res.activity]
     if missing:

@@ -39,7 +39,7 @@ from mexfdi.fault_cusum import FaultCusum
 from mexfdi.fileio import write_text
 from mexfdi.matched import Matched
 from mexfdi.residuals.bankfile import load_bank
-from mexfdi.residuals.generation import residuals
+from mexfdi.residuals.generation import Checkpoints, residual_checkpoints, residuals
 from mexfdi.residuals.observer import ResidualBank
 from mexfdi.spacecraft.faults import Fault, FaultError
 from mexfdi.statistical import Chi2, Cusum
@@ -125,6 +125,11 @@ class Detector:
     def channels(self, data: Any, columns: Sequence[str] | None = None, n_valid: Any = None) -> Arr:
         """All directional residuals, (runs, samples, 2·components)."""
         return residuals(self.bank, data, columns, n_valid, directional=True)
+
+    def channel_checkpoints(self, data: Any, save_at: Sequence[int]) -> Checkpoints:
+        """:meth:`channels` of fault-free telemetry, the observers' states saved before the
+        samples ``save_at`` (:func:`mexfdi.residuals.generation.residual_checkpoints`)."""
+        return residual_checkpoints(self.bank, data, save_at, directional=True)
 
     def activity(self, data: Any, window: int) -> Arr:
         """Input activity of the bank's inputs over ``window`` samples, (runs, samples).

@@ -227,15 +227,16 @@ def thresholds_stage(
     free = simulate_cell(cfg, tune_scen, None, None, range(first, first + n_free),
                          save_for=cases)
     free_val = simulate_cell(cfg, val_scen, None, None, val_runs, save_for=cases)
-    windows = [round(float(tc["adaptive"]["window_s"]) / float(cfg["ts"]))]
+    ts = float(cfg["ts"])
+    windows = [round(float(tc["adaptive"]["window_s"]) / ts)]
     out = {}
     for det in detectors:
         t0 = time.perf_counter()
         # Each cell's residuals once: every grid point and every setting judges them.
-        held = [cell_residuals(det, c, windows)
-                for c in _cells(cfg, tune_scen, free, range(first, first + n), det.faults)]
-        check = [cell_residuals(det, c, windows)
-                 for c in _cells(cfg, val_scen, free_val, val_runs, det.faults)]
+        held = _residuals(det, _cells(cfg, tune_scen, free, range(first, first + n),
+                                      det.faults), windows, ts)
+        check = _residuals(det, _cells(cfg, val_scen, free_val, val_runs, det.faults),
+                           windows, ts)
         out[det.name] = tune_detector(cfg, det, tune_tel, held, check, Path(out_dir))
         log.info("%s tuned in %.1f s", det.name, time.perf_counter() - t0)
     return out
@@ -255,6 +256,19 @@ def _cells(cfg: Mapping[str, Any], scen: Scenario, free: Cell, runs: Sequence[in
         log.info("%s: simulated cell %d/%d (%s at %s s, %d runs)", scen.name, i, len(plan), f, t,
                  len(runs))
     return out
+
+
+def _residuals(det: Detector, cells: Sequence[Cell], windows: Sequence[int],
+               ts: float) -> list[CellResiduals]:
+    """``det``'s residuals of ``cells`` (:func:`_cells`: the fault-free cell, then the faulty
+    ones, all of the same runs or of runs the fault-free cell holds): the faulty ones
+    resumed at their onsets from the fault-free one's where it holds their runs."""
+    free, faulty = cells[0], cells[1:]
+    if not all(set(c.runs) <= set(free.runs) for c in faulty):
+        return [cell_residuals(det, c, windows) for c in cells]
+    base = cell_residuals(det, free, windows, ts=ts,
+                          save_for=[(c.fault, c.fault_time) for c in faulty])
+    return [base, *(cell_residuals(det, c, windows, resume=base, ts=ts) for c in faulty)]
 
 
 def tune_detector(

@@ -31,7 +31,9 @@ Modules, one concept each
     ``ResidualError``.
 :mod:`~mexfdi.residuals.generation`
     The residuals of a bank over a batch of runs (``residuals``, ``residual_norms``,
-    ``observer_states``): the compiled loop (numba) beside its reference, ``observer_system``.
+    ``observer_states``): the compiled loop (numba) beside its reference, ``observer_system``;
+    fault-free residuals with the observers' states saved (``residual_checkpoints``) and a
+    fault case's resumed from them at its onset (``resumed_residuals``).
 :mod:`~mexfdi.residuals.whitening`
     The weighting ``W``: ``whitening`` of fault-free residuals, ``whiten_bank``.
 :mod:`~mexfdi.residuals.structured`

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -31,7 +32,8 @@ from mexfdi import indicators
 from mexfdi.indicators import FROZEN, ZERO
 from mexfdi.residuals.observer import Observer, ResidualBank, ResidualError
 
-__all__ = ["observer_states", "observer_system", "residual_norms", "residuals"]
+__all__ = ["Checkpoints", "observer_states", "observer_system", "residual_checkpoints",
+           "residual_norms", "residuals", "resumed_residuals"]
 
 Arr = NDArray[np.float64]
 
@@ -63,8 +65,9 @@ def observer_system(obs: Observer) -> tuple[Arr, Arr, Arr, Arr]:
 
 
 @njit(cache=True, nogil=True)
-def _run_observer(z, in_idx, out_idx, u_mean, y_mean, A, jstart, B, C, D, H, W, x0, r_out,
-                  col0, states, store_states):  # pragma: no cover - compiled
+def _run_observer(z, in_idx, out_idx, u_mean, y_mean, A, jstart, B, C, D, H, W, x_first, r_out,
+                  col0, states, store_states, t_first, t_save,
+                  x_saved):  # pragma: no cover - compiled
     # One observer over every run at once, in the runs-innermost layout: z is
     # (samples, columns, runs), r_out (samples, components, runs), states (samples, n, runs).
     # Every operation is an elementwise loop over runs with no dependence between them, which
@@ -74,6 +77,8 @@ def _run_observer(z, in_idx, out_idx, u_mean, y_mean, A, jstart, B, C, D, H, W, 
     # column jstart[i] (A comes in Hessenberg form, which halves the n² part of the cost).
     # No data-dependent branch inside the loops over runs: one (e.g. skipping zero entries of
     # D) stops LLVM from vectorising them and made the kernel ~3x slower.
+    # Checkpoints: the runs start at sample t_first from x_first (n, runs), and their state
+    # before each sample of t_save (sorted, distinct) is saved to x_saved (len, n, runs).
     samples, runs = z.shape[0], z.shape[2]
     n, m, nl = A.shape[0], in_idx.size, out_idx.size
     x = np.empty((n, runs))
@@ -82,8 +87,16 @@ def _run_observer(z, in_idx, out_idx, u_mean, y_mean, A, jstart, B, C, D, H, W, 
     eps = np.empty((nl, runs))
     for i in range(n):
         for r in range(runs):
-            x[i, r] = x0[i]
-    for t in range(samples):
+            x[i, r] = x_first[i, r]
+    i_save = 0
+    while i_save < t_save.size and t_save[i_save] < t_first:
+        i_save += 1
+    for t in range(t_first, samples):
+        if i_save < t_save.size and t_save[i_save] == t:
+            for i in range(n):
+                for r in range(runs):
+                    x_saved[i_save, i, r] = x[i, r]
+            i_save += 1
         if store_states:
             for i in range(n):
                 for r in range(runs):
@@ -161,9 +174,10 @@ def _infer_n_valid(data, used):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _gather(data, src, code, n_valid, z):  # pragma: no cover - compiled
+def _gather(data, src, code, n_valid, z, t_first):  # pragma: no cover - compiled
     # z[t, k, r] = column k at data[r, t] inside the valid part, 0 after it (keeps the
-    # recursion finite; those residuals become NaN). Column k is data[..., src[k]] as it is
+    # recursion finite; those residuals become NaN), from sample t_first on (the samples
+    # before are a resumed batch's, left alone). Column k is data[..., src[k]] as it is
     # (code PLAIN) or its indicator (FROZEN, ZERO: mexfdi.indicators.indicator, NaN where
     # the reading is NaN). Returns the first non-finite value inside a valid part as
     # (run, sample, k) or (-1, -1, -1).
@@ -171,7 +185,7 @@ def _gather(data, src, code, n_valid, z):  # pragma: no cover - compiled
     bad_r, bad_t, bad_k = -1, -1, -1
     for r0 in range(0, runs, _BLOCK):
         r1 = min(r0 + _BLOCK, runs)
-        for t in range(samples):
+        for t in range(t_first, samples):
             for k in range(src.size):
                 c, kind = src[k], code[k]
                 for r in range(r0, r1):
@@ -190,14 +204,15 @@ def _gather(data, src, code, n_valid, z):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _scatter(buf, n_valid, out, signs):  # pragma: no cover - compiled
+def _scatter(buf, n_valid, out, signs, t_first):  # pragma: no cover - compiled
     # out[r, t, j] = buf[t, j, r] and, with signs == 2, out[r, t, k + j] = -buf[t, j, r]
-    # (the directional residuals); NaN after the run stops, negated in the second half like
-    # the values (so the result is bit for bit np.concatenate((r, -r), axis=-1)).
+    # (the directional residuals) from sample t_first on; NaN after the run stops, negated
+    # in the second half like the values (so the result is bit for bit
+    # np.concatenate((r, -r), axis=-1)).
     samples, k, runs = buf.shape
     for r0 in range(0, runs, _BLOCK):
         r1 = min(r0 + _BLOCK, runs)
-        for t in range(samples):
+        for t in range(t_first, samples):
             for j in range(k):
                 for r in range(r0, r1):
                     out[r, t, j] = buf[t, j, r]
@@ -207,9 +222,10 @@ def _scatter(buf, n_valid, out, signs):  # pragma: no cover - compiled
                         out[r, t, k + j] = -buf[t, j, r]
     neg_nan = math.copysign(math.nan, -1.0)  # what numpy's -r gives (a compiled -nan does not)
     for r in range(runs):
-        out[r, n_valid[r]:, :k] = math.nan
+        stop = max(n_valid[r], t_first)
+        out[r, stop:, :k] = math.nan
         if signs == 2:
-            out[r, n_valid[r]:, k:] = neg_nan
+            out[r, stop:, k:] = neg_nan
 
 
 # --------------------------------------------------------------------------------------------
@@ -271,9 +287,11 @@ def _column_indices(obs: Observer, index: Mapping[str, int]) -> tuple[NDArray[np
 
 
 def _prepare(arr: Arr, src: NDArray[np.int64], code: NDArray[np.int64],
-             nv: NDArray[np.int64] | None, names: Sequence[str]) -> tuple[Arr, NDArray[np.int64]]:
+             nv: NDArray[np.int64] | None, names: Sequence[str],
+             t_first: int = 0) -> tuple[Arr, NDArray[np.int64]]:
     """Gather the used columns (``src``, ``code`` as :func:`mexfdi.indicators.sources` gives
-    them, named ``names``) into the kernel layout; infer and check ``n_valid``.
+    them, named ``names``) into the kernel layout, from sample ``t_first`` on; infer and check
+    ``n_valid``.
 
     Returns ``z`` of shape (samples, len(src), runs) and ``n_valid``.
     """
@@ -282,7 +300,7 @@ def _prepare(arr: Arr, src: NDArray[np.int64], code: NDArray[np.int64],
         # An indicator is finite exactly where its reading is.
         nv = _infer_n_valid(arr, src)
     z = np.empty((arr.shape[1], src.size, arr.shape[0]))
-    r, t, k = _gather(arr, src, code, nv, z)
+    r, t, k = _gather(arr, src, code, nv, z, t_first)
     if r >= 0:
         raise ResidualError(
             f"data: column {names[k]!r} is {z[t, k, r]} at run {r}, sample {t} "
@@ -362,8 +380,112 @@ def residuals(
     ``benchmarks/bench_residuals.py`` times 100 runs × 10000 samples × 10 observers of
     order 20.
     """
-    r, _ = _generate(bank, data, columns, n_valid, store_states=False, threads=threads,
-                     signs=2 if directional else 1)
+    r, _, _ = _generate(bank, data, columns, n_valid, store_states=False, threads=threads,
+                        signs=2 if directional else 1)
+    return r
+
+
+@dataclass(frozen=True, eq=False)
+class Checkpoints:
+    """A bank's residuals of fault-free runs, with every observer's state saved before some
+    samples: where the residuals of a fault case of the same runs part from them.
+
+    Before its onset a faulty run's telemetry is the fault-free run's bit for bit (common
+    random numbers), and so are its residuals and observer states; :func:`resumed_residuals`
+    starts the observers at the onset from these states instead of at sample 0.
+
+    Attributes
+    ----------
+    bank : ResidualBank
+    signs : int
+        1 for the signed residuals, 2 for the directional ``[r, −r]``.
+    samples : tuple of int
+        Ascending.
+    states : tuple of ndarray
+        Per observer, shape (len(samples), n_i, runs): its state before each sample, in the
+        compiled loop's basis (:func:`_kernel_args`).
+    residuals : ndarray, shape (runs, samples, signs·components)
+        The residuals, as :func:`residuals` returns them.
+    """
+
+    bank: ResidualBank
+    signs: int
+    samples: tuple[int, ...]
+    states: tuple[Arr, ...]
+    residuals: Arr
+
+
+def residual_checkpoints(
+    bank: ResidualBank, data: Any, save_at: Sequence[int], columns: Sequence[str] | None = None,
+    n_valid: ArrayLike | None = None, *, threads: int = 1, directional: bool = False,
+) -> Checkpoints:
+    """:func:`residuals` of fault-free runs (arguments as there), with every observer's
+    state saved before the samples ``save_at`` (the onsets of the fault cases to come). A
+    sample past the data's end saves nothing: no run reaches it.
+
+    Raises
+    ------
+    ResidualError
+        As :func:`residuals`; a negative sample in ``save_at``.
+    """
+    t_save = np.array(sorted({int(k) for k in save_at}), dtype=np.int64)
+    if t_save.size and t_save[0] < 0:
+        raise ResidualError(f"save_at: samples must be >= 0, got {list(save_at)}")
+    signs = 2 if directional else 1
+    r, _, states = _generate(bank, data, columns, n_valid, store_states=False,
+                             threads=threads, signs=signs, t_save=t_save)
+    return Checkpoints(bank, signs, tuple(int(k) for k in t_save), states, r)
+
+
+def resumed_residuals(
+    base: Checkpoints, data: Any, onset: int, rows: Sequence[int],
+    columns: Sequence[str] | None = None, n_valid: ArrayLike | None = None, *,
+    threads: int = 1,
+) -> Arr:
+    """:func:`residuals` of a fault case of some of ``base``'s runs, from its onset on.
+
+    Parameters
+    ----------
+    base : Checkpoints
+        The fault-free runs' residuals, their states saved at ``onset``.
+    data : Telemetry or ndarray, shape (runs, samples, signals)
+        The faulty runs' telemetry, the same as the fault-free runs' before ``onset``.
+    onset : int
+        The fault's first sample.
+    rows : sequence of int
+        The run of ``base`` that each run of ``data`` is.
+    columns, n_valid, threads
+        As :func:`residuals`.
+
+    Returns
+    -------
+    ndarray
+        What :func:`residuals` gives for ``data`` (signed or directional as ``base``), bit for
+        bit: the observers start at ``onset`` from ``base``'s states, and the samples before
+        are ``base``'s.
+
+    Raises
+    ------
+    ResidualError
+        No state of ``base`` at ``onset``, or ``rows`` not one per run of ``data``.
+    """
+    if onset not in base.samples:
+        raise ResidualError(f"resume: no observer state saved at sample {onset} (saved at "
+                            f"{list(base.samples)})")
+    rows = np.asarray(rows, dtype=np.int64)
+    runs = np.shape(data.data if hasattr(data, "n_valid") else data)[0]
+    if rows.shape != (runs,) or (rows.size and not (
+            0 <= rows.min() and rows.max() < base.residuals.shape[0])):
+        raise ResidualError(f"rows: one run of the fault-free batch per run of the data, "
+                            f"got {rows.tolist()}")
+    j = base.samples.index(onset)
+    first = tuple(s[j][:, rows] for s in base.states)
+    r, _, _ = _generate(base.bank, data, columns, n_valid, store_states=False,
+                        threads=threads, signs=base.signs, t_first=onset, x_first=first)
+    # Shorter than the onset where every run stopped before it: each is then base's whole.
+    upto = min(onset, r.shape[1])
+    for i, row in enumerate(rows):
+        r[i, :upto] = base.residuals[row, :upto]
     return r
 
 
@@ -376,13 +498,21 @@ def observer_states(
     Same arguments as :func:`residuals` for one observer; NaN after ``n_valid``. Used to
     check the estimation-error recursion ``e_x(t+1) = (A - HC) e_x(t)``.
     """
-    _, states = _generate(obs, data, columns, n_valid, store_states=True)
+    _, states, _ = _generate(obs, data, columns, n_valid, store_states=True)
     return states
 
 
-def _generate(bank: ResidualBank | Observer, data: Any, columns: Sequence[str] | None,
-              n_valid: ArrayLike | None, *, store_states: bool, threads: int = 1,
-              signs: int = 1) -> tuple[Arr, Arr]:
+def _generate(
+    bank: ResidualBank | Observer, data: Any, columns: Sequence[str] | None,
+    n_valid: ArrayLike | None, *, store_states: bool, threads: int = 1, signs: int = 1,
+    t_first: int = 0, x_first: Sequence[Arr] | None = None,
+    t_save: NDArray[np.int64] | None = None,
+) -> tuple[Arr, Arr, tuple[Arr, ...]]:
+    """The residuals (and with ``store_states`` the first observer's states) of a bank: the
+    observers run from sample ``t_first`` (from their initial state at 0, from the states
+    ``x_first`` after it: one (n_i, runs) array per observer, the loop's basis) and save their
+    states before the samples ``t_save``, the third result (one (len, n_i, runs) array each).
+    The samples before ``t_first`` are left to the caller."""
     if isinstance(bank, Observer):
         bank = ResidualBank((bank,))
     arr, index, nv, squeeze = _as_batch(data, columns, n_valid)
@@ -393,18 +523,22 @@ def _generate(bank: ResidualBank | Observer, data: Any, columns: Sequence[str] |
     used = np.unique(np.concatenate([np.concatenate(p) for p in idx]))
     src, code = (np.array(a, dtype=np.int64)[used] for a in zip(*cols.values(), strict=True))
     names = list(cols)
-    z, nv = _prepare(arr, src, code, nv, [names[j] for j in used])
+    z, nv = _prepare(arr, src, code, nv, [names[j] for j in used], t_first)
     pos = np.full(len(cols), -1, dtype=np.int64)
     pos[used] = np.arange(used.size)
     runs, samples = arr.shape[:2]
     buf = np.empty((samples, bank.n_components, runs))
     n0 = bank.observers[0].n_states
     sbuf = np.empty((samples, n0, runs) if store_states else (1, 1, 1))
+    t_save = np.zeros(0, dtype=np.int64) if t_save is None else t_save
+    saved = tuple(np.empty((t_save.size, o.n_states, runs)) for o in bank.observers)
 
     def run(k: int) -> None:
         (ii, oi), sl = idx[k], bank.slices[k]
-        _run_observer(z, pos[ii], pos[oi], *_kernel_args(bank.observers[k])[1], buf, sl.start,
-                      sbuf, store_states)
+        *args, x0 = _kernel_args(bank.observers[k])[1]
+        x = np.repeat(x0[:, None], runs, axis=1) if x_first is None else x_first[k]
+        _run_observer(z, pos[ii], pos[oi], *args, np.ascontiguousarray(x), buf, sl.start,
+                      sbuf, store_states, t_first, t_save, saved[k])
 
     workers = max(1, min(int(threads), len(bank)))
     if workers == 1:
@@ -414,15 +548,15 @@ def _generate(bank: ResidualBank | Observer, data: Any, columns: Sequence[str] |
         with ThreadPoolExecutor(workers) as pool:
             list(pool.map(run, range(len(bank))))
     out = np.empty((runs, samples, signs * bank.n_components))
-    _scatter(buf, nv, out, signs)
+    _scatter(buf, nv, out, signs, t_first)
     states = np.empty((runs, samples, n0) if store_states else (1, 1, 1))
     if store_states:
-        _scatter(sbuf, nv, states, 1)
+        _scatter(sbuf, nv, states, 1, 0)
         Q = _kernel_args(bank.observers[0])[0]
         states = states @ Q.T  # back to the model's state basis
     if squeeze:
-        return out[0], states[0]
-    return out, states
+        return out[0], states[0], saved
+    return out, states, saved
 
 
 def residual_norms(bank: ResidualBank, r: ArrayLike) -> Arr:
