@@ -1,7 +1,6 @@
 # Stage 5: the Monte-Carlo campaign in independent shards (an outcome file each), dealt into
 # jobs of campaign.shards_per_job shards (a rule per job: Snakemake outputs cannot vary in
 # number with a wildcard), and the lecture's tables.
-from mexfdi.campaign import jobs as campaign_jobs
 from mexfdi.campaign import shards as campaign_shards
 from mexfdi.lecture import manifest, our_table_specs
 
@@ -17,8 +16,7 @@ OUR_TABLE_IDS = [
 ]
 
 
-CAMPAIGN_JOBS = campaign_jobs(config)
-# After every other job that is ready (priorities: models.smk), costliest first
+# After the critical path and before the jobs that fill (priorities: models.smk), costliest first
 # (mexfdi.campaign.jobs deals them nearly even; where they are not, the last job to start
 # should not be the longest: one ran alone for 30 s).
 WEIGHT_RANK = {

@@ -4,11 +4,15 @@
 # Snakemake's validator then checks the same schema.
 from mexfdi import config as mexfdi_config
 from mexfdi import jobenv
+from mexfdi.campaign import jobs as campaign_jobs
 
 mexfdi_config.validate(config)
 validate(config, str(Path(workflow.basedir) / "config" / "schema.yaml"))
 
 RESOLVED = "results/config.json"
+CAMPAIGN_JOBS = campaign_jobs(config)
+# Below every campaign job (priorities: models.smk): the jobs that fill the cores around them.
+FILL_PRIORITY = -len(CAMPAIGN_JOBS) - 1
 # Every job runs `python -m mexfdi` in this environment (--sdm conda; the path is relative to
 # the rule files). It holds the dependencies only: Snakemake builds it from a copy under
 # .snakemake/, where a relative path to the project means nothing, so every shell job finds

@@ -2,10 +2,15 @@
 MODELS = [m["name"] for m in config["ident"]["models"]]
 # Scheduling on a small machine (priority): the PEM sweeps, the longest jobs of the study,
 # start first (3); then the critical path up to the campaign (the detectors' models, design,
-# thresholds: 2); then the rest of the order sweep (1), so that it does not trail the campaign
-# on one core; the campaign's jobs last, costliest first (below 0: campaign.smk).
+# thresholds: 2); then the campaign's few fat jobs, costliest first, as soon as they can
+# start, together (below 0: campaign.smk); the rest of the order sweep, the VAF table and
+# the recordings fill the cores around them (FILL_PRIORITY, below every campaign job).
 DETECTOR_MODELS = {d["model"] for d in config["design"]["detectors"]}
 PEM_MODELS = {m["name"] for m in config["ident"]["models"] if m["method"] == "pem"}
+SWEEP_PRIORITY = {
+    m: 3 if m in PEM_MODELS else (2 if m in DETECTOR_MODELS else FILL_PRIORITY)
+    for m in MODELS
+}
 
 
 rule model_sweep:
@@ -34,7 +39,7 @@ rule model_sweep:
         "results/benchmarks/models/{model}.tsv"
     wildcard_constraints:
         model="|".join(MODELS),
-    priority: lambda w: 3 if w.model in PEM_MODELS else 1 + (w.model in DETECTOR_MODELS)
+    priority: lambda w: SWEEP_PRIORITY[w.model]
     conda:
         CONDA_ENV
     resources:
@@ -62,6 +67,7 @@ rule vaf_table:
         "results/logs/models/vaf_table.log",
     benchmark:
         "results/benchmarks/models/vaf_table.tsv"
+    priority: FILL_PRIORITY
     conda:
         CONDA_ENV
     shell:

@@ -21,9 +21,9 @@ rule recordings:
     benchmark:
         "results/benchmarks/recordings.tsv"
     # After the campaign's jobs (campaign.smk): on a small machine they then start together
-    # and end together, and this job runs beside the tables job at the end instead of
+    # and end together, and this job fills a core beside them or the tables job instead of
     # holding back a campaign job by its length.
-    priority: -len(CAMPAIGN_JOBS) - 1
+    priority: FILL_PRIORITY
     conda:
         CONDA_ENV
     resources:
