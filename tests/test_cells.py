@@ -168,3 +168,40 @@ def test_a_jobs_faulty_shards_resumed_from_one_fault_free_base_judge_as_alone(st
         for sh, (part, _) in zip(job, together, strict=True):
             (alone, _), = run_shards(cfg, dets, doc, [sh])
             assert rows(part) == rows(alone), sh.id
+
+
+def test_tuning_cells_resumed_from_the_fault_free_cell_are_the_cells_from_sample_0(study) -> None:
+    """The thresholds stage simulates its held-out fault cells from the fault-free cell's
+    saved state and their residuals from its saved observer states: each cell, its residuals
+    and its activity are those computed from sample 0, bit for bit."""
+    from mexfdi import config as cfgmod
+    from mexfdi import tuning
+    from mexfdi.cells import cell_residuals
+    from mexfdi.detector import load_configured
+
+    res = study / "results"
+    cfg = cfgmod.load(res / "config.json")
+    tc, ts = cfg["tuning"], float(cfg["ts"])
+    first, n, n_free = int(tc["first_run"]), int(tc["runs"]), int(tc["fault_free_runs"])
+    scen = scenario(cfg, "tune")
+    windows = [round(float(tc["adaptive"]["window_s"]) / ts)]
+    for d in cfg["design"]["detectors"]:
+        det = load_configured(cfg, res / "design" / f"{d['name']}.json")
+        cases = [(f, t) for f in det.faults for t in cfg["campaign"]["fault_times"]]
+        free = simulate_cell(cfg, scen, None, None, range(first, first + n_free),
+                             save_for=cases)
+        cells = tuning._cells(cfg, scen, free, range(first, first + n), det.faults)
+        assert len(cells) == 1 + len(cases)
+        for c in cells[1:]:
+            whole = simulate_cell(cfg, scen, c.fault, c.fault_time, c.runs)
+            for f in fields(whole.sim):
+                if f.name != "checkpoints":
+                    a, b = getattr(whole.sim, f.name), getattr(c.sim, f.name)
+                    assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), (c.fault, f.name)
+        resumed = tuning._residuals(det, cells, windows, ts)
+        assert resumed[0].checkpoints is not None
+        for r, c in zip(resumed, cells, strict=True):
+            plain = cell_residuals(det, c, windows)
+            assert r.channels.tobytes() == plain.channels.tobytes(), c.fault
+            assert r.mode.tobytes() == plain.mode.tobytes()
+            assert all(r.activity[w].tobytes() == plain.activity[w].tobytes() for w in windows)
