@@ -341,7 +341,8 @@ def run_shards(
     ts = float(cfg["ts"])
     size = int(cfg["campaign"]["batch_runs"])
     scen = scenario(cfg, "campaign")
-    judged = [[(det, settings(thresholds[det.name])) for det in detectors
+    sets = {det.name: settings(thresholds[det.name]) for det in detectors}
+    judged = [[(det, sets[det.name]) for det in detectors
                if sh.case == FAULT_FREE or sh.case in det.faults] for sh in todo]
     batches: dict[tuple[int, ...], list[int]] = {}
     for k, sh in enumerate(todo):
@@ -354,7 +355,7 @@ def run_shards(
         draws = cell_draws(cfg, scen, runs)
         batch = [todo[k] for k in ks]
         base = _fault_free_base(cfg, scen, batch, runs, draws)
-        bases = _residual_bases(cfg, detectors, thresholds, batch, base)
+        bases = _residual_bases(cfg, detectors, sets, batch, base)
         share = (time.perf_counter() - t0) / len(ks)
         for k in ks:
             wall[k] += share
@@ -407,13 +408,14 @@ class _ResidualBase:
 
 
 def _residual_bases(
-    cfg: Mapping[str, Any], detectors: Sequence[Detector], thresholds: Mapping[str, Any],
-    shards: Sequence[Shard], base: Cell | None,
+    cfg: Mapping[str, Any], detectors: Sequence[Detector],
+    sets: Mapping[str, Mapping[str, Setting]], shards: Sequence[Shard], base: Cell | None,
 ) -> dict[str, _ResidualBase]:
     """Per detector, the residuals of the batch's fault-free ``base`` with the observers'
     states saved at the onsets of the faulty ``shards`` it judges, where that pays as the
     base does (:func:`_pays`): the fault-free shard's own residuals, or residuals for the
-    faulty shards alone."""
+    faulty shards alone. ``sets``: each detector's settings, whose adaptive windows the
+    residuals bring their input activity for."""
     if base is None:
         return {}
     own = any(sh.case == FAULT_FREE for sh in shards)
@@ -422,8 +424,8 @@ def _residual_bases(
         cases = [(sh.case, sh.fault_time) for sh in shards if sh.case in det.faults]
         if _pays(cfg, cases, own):
             t0 = time.process_time()
-            res = cell_residuals(det, base, activity_windows(settings(thresholds[det.name])),
-                                 save_for=cases, ts=float(cfg["ts"]))
+            res = cell_residuals(det, base, activity_windows(sets[det.name]), save_for=cases,
+                                 ts=float(cfg["ts"]))
             out[det.name] = _ResidualBase(res, time.process_time() - t0)
     return out
 

@@ -24,6 +24,7 @@ from mexfdi.detector import Detector, Outcome, Setting, judge
 from mexfdi.residuals.generation import Checkpoints, resumed_residuals
 from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
 from mexfdi.spacecraft.scenario import Draws, draw
+from mexfdi.spacecraft.simulate import batch_rows
 
 #: Columns of a per-run outcome row, in order.
 OUTCOME_COLUMNS = (
@@ -206,7 +207,7 @@ def cell_residuals(
     elif resume is not None:
         channels = resumed_residuals(_resume_base(det, resume), tel,
                                      Fault(cell.fault, float(cell.fault_time)).onset_sample(ts),
-                                     _rows(resume.cell, cell))
+                                     batch_rows(resume.cell.runs, cell.runs))
     else:
         channels = det.channels(tel)
     return CellResiduals(cell, channels, tel.flight_mode(),
@@ -219,15 +220,6 @@ def _resume_base(det: Detector, resume: CellResiduals) -> Checkpoints:
         raise ValueError(f"cell_residuals: resume holds no saved states of detector "
                          f"{det.name!r}'s bank")
     return ck
-
-
-def _rows(base: Cell, cell: Cell) -> list[int]:
-    """The row of ``base`` holding each run of ``cell``."""
-    where = {r: i for i, r in enumerate(base.runs)}
-    missing = [r for r in cell.runs if r not in where]
-    if missing:
-        raise ValueError(f"cell_residuals: run {missing[0]} is not in the fault-free cell")
-    return [where[r] for r in cell.runs]
 
 
 def activity_windows(settings: Mapping[str, Setting]) -> list[int]:

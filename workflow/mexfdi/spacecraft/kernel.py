@@ -41,11 +41,18 @@ _SCALARS = 5
 _ARRAYS = 6 + 6 + 3 + 4 + 4 + 3 + 3 + 8
 
 
-def state_size(n_states: int, fail_window: int) -> int:
+@njit(cache=True, inline="always")
+def plant_states(modes):
+    """Length of the plant state: quaternion, body rate, and each flexible mode's
+    coordinate and rate (the layout of :mod:`~mexfdi.spacecraft.dynamics`)."""
+    return 7 + 2 * modes
+
+
+def state_size(modes: int, fail_window: int) -> int:
     """Length of a run's saved state (a row of :func:`run_batch`'s ``state_in`` and
-    ``state_out``) for a plant of ``n_states`` states and a torque-monitor window of
+    ``state_out``) for a plant of ``modes`` flexible modes and a torque-monitor window of
     ``fail_window`` samples: everything a run carries from one sample to the next."""
-    return _SCALARS + n_states + _ARRAYS + fail_window
+    return _SCALARS + plant_states(modes) + _ARRAYS + fail_window
 
 
 @njit(cache=True, inline="always")
@@ -306,7 +313,7 @@ def run_batch(
     for j in range(8):
         for c in range(3):
             tau_sq[j] += tau_nom[j, c] * tau_nom[j, c]
-    n = 7 + 2 * m
+    n = plant_states(m)
     h = ts / substeps
     rad2deg = 180.0 / math.pi
     o_cpse, o_torque, o_thr, o_gyro, o_att, o_quat, o_dist, o_fail = (

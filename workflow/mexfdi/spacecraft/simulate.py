@@ -190,7 +190,7 @@ def simulate(
         fault.check_horizon(sc.ts, sc.n_samples)
     N, ts = sc.n_samples, sc.ts
     fail_window = round(sc.failure.torque_window_s / ts)
-    size = kernel.state_size(7 + 2 * sc.flexible.delta.shape[1], fail_window)
+    size = kernel.state_size(sc.flexible.delta.shape[1], fail_window)
     k_save = _save_samples(save_at, fault, N)
     if resume is None:
         k_start, state_in = np.zeros(len(runs), dtype=np.int64), np.empty((len(runs), size))
@@ -234,6 +234,22 @@ def simulate(
     return out.result(ts, runs, ck)
 
 
+def batch_rows(batch: Sequence[int], runs: Sequence[int]) -> list[int]:
+    """The row of the fault-free ``batch`` (its global run indices) holding each of
+    ``runs``, for a fault case of them to resume from.
+
+    Raises
+    ------
+    ValueError
+        A run not in the batch.
+    """
+    where = {int(r): i for i, r in enumerate(batch)}
+    missing = [r for r in runs if int(r) not in where]
+    if missing:
+        raise ValueError(f"resume: run {missing[0]} is not in the fault-free batch")
+    return [where[int(r)] for r in runs]
+
+
 def _save_samples(save_at: Sequence[int], fault: Fault | None, N: int) -> NDArray[np.int64]:
     """The kernel's ``k_save``: the distinct samples of ``save_at``, ascending."""
     k_save = np.array(sorted({int(k) for k in save_at}), dtype=np.int64)
@@ -264,11 +280,7 @@ def _resume_points(
     if k0 not in ck.samples:
         raise ValueError(f"resume: no state saved at sample {k0}, the onset of {fault.name} "
                          f"at {fault.onset_s:g} s (saved at {list(ck.samples)})")
-    where = {r: i for i, r in enumerate(ck.runs)}
-    missing = [r for r in runs if r not in where]
-    if missing:
-        raise ValueError(f"resume: run {missing[0]} is not in the fault-free batch")
-    rows = [where[r] for r in runs]
+    rows = batch_rows(ck.runs, runs)
     k_start = np.where(ck.outputs.n_valid[rows] > k0, k0, -1).astype(np.int64)
     return rows, k_start, ck.state[rows, ck.samples.index(k0)]
 
