@@ -144,7 +144,7 @@ def main() -> None:
         ("n4sid, order 8", t_one, 0.030),
         ("n4sid_sweep, orders 1..30", t_sweep, None),
         ("arx_sweep, orders 1..30", t_arx, 0.2),
-        ("pem, order 20 from n4sid", t_pem, 10.0),
+        ("pem, order 20 from n4sid", t_pem, 5.0),
     ]
     for name, t, target in rows:
         tgt = f"<= {target:g} s" if target else ""

@@ -7,6 +7,7 @@ import pytest
 
 import mexfdi.ident as mi
 from mexfdi.ident import pem, pem_cost
+from mexfdi.ident.linalg import modal_form
 from mexfdi.ident.prediction_error import (
     _BLOCK,
     _CHUNK,
@@ -125,8 +126,9 @@ def test_pem_on_exact_data_stops_cleanly(random_system, innovation_data) -> None
 
 
 def _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw):
-    """Reference of :func:`_normal_equations`: the recursion and ψ of a whole chunk at once,
-    each product over the chunk (the library's code before the blocking)."""
+    """Reference of :func:`_normal_equations`: the recursion in the model's own state
+    coordinates, ``∂x̂(t+1) = F ∂x̂(t) + f(t)`` sample by sample, and ψ and the sums of a
+    whole chunk at once."""
     n, nl = lay.n, lay.nl
     dA, dB, dC, dD, dH, dx0 = lay.directions(Qb)
     K = Qb.shape[1]
@@ -136,7 +138,7 @@ def _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw):
     drive = np.vstack([dF.reshape(K * n, n).T, dBb.reshape(K * n, m).T,
                        dH.reshape(K * n, nl).T])
     out = np.vstack([dC.reshape(K * nl, n).T, dD.reshape(K * nl, m).T])
-    Ft = np.ascontiguousarray((M.A - M.H @ M.C).T)
+    Ft = (M.A - M.H @ M.C).T
     JtJ, Jte = np.zeros((K, K)), np.zeros(K)
     Z = dx0.copy()
     Ew = E @ Lw
@@ -156,18 +158,8 @@ def _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw):
     return JtJ, Jte
 
 
-@pytest.mark.parametrize(("nl", "with_d", "N"), [
-    (1, False, 2 * _CHUNK + _BLOCK + 5),  # l = 1: the sums see ψ Lw in Fortran order
-    (2, True, _CHUNK + 3 * _BLOCK),
-    (3, False, _BLOCK - 7),
-    (2, False, 1),
-])
-def test_blocked_normal_equations_are_bitwise_the_chunked_ones(nl, with_d, N, random_system,
-                                                                innovation_data) -> None:
-    # Blocking the recursion within a chunk keeps every BLAS product, so not a bit of the
-    # normal equations (and of a PEM model) may change; across chunks and blocks the
-    # sensitivities must carry over.
-    rng = np.random.default_rng(35)
+def _sensitivity_case(nl, with_d, N, random_system, innovation_data, seed=35):
+    rng = np.random.default_rng(seed)
     M = random_system(3, 2, nl, rng, gain=0.4, feedthrough=with_d)
     M = M.replace(x0=rng.normal(size=3))
     u = rng.normal(size=(N, 2))
@@ -177,25 +169,159 @@ def test_blocked_normal_equations_are_bitwise_the_chunked_ones(nl, with_d, N, ra
     Qb = _ddlc_basis(lay, M.A, M.B, M.C, M.H, M.x0)
     E, X = _residuals(M.A, M.B, M.C, M.D, M.H, M.x0, u, y)
     Lw = np.linalg.cholesky(np.linalg.inv(E.T @ E / N + np.eye(nl)))
+    return lay, Qb, M, X, E, u, y, Lw
+
+
+@pytest.mark.parametrize("modal", [True, False])
+@pytest.mark.parametrize(("nl", "with_d", "N"), [
+    (1, False, 2 * _CHUNK + _BLOCK + 5),
+    (2, True, _CHUNK + 3 * _BLOCK),
+    (3, False, _BLOCK - 7),
+    (2, False, 1),
+])
+def test_normal_equations_are_the_reference_recursions(modal, nl, with_d, N, random_system,
+                                                       innovation_data, monkeypatch) -> None:
+    # The modal recursion (and the dense one it falls back to) with V, V⁻¹ and Lw folded
+    # into the products are the plain recursion in the model's coordinates, to rounding;
+    # across chunks and blocks the sensitivities must carry over.
+    from mexfdi.ident import prediction_error
+
+    lay, Qb, M, X, E, u, y, Lw = _sensitivity_case(nl, with_d, N, random_system,
+                                                   innovation_data)
+    if not modal:
+        monkeypatch.setattr(prediction_error, "modal_form", lambda F: None)
     JtJ, Jte = _normal_equations(lay, Qb, M.A, M.B, M.C, M.D, M.H, M.x0, X, E, u, y, Lw)
     ref_JtJ, ref_Jte = _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw)
-    np.testing.assert_array_equal(JtJ, ref_JtJ)
-    np.testing.assert_array_equal(Jte, ref_Jte)
+    np.testing.assert_allclose(JtJ, ref_JtJ, rtol=0, atol=1e-12 * np.abs(ref_JtJ).max())
+    np.testing.assert_allclose(Jte, ref_Jte, rtol=0, atol=1e-12 * np.abs(ref_Jte).max())
 
 
-@pytest.mark.parametrize(("K", "n"), [(1, 1), (3, 2), (40, 6), (57, 13), (220, 20)])
-def test_compiled_sensitivity_block_is_numpys_loop_bit_for_bit(K, n) -> None:
-    # The compiled block calls numpy's own dgemm as `z @ Ft` does; a different BLAS build or
-    # convention shows in the last bits after a block of 32 chained products.
+def test_normal_equations_of_a_nilpotent_predictor_fall_back_to_the_dense_recursion(
+        case) -> None:
+    # An ARX start has A - HC nilpotent (a Jordan block at 0): no modal basis exists, and
+    # the normal equations are the reference's all the same.
+    _, u, y = case
+    M = mi.arx(u, y, 2).to_statespace_model()
+    assert modal_form(M.A - M.H @ M.C) is None
+    lay = _Layout(M.n_states, 2, 2, False)
+    Qb = _ddlc_basis(lay, M.A, M.B, M.C, M.H, M.x0)
+    E, X = _residuals(M.A, M.B, M.C, M.D, M.H, M.x0, u, y)
+    Lw = np.linalg.cholesky(np.linalg.inv(E.T @ E / len(u)))
+    JtJ, Jte = _normal_equations(lay, Qb, M.A, M.B, M.C, M.D, M.H, M.x0, X, E, u, y, Lw)
+    ref_JtJ, ref_Jte = _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw)
+    np.testing.assert_allclose(JtJ, ref_JtJ, rtol=0, atol=1e-12 * np.abs(ref_JtJ).max())
+    np.testing.assert_allclose(Jte, ref_Jte, rtol=0, atol=1e-12 * np.abs(ref_Jte).max())
+
+
+def _bits(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a).tobytes()
+
+
+@pytest.mark.parametrize(("K", "n", "nl"), [(1, 1, 1), (3, 2, 2), (40, 6, 3), (57, 13, 1),
+                                            (220, 20, 3)])
+def test_compiled_recursions_are_their_numpy_loops_bit_for_bit(K, n, nl) -> None:
+    # Each compiled loop runs where its numpy loop would and must round as it does: the
+    # dense one calls numpy's own dgemm as `F @ z` does (a different BLAS build or
+    # convention shows in the last bits after a block of chained products), the modal one
+    # and ψ keep numpy's order of operations.
     from mexfdi import blas
-    from mexfdi.ident.prediction_error import _sensitivity_block, _sensitivity_block_numpy
+    from mexfdi.ident import prediction_error as pe
 
     assert blas.gemm() is not None, "numpy's dgemm is not bound: the compiled block is off"
     rng = np.random.default_rng(K * 100 + n)
-    Z0 = rng.standard_normal((33, K, n))
-    Ft = rng.standard_normal((n, n)) * 0.9 / np.sqrt(n)
-    Fc = rng.standard_normal((40, K, n))[4:36]  # a slice of a larger chunk, as in the PEM
+    Z0 = rng.standard_normal((40, n, K))[4:37]  # a slice of a larger chunk, as in the PEM
+    F = rng.standard_normal((n, n)) * 0.9 / np.sqrt(n)
     want, got = Z0.copy(), Z0.copy()
-    _sensitivity_block_numpy(want, Ft, Fc)
-    _sensitivity_block(blas.gemm(), got, Ft, Fc)
-    np.testing.assert_array_equal(got.view(np.uint64), want.view(np.uint64))
+    pe._dense_block_numpy(want, F)
+    pe._dense_block(blas.gemm(), got, F)
+    assert _bits(got) == _bits(want)
+    modal = modal_form(F)
+    assert modal is not None
+    want, got = Z0.copy(), Z0.copy()
+    pe._modal_block_numpy(want, modal.diag, modal.off, modal.partner)
+    pe._modal_block(got, modal.diag, modal.off, modal.partner)
+    assert _bits(got) == _bits(want)
+    CVw = rng.standard_normal((nl, n))
+    Y0 = rng.standard_normal((32, nl, K))
+    want, got = Y0.copy(), Y0.copy()
+    pe._weighted_psi_numpy(Z0[:32], CVw, want)
+    pe._weighted_psi(Z0[:32], CVw, got)
+    assert _bits(got) == _bits(want)
+
+
+def _tangent_by_loop(lay, A, B, C, H, x0):
+    """The similarity tangent's columns one ``E_ij`` at a time (its definition)."""
+    n, s = lay.n, lay.slices
+    T = np.zeros((lay.size, n * n))
+    for i in range(n):
+        for j in range(n):
+            E = np.zeros((n, n))
+            E[i, j] = 1.0
+            col = T[:, i * n + j]
+            col[s["A"]] = (E @ A - A @ E).ravel()
+            col[s["B"]] = (E @ B).ravel()
+            col[s["C"]] = (-C @ E).ravel()
+            col[s["H"]] = (E @ H).ravel()
+            col[s["x0"]] = E @ x0
+    return T
+
+
+@pytest.mark.parametrize(("n", "m", "nl", "with_d"), [(1, 1, 1, False), (3, 2, 2, True),
+                                                      (7, 4, 3, False)])
+def test_ddlc_basis_spans_the_complement_of_the_similarity_tangent(n, m, nl, with_d,
+                                                                  monkeypatch) -> None:
+    from mexfdi.ident import prediction_error as pe
+
+    rng = np.random.default_rng(n)
+    A, B = rng.normal(size=(n, n)), rng.normal(size=(n, m))
+    C, H, x0 = rng.normal(size=(nl, n)), rng.normal(size=(n, nl)), rng.normal(size=n)
+    A[0, -1] = -0.0  # zeros of either sign in the model
+    lay = _Layout(n, m, nl, with_d)
+    T = _tangent_by_loop(lay, A, B, C, H, x0)
+    Qb = _ddlc_basis(lay, A, B, C, H, x0)
+    assert Qb.shape == (lay.size, lay.size - n * n)
+    np.testing.assert_allclose(Qb.T @ Qb, np.eye(Qb.shape[1]), atol=1e-13)
+    np.testing.assert_allclose(Qb.T @ T, 0.0, atol=1e-13 * np.abs(T).max())
+    # The Kronecker form is the loop's tangent bit for bit, zeros +0 as in the loop: the
+    # sign of a zero steers the reflectors, hence the basis and the Marquardt path.
+    seen = {}
+    real_qr = pe.sla.qr
+
+    def spy(a, **kw):
+        seen["T"] = a.copy()
+        return real_qr(a, **kw)
+
+    monkeypatch.setattr(pe.sla, "qr", spy)
+    _ddlc_basis(lay, A, B, C, H, x0)
+    assert _bits(seen["T"]) == _bits(T)
+
+
+def test_modal_form_is_a_similarity_to_its_block_diagonal() -> None:
+    rng = np.random.default_rng(41)
+    r, th = 0.8, 0.7
+    rot = r * np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
+    lam = np.zeros((4, 4))
+    lam[:2, :2], lam[2, 2], lam[3, 3] = rot, -0.5, 0.3
+    V0 = rng.normal(size=(4, 4))
+    F = V0 @ lam @ np.linalg.inv(V0)
+    mf = modal_form(F)
+    assert mf is not None
+    L = mf.block_diagonal()
+    np.testing.assert_allclose(F @ mf.V, mf.V @ L, atol=1e-13)
+    np.testing.assert_allclose(mf.V_inv @ mf.V, np.eye(4), atol=1e-12)
+    # the blocks are the eigenvalues: a pair a ± ib as [[a, b], [-b, a]], the reals alone
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(L)),
+                               np.sort_complex(np.linalg.eigvals(lam)), atol=1e-12)
+    pair = mf.partner != np.arange(4)
+    assert pair.sum() == 2
+    np.testing.assert_allclose(mf.diag[pair], r * np.cos(th))
+    np.testing.assert_allclose(np.sort(mf.off[pair]), [-r * np.sin(th), r * np.sin(th)])
+
+
+@pytest.mark.parametrize("F", [
+    np.array([[0.5, 1.0], [0.0, 0.5]]),  # Jordan block: defective
+    np.diag(np.ones(3), 1),  # nilpotent, as an ARX predictor
+    np.array([[0.5, 1.0], [1e-14, 0.5]]),  # all but defective: V is near singular
+])
+def test_modal_form_refuses_a_near_defective_matrix(F) -> None:
+    assert modal_form(F) is None

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -52,16 +53,15 @@ from mexfdi import blas
 
 from .equation_error import ArxModel
 from .errors import IdentificationError, IoData, as_io_data, check_order
-from .linalg import spectral_radius
+from .linalg import modal_form, spectral_radius
 from .model import StateSpaceModel, run_state_recursion
 
 __all__ = ["pem", "pem_cost"]
 
-#: Samples per product of the sensitivity recursion's forcing and of the normal equations'
-#: sums; the sums' rounding depends on it.
+#: Samples per update of the normal equations' sums (one ``syrk`` of ``ψ W^{1/2}``).
 _CHUNK = 512
-#: Samples per block of the recursion within a chunk (see :func:`_normal_equations`); any
-#: value gives the same bits.
+#: Samples per block of the sensitivity recursion within a chunk: a block's forcing and
+#: ``∂x̂`` (``_BLOCK × K × n``) stay in cache from the product that forms them to ``ψ``.
 _BLOCK = 32
 Arr = NDArray[np.float64]
 
@@ -111,26 +111,42 @@ class _Layout:
 
 
 def _ddlc_basis(layout: _Layout, A: Arr, B: Arr, C: Arr, H: Arr, x0: Arr) -> Arr:
-    """Orthonormal basis of the complement of the similarity-orbit tangent space."""
+    """Orthonormal basis of the complement of the similarity-orbit tangent space.
+
+    The tangent of ``T ↦ (TAT⁻¹, TB, CT⁻¹, TH, Tx0)`` at ``T = I`` in the direction ``X``
+    is ``(XA - AX, XB, -CX, XH, Xx0)``; with row-major ``vec``, ``vec(XA) = (I ⊗ Aᵀ) vec X``
+    and ``vec(AX) = (A ⊗ I) vec X``, so its matrix over ``vec X`` is a stack of Kronecker
+    products (``D`` does not move).
+    """
     n = layout.n
-    T = np.zeros((layout.size, n * n))
     s = layout.slices
-    for i in range(n):
-        for j in range(n):
-            E = np.zeros((n, n))
-            E[i, j] = 1.0
-            col = T[:, i * n + j]
-            col[s["A"]] = (E @ A - A @ E).ravel()
-            col[s["B"]] = (E @ B).ravel()
-            col[s["C"]] = (-C @ E).ravel()
-            col[s["H"]] = (E @ H).ravel()
-            col[s["x0"]] = E @ x0
+    eye = np.eye(n)
+    T = np.zeros((layout.size, n * n))
+    T[s["A"]] = np.kron(eye, A.T) - np.kron(A, eye)
+    T[s["B"]] = np.kron(eye, B.T)
+    T[s["C"]] = -np.kron(C, eye)
+    T[s["H"]] = np.kron(eye, H.T)
+    T[s["x0"]] = np.kron(eye, x0[None, :])
+    # Zeros as +0: the sign of a zero pivot steers the sign of a Householder reflector
+    # (LAPACK dlarfg), and so which orthonormal basis of the complement comes out; the
+    # Marquardt damping of the search is not invariant to that basis.
+    T += 0.0
     # Rank-revealing QR is enough to split range(T) from its complement and is several
-    # times cheaper than a full SVD of this tall matrix.
-    Qf, R, _ = sla.qr(T, mode="full", pivoting=True, check_finite=False)
+    # times cheaper than a full SVD of this tall matrix; the complement's columns of Q are
+    # its reflectors applied to [0; I], half the work of forming all of Q.
+    (qr, tau), R, _ = sla.qr(T, mode="raw", pivoting=True, check_finite=False)
     dr = np.abs(np.diag(R))
     rank = int(np.sum(dr > dr[0] * 1e-10)) if dr.size and dr[0] > 0 else 0
-    return Qf[:, rank:]
+    P = layout.size
+    basis = np.zeros((P, P - rank), order="F")
+    basis[rank:] = np.eye(P - rank)
+    if P - rank == 0 or tau.size == 0:
+        return basis
+    lwork = int(sla.lapack.dormqr("L", "N", qr, tau, basis, -1)[1][0])
+    Q, _, info = sla.lapack.dormqr("L", "N", qr, tau, basis, lwork, overwrite_c=1)
+    if info != 0:
+        raise IdentificationError(f"DDLC basis: LAPACK dormqr failed (info={info})")
+    return np.ascontiguousarray(Q)
 
 
 def _residuals(
@@ -156,16 +172,6 @@ def pem_cost(model: StateSpaceModel | ArxModel, u: ArrayLike, y: ArrayLike) -> f
     return float(np.linalg.det(e.T @ e / e.shape[0]))
 
 
-def _sums_buffer(K: int, T: int, nl: int) -> Arr:
-    """Room for ``ψ Lw`` of ``T`` samples, shape (K, T, l), laid out so that its
-    ``(K, T·l)`` reshape is C-ordered for ``l > 1`` and Fortran-ordered for ``l = 1``: the
-    layouts numpy gives the reshape of the transposed ``(T, K, l)`` product. The layout
-    selects the BLAS kernels of the sums, hence their rounding."""
-    if nl > 1:
-        return np.empty((K, T, nl))
-    return np.empty((T, K, nl)).transpose(1, 0, 2)
-
-
 def _normal_equations(
     layout: _Layout, Qb: Arr, A: Arr, B: Arr, C: Arr, D: Arr, H: Arr, x0: Arr, X: Arr,
     E: Arr, u: Arr, y: Arr, Lw: Arr,
@@ -175,85 +181,131 @@ def _normal_equations(
     The sensitivity recursion is driven by the derivative of the predictor matrices,
     ``∂x̂⁺ = F ∂x̂ + ∂F x̂ + ∂B̄ u + ∂H y`` with ``F = A - HC``, ``B̄ = B - HD`` (so
     ``∂F = ∂A - ∂H C - H ∂C`` and ``∂B̄ = ∂B - ∂H D - H ∂D``): the forcing of every chart
-    direction for a chunk of :data:`_CHUNK` samples is one matrix product
-    ``[x̂ u y] · [∂F; ∂B̄; ∂H]``, and the chunk's ``ψ W^{1/2}`` enters the sums as one
-    product. Within a chunk the recursion and ``ψ`` run over blocks of :data:`_BLOCK`
-    samples, so that a block's ``∂x̂`` (``_BLOCK × K × n``) is still in cache when ``ψ`` is
-    formed from it; every product is the same as over the whole chunk, sample by sample,
-    so the blocking does not change a bit of the result.
+    direction for a block of samples is one matrix product ``[x̂ u y] · [∂F ∂B̄ ∂H]ᵀ``.
+
+    The recursion runs in the modal coordinates ``ξ = V⁻¹ ∂x̂`` of ``F = V Λ V⁻¹``
+    (:func:`~mexfdi.ident.linalg.modal_form`), where ``ξ⁺ = Λ ξ + V⁻¹ f`` costs two
+    multiply-adds per state instead of ``n``. ``V⁻¹`` is folded into the forcing's product
+    and ``V`` into ``Lwᵀ ψ = -Lwᵀ (C V ξ + ∂C x̂ + ∂D u)``, so no sample is transformed back.
+    When ``V`` is ill conditioned (``F`` near defective) the recursion runs with ``F``.
+    States, sensitivities and ``ψ`` are laid out direction-last, ``(samples, n or l, K)``,
+    so every update is a contiguous run over the ``K`` directions and the sums are one
+    ``ψᵀ ψ`` of the chunk's ``(samples · l, K)`` rows.
     """
     n, nl = layout.n, layout.nl
     dA, dB, dC, dD, dH, dx0 = layout.directions(Qb)
     K = Qb.shape[1]
     N, m = u.shape
-    dF = dA - dH @ C - H @ dC  # (K, n, n)
-    dBb = dB - dH @ D - H @ dD  # (K, n, m)
-    drive = np.vstack([dF.reshape(K * n, n).T, dBb.reshape(K * n, m).T,
-                       dH.reshape(K * n, nl).T])  # (n + m + l, K n)
-    out = np.vstack([dC.reshape(K * nl, n).T, dD.reshape(K * nl, m).T])  # (n + m, K l)
-    Ft = np.ascontiguousarray((A - H @ C).T)
-    Ct = C.T
+    F = A - H @ C
+    modal = modal_form(F)
+    V = np.eye(n) if modal is None else modal.V  # ∂x̂ = V ξ
+    V_inv = np.eye(n) if modal is None else modal.V_inv
+    # f_k = [∂F_k ∂B̄_k ∂H_k] s with s = [x̂; u; y], and V⁻¹ f_k, as columns (state, k)
+    drive = np.concatenate([dA - dH @ C - H @ dC, dB - dH @ D - H @ dD, dH], axis=2)
+    drive = (V_inv @ drive).transpose(2, 1, 0).reshape(n + m + nl, n * K)
+    # Lwᵀ (∂C_k x̂ + ∂D_k u), as columns (output, k)
+    out = Lw.T @ np.concatenate([dC, dD], axis=2)
+    out = out.transpose(2, 1, 0).reshape(n + m, nl * K)
+    CVw = Lw.T @ C @ V  # (l, n): ξ ↦ Lwᵀ C ∂x̂
+    Fc = np.ascontiguousarray(F)
     JtJ = np.zeros((K, K))
     Jte = np.zeros(K)
     Ew = E @ Lw
     S = np.hstack([X, u, y])
-    # Work arrays, reused by every chunk (fresh ones of this size would cost a page fault
-    # per 4 kB on every chunk): the chunk's forcing and output terms and its ψ Lw, and per
-    # block ∂x̂ of its samples and of the next one, and ψ.
-    rows = min(_CHUNK, N)
-    Fb = np.empty((rows, K * n))
-    Gb = np.empty((rows, K * nl))
-    Mw3 = _sums_buffer(K, rows, nl)
-    Zb = np.empty((_BLOCK + 1, K, n))
-    Zb[0] = dx0
-    Pb = np.empty((_BLOCK, K, nl))
+    # Work arrays reused by every block and chunk: ξ of a block's samples and of the next
+    # one (the forcing first, updated in place), and Lwᵀ ψ of a chunk.
+    Zb = np.empty((_BLOCK + 1, n, K))
+    Zb[0] = (dx0 @ V_inv.T).T
+    Y = np.empty((min(_CHUNK, N), nl, K))
     gemm = blas.gemm()
     for t0 in range(0, N, _CHUNK):
         Tc = min(_CHUNK, N - t0)
-        if Tc < Mw3.shape[1]:
-            Mw3 = _sums_buffer(K, Tc, nl)  # the last, shorter chunk
-        Fc = np.matmul(S[t0 : t0 + Tc], drive, out=Fb[:Tc]).reshape(Tc, K, n)
-        G = np.matmul(S[t0 : t0 + Tc, : n + m], out, out=Gb[:Tc]).reshape(Tc, K, nl)
-        for b0 in range(0, Tc, _BLOCK):
-            Tb = min(_BLOCK, Tc - b0)
-            if gemm is None:
-                _sensitivity_block_numpy(Zb, Ft, Fc[b0 : b0 + Tb])
+        for b0 in range(t0, t0 + Tc, _BLOCK):
+            Tb = min(_BLOCK, t0 + Tc - b0)
+            rows = slice(b0, b0 + Tb)
+            np.matmul(S[rows], drive, out=Zb[1 : Tb + 1].reshape(Tb, n * K))
+            if modal is not None:
+                _modal_block(Zb[: Tb + 1], modal.diag, modal.off, modal.partner)
+            elif gemm is None:
+                _dense_block_numpy(Zb[: Tb + 1], Fc)
             else:
-                _sensitivity_block(gemm, Zb, Ft, Fc[b0 : b0 + Tb])
-            psi = np.matmul(Zb[:Tb], Ct, out=Pb[:Tb])  # (Tb, K, l)
-            psi += G[b0 : b0 + Tb]
-            np.negative(psi, out=psi)
-            np.matmul(psi, Lw, out=Mw3[:, b0 : b0 + Tb].transpose(1, 0, 2))
+                _dense_block(gemm, Zb[: Tb + 1], Fc)
+            Yb = Y[b0 - t0 : b0 - t0 + Tb]
+            np.matmul(S[rows, : n + m], out, out=Yb.reshape(Tb, nl * K))
+            _weighted_psi(Zb[:Tb], CVw, Yb)
             Zb[0] = Zb[Tb]
-        Mw = Mw3.reshape(K, Tc * nl)
-        JtJ += Mw @ Mw.T
-        Jte += Mw @ Ew[t0 : t0 + Tc].reshape(-1)
+        Yc = Y[:Tc].reshape(Tc * nl, K)
+        JtJ += Yc.T @ Yc
+        Jte += Ew[t0 : t0 + Tc].reshape(-1) @ Yc
     return JtJ, Jte
 
 
-def _sensitivity_block_numpy(Zb: Arr, Ft: Arr, Fc: Arr) -> None:
-    """``∂x̂(t+1) = ∂x̂(t) Fᵀ + f(t)`` over a block, in place: ``Zb[0]`` (K, n) holds the
-    block's first ``∂x̂``, ``Zb[1 : T + 1]`` receives the next ones for the forcing ``Fc``
-    (T, K, n). The reference of :func:`_sensitivity_block`."""
-    for z, z_next, f in zip(Zb[: len(Fc)], Zb[1 : len(Fc) + 1], Fc, strict=True):
-        np.matmul(z, Ft, out=z_next)
-        z_next += f
+def _modal_block_numpy(Zb: Arr, diag: Arr, off: Arr, partner: NDArray[np.int64]) -> None:
+    """``ξ(t+1) = Λ ξ(t) + f(t)`` over a block, in place: ``Zb[0]`` (n, K) holds the
+    block's first ``ξ``, ``Zb[1:]`` the forcing, replaced by the next ``ξ``; ``Λ`` by rows
+    as in :class:`~mexfdi.ident.linalg.ModalForm`. The reference of :func:`_modal_block`."""
+    for z, z_next in pairwise(Zb):
+        z_next += z * diag[:, None] + z[partner] * off[:, None]
 
 
 @njit(cache=True)
-def _sensitivity_block(gemm, Zb, Ft, Fc):  # pragma: no cover - compiled
-    # _sensitivity_block_numpy step for step: each z @ Ft is numpy's own dgemm call (row
-    # major, neither transposed, alpha 1, beta 0) on the contiguous (K, n) slices of Zb, then
-    # the forcing added elementwise; a Python step cost about 5 µs besides its product.
-    T, K, n = Fc.shape
-    size = K * n * Zb.itemsize
+def _modal_block(Zb, diag, off, partner):  # pragma: no cover - compiled
+    # _modal_block_numpy element for element, in its order of operations.
+    T, n, K = Zb.shape
+    for i in range(T - 1):
+        for b in range(n):
+            d, o, p = diag[b], off[b], partner[b]
+            for a in range(K):
+                Zb[i + 1, b, a] += Zb[i, b, a] * d + Zb[i, p, a] * o  # ξ⁺ = Λ ξ + f
+
+
+def _dense_block_numpy(Zb: Arr, F: Arr) -> None:
+    """``∂x̂(t+1) = F ∂x̂(t) + f(t)`` over a block, in place, laid out as in
+    :func:`_modal_block_numpy`. The reference of :func:`_dense_block`."""
+    for z, z_next in pairwise(Zb):
+        z_next += F @ z
+
+
+@njit(cache=True)
+def _dense_block(gemm, Zb, F):  # pragma: no cover - compiled
+    # _dense_block_numpy step for step: each F @ z is numpy's own dgemm call (row major,
+    # neither transposed, alpha 1, beta 0) on the contiguous (n, K) slices of Zb into a work
+    # array, then added to the forcing; a Python step cost about 5 µs besides its product.
+    T, n, K = Zb.shape
+    size = n * K * Zb.itemsize
+    work = np.empty((n, K))
+    for i in range(T - 1):
+        gemm(blas.ROW_MAJOR, blas.NO_TRANS, blas.NO_TRANS, n, K, n, 1.0, F.ctypes.data, n,
+             Zb.ctypes.data + i * size, K, 0.0, work.ctypes.data, K)
+        for b in range(n):
+            for a in range(K):
+                Zb[i + 1, b, a] += work[b, a]  # ∂x̂⁺ = F ∂x̂ + f
+
+
+def _weighted_psi_numpy(Zb: Arr, CVw: Arr, Y: Arr) -> None:
+    """``Lwᵀ ψ = -(Lwᵀ C V ξ + Y)`` in place for each sample: ``Zb`` (T, n, K), ``CVw``
+    (l, n), ``Y`` (T, l, K) holding ``Lwᵀ (∂C x̂ + ∂D u)``. The reference of
+    :func:`_weighted_psi`, term by term."""
+    for z, yt in zip(Zb, Y, strict=True):
+        for j in range(CVw.shape[0]):
+            for b in range(CVw.shape[1]):
+                yt[j] += z[b] * CVw[j, b]
+        np.negative(yt, out=yt)
+
+
+@njit(cache=True)
+def _weighted_psi(Zb, CVw, Y):  # pragma: no cover - compiled
+    # _weighted_psi_numpy element for element, in its order of operations.
+    T, nl, K = Y.shape
+    n = CVw.shape[1]
     for i in range(T):
-        gemm(blas.ROW_MAJOR, blas.NO_TRANS, blas.NO_TRANS, K, n, n, 1.0,
-             Zb.ctypes.data + i * size, n, Ft.ctypes.data, n, 0.0,
-             Zb.ctypes.data + (i + 1) * size, n)  # ∂x̂(t+1) = ∂x̂(t) Fᵀ
-        for a in range(K):
+        for j in range(nl):
             for b in range(n):
-                Zb[i + 1, a, b] += Fc[i, a, b]  # + f(t)
+                c = CVw[j, b]
+                for a in range(K):
+                    Y[i, j, a] += Zb[i, b, a] * c
+            for a in range(K):
+                Y[i, j, a] = -Y[i, j, a]  # ψ = -(C ∂x̂ + ∂C x̂ + ∂D u)
 
 
 @dataclass(frozen=True, eq=False)
