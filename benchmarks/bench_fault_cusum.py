@@ -22,7 +22,7 @@ import timeit
 
 import numpy as np
 
-from mexfdi.fault_cusum import SignatureSystem, _cusum, cusum_reference
+from mexfdi.fault_cusum import SignatureSystem, _cusum, cusum_reference, rest_state, state_size
 
 
 def main() -> None:
@@ -46,7 +46,9 @@ def main() -> None:
     print(f"fault cusum: {R} runs x {N} samples, {ns} states, {k} components, {m} inputs")
     for case, share in (("stuck closed", 0.15), ("stuck open", 0.97)):
         du = np.where(rng.random((R, N, 1)) < share, rng.uniform(0.0, 1.0, (R, N, m)), 0.0)
-        args_c = (z, du, valid, binned, Ws, sysm.Ao, sysm.Bo, sysm.Co, sysm.Do, 0.99, 50)
+        args_c = (z, du, valid, binned, Ws, sysm.Ao, sysm.Bo, sysm.Co, sysm.Do, 0.99, 50,
+                  np.zeros(R, dtype=np.int64), rest_state(R, ns, k), np.zeros(0, dtype=np.int64),
+                  np.empty((R, 0, state_size(ns, k))))
         _cusum(*args_c)  # compile or load the cache
         t = min(timeit.repeat(lambda a=args_c: _cusum(*a), number=1, repeat=args.repeat))
         nb = args.baseline_samples

@@ -137,14 +137,26 @@ def test_a_job_with_a_bad_shard_writes_none_of_its_files(tmp_path, capsys) -> No
     assert not list(tmp_path.glob("*.parquet"))
 
 
-def test_a_jobs_faulty_shards_resumed_from_one_fault_free_base_judge_as_alone(study) -> None:
+def test_a_jobs_faulty_shards_resumed_from_one_fault_free_base_judge_as_alone(
+        study, monkeypatch) -> None:
     """A fat job's faulty shards start at their onsets from a fault-free base simulated for
-    them (their onsets sum past a run), or from its fault-free shard's cell; a thin job
-    simulates its one shard from sample 0. Every outcome row is the same but the CPU time."""
+    them (their onsets sum past a run), or from its fault-free shard's cell, and so do their
+    residuals and actuator-fault CUSUMs; a thin job simulates its one shard from sample 0.
+    Every outcome row is the same but the CPU time."""
     from mexfdi import config as cfgmod
     from mexfdi.campaign import FAULT_FREE, _fault_free_base, read_thresholds, run_shards
     from mexfdi.campaign import shards as campaign_shards
     from mexfdi.detector import load_configured
+    from mexfdi.fault_cusum import FaultCusum
+
+    resumed = []
+    real = FaultCusum.resumed
+
+    def counted(self, base, r, data, mode, ts, onset, rows):
+        resumed.append(onset)
+        return real(self, base, r, data, mode, ts, onset, rows)
+
+    monkeypatch.setattr(FaultCusum, "resumed", counted)
 
     res = study / "results"
     cfg = cfgmod.load(res / "config.json")
@@ -164,7 +176,12 @@ def test_a_jobs_faulty_shards_resumed_from_one_fault_free_base_judge_as_alone(st
         return [{k: repr(v) for k, v in r.items() if k != "cpu_time_s"} for r in part]
 
     for job in (faulty, every):
+        resumed.clear()
         together = run_shards(cfg, dets, doc, job)
+        if job is every:
+            # with the fault-free shard as the base, every thruster shard's CUSUM resumed
+            # (the thin jobs below resume none)
+            assert len(resumed) == sum(s.case.startswith("Thruster") for s in job) > 0
         for sh, (part, _) in zip(job, together, strict=True):
             (alone, _), = run_shards(cfg, dets, doc, [sh])
             assert rows(part) == rows(alone), sh.id
@@ -172,12 +189,16 @@ def test_a_jobs_faulty_shards_resumed_from_one_fault_free_base_judge_as_alone(st
 
 def test_tuning_cells_resumed_from_the_fault_free_cell_are_the_cells_from_sample_0(study) -> None:
     """The thresholds stage simulates its held-out fault cells from the fault-free cell's
-    saved state and their residuals from its saved observer states: each cell, its residuals
-    and its activity are those computed from sample 0, bit for bit."""
+    saved state, their residuals from its saved observer states and their actuator-fault
+    CUSUMs from its saved recursions: each cell, its residuals, its activity and its outcomes
+    are those computed from sample 0, bit for bit."""
     from mexfdi import config as cfgmod
     from mexfdi import tuning
-    from mexfdi.cells import cell_residuals
+    from mexfdi.campaign import read_thresholds, settings
+    from mexfdi.cells import cell_residuals, judge_cell
     from mexfdi.detector import load_configured
+    from mexfdi.fault_cusum import FaultCusum
+    from mexfdi.spacecraft.faults import all_actuator
 
     res = study / "results"
     cfg = cfgmod.load(res / "config.json")
@@ -205,3 +226,16 @@ def test_tuning_cells_resumed_from_the_fault_free_cell_are_the_cells_from_sample
             assert r.channels.tobytes() == plain.channels.tobytes(), c.fault
             assert r.mode.tobytes() == plain.mode.tobytes()
             assert all(r.activity[w].tobytes() == plain.activity[w].tobytes() for w in windows)
+        # The actuator-fault CUSUM of the held-out fault cells resumed from the fault-free
+        # cell's: every outcome as judged from sample 0.
+        sets = settings(read_thresholds(res / "tuning" / "thresholds.json")[det.name])
+        saved = tuning._with_statistics(det, resumed, sets, ts)
+        has = any(isinstance(b, FaultCusum) for b in sets.values())
+        assert has == all_actuator(det.faults) == bool(saved[0].statistics)
+        for r, c in zip(saved, cells, strict=True):
+            got, _, _ = judge_cell(det, r, sets, ts)
+            want, _, _ = judge_cell(det, cell_residuals(det, c, windows), sets, ts)
+            for name in sets:
+                for f in fields(got[name]):
+                    a, b = getattr(got[name], f.name), getattr(want[name], f.name)
+                    assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), (name, c.fault)

@@ -19,6 +19,8 @@ from mexfdi.fault_cusum import (
     bins,
     cusum_reference,
     input_change,
+    rest_state,
+    state_size,
 )
 from mexfdi.matched import weighted_mean
 from mexfdi.residuals.generation import residuals
@@ -209,6 +211,14 @@ def test_cusum_climbs_by_half_the_filtered_signature_energy_on_an_exact_fault() 
     assert np.all(g[:, :80] == 0.0) and np.all(g[:, -1] > 100.0)
 
 
+def _cusum_from_rest(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):
+    """The compiled recursion of every run from rest at sample 0, saving nothing."""
+    runs, ns, k = z.shape[0], Ao.shape[0], z.shape[2]
+    return _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start,
+                  np.zeros(runs, dtype=np.int64), rest_state(runs, ns, k),
+                  np.zeros(0, dtype=np.int64), np.empty((runs, 0, state_size(ns, k))))
+
+
 def test_compiled_recursion_matches_the_numpy_reference() -> None:
     _, bank = _model(4)
     rng = np.random.default_rng(5)
@@ -225,7 +235,7 @@ def test_compiled_recursion_matches_the_numpy_reference() -> None:
     # z aligned with the signatures now and then, so that the statistic leaves zero
     z[:, 30:60] += 3.0 * sysm.response(du)[:, 30:60]
     args = (z, du, valid, binned, Ws, sysm.Ao, sysm.Bo, sysm.Co, sysm.Do, 0.9, 5)
-    fast = _cusum(*args)
+    fast = _cusum_from_rest(*args)
     ref = cusum_reference(z, du, valid, binned, Ws, sysm, 0.9, 5)
     assert np.nanmax(ref) > 1.0
     np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
@@ -307,7 +317,7 @@ def test_compiled_recursion_keeps_every_sums_rounding(pulses) -> None:
     valid[1, 320:] = False
     valid[2, :7] = False
     args = (z, du, valid, binned, Ws, Ao, Bo, Co, Do, 0.95, 10)
-    got, want = _cusum(*args), _cusum_one_sum_at_a_time(*args)
+    got, want = _cusum_from_rest(*args), _cusum_one_sum_at_a_time(*args)
     assert np.nanmax(want) > 1.0 and np.sum(want[:, 10:] == 0.0) > 50
     np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
 
@@ -377,3 +387,61 @@ def test_setting_round_trips_and_names_a_damaged_field() -> None:
         FaultCusum.from_dict({**doc, "start": -1}, 3)
     with pytest.raises(FaultCusumError, match="Gyro1Null is not an actuator fault"):
         FaultCusum.from_dict({**doc, "faults": ["Gyro1Null"]}, 3)
+
+
+def _two_fault_setting(bank: ResidualBank, tau: np.ndarray) -> FaultCusum:
+    """Thruster 2 stuck closed and open, whitened in two modes of two time bins each."""
+    k, bins_ = bank.n_components, 2 * 2 + 1
+    W = np.concatenate([np.eye(k) * (0.5 + 0.25 * b) for b in range(bins_)])
+    mean = 0.01 * np.arange(bins_ * k, dtype=float).reshape(bins_, k)
+    return FaultCusum(("Thruster2Closed", "Thruster2Open"), np.stack([tau, tau]), (0, 1),
+                      (0, 50), mean, W, 20.0, 5, ModeSchedule.constant([1.0, 1.0]), 1.25,
+                      float(np.log(1e5)), 10)
+
+
+@pytest.mark.parametrize("onset", [60, 120, 399])
+def test_resumed_statistics_are_the_whole_runs(onset) -> None:
+    # A fault case's runs are the fault-free ones before the onset: the statistics resumed
+    # there from the saved recursions, with the fault-free ones before it, are those of the
+    # whole record bit for bit. Runs stop before, on and after the onset; the case holds a
+    # reordered subset of the fault-free runs; modes change within the runs.
+    obs, bank = _model(7)
+    data, r, _, tau = _faulty_run(obs, 4, 400, 0, noise=0.3, seed=8)
+    mode = np.zeros(r.shape[:2], dtype=np.int64)
+    mode[:, 150:] = 1
+    for run, stop in ((1, 90), (2, 120)):
+        data[run, stop:], r[run, stop:] = np.nan, np.nan
+    test = _two_fault_setting(bank, tau)
+    base = test.checkpoints(bank, r, data, mode, TS, save_at=[399, 60, 120, 60])
+    np.testing.assert_array_equal(base.save_at, [60, 120, 399])
+    whole_free = test.statistics(bank, r, data, mode, TS)
+    assert base.g.tobytes() == whole_free.tobytes()  # saving changes nothing
+    rows = np.array([3, 1, 2])
+    rng = np.random.default_rng(9)
+    fd, fr, fm = data[rows].copy(), r[rows].copy(), mode[rows].copy()
+    # after the onset: other commands, another residual and flight mode
+    d = signals.index("cpse.duration2")
+    fd[:, onset:, d] = np.where(np.isnan(fd[:, onset:, d]), np.nan,
+                                rng.uniform(0.0, TS, fd[:, onset:, d].shape))
+    fr[:, onset:] += 0.5 * rng.standard_normal(fr[:, onset:].shape)
+    fm[:, onset:] = 1 - fm[:, onset:]
+    want = test.statistics(bank, fr, fd, fm, TS)
+    got = test.resumed(base, fr, fd, fm, TS, onset, rows)
+    assert np.nanmax(want[:, onset:]) > 1.0 or onset == 399
+    assert got.tobytes() == want.tobytes()
+
+
+def test_resumed_statistics_name_what_is_missing() -> None:
+    obs, bank = _model(7)
+    data, r, _, tau = _faulty_run(obs, 2, 100, 0, noise=0.3, seed=8)
+    mode = np.zeros(r.shape[:2], dtype=np.int64)
+    test = _two_fault_setting(bank, tau)
+    base = test.checkpoints(bank, r, data, mode, TS, save_at=[30])
+    with pytest.raises(ValueError,
+                       match=r"no state saved at the onset sample 40 \(saved at \[30\]"):
+        test.resumed(base, r, data, mode, TS, 40, [0, 1])
+    other = _two_fault_setting(bank, tau)
+    with pytest.raises(ValueError, match="checkpoints of another setting"):
+        other.resumed(base, r, data, mode, TS, 30, [0, 1])
+    with pytest.raises(ValueError, match="negative sample -1"):
+        test.checkpoints(bank, r, data, mode, TS, save_at=[-1, 30])

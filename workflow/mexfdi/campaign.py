@@ -38,6 +38,7 @@ from mexfdi.cells import (
     judge_cell,
     onsets,
     outcome_rows,
+    save_statistics,
     scenario,
     simulate_cell,
 )
@@ -412,10 +413,11 @@ def _residual_bases(
     sets: Mapping[str, Mapping[str, Setting]], shards: Sequence[Shard], base: Cell | None,
 ) -> dict[str, _ResidualBase]:
     """Per detector, the residuals of the batch's fault-free ``base`` with the observers'
-    states saved at the onsets of the faulty ``shards`` it judges, where that pays as the
-    base does (:func:`_pays`): the fault-free shard's own residuals, or residuals for the
-    faulty shards alone. ``sets``: each detector's settings, whose adaptive windows the
-    residuals bring their input activity for."""
+    states saved at the onsets of the faulty ``shards`` it judges, and its actuator-fault
+    CUSUMs' (:func:`mexfdi.cells.save_statistics`), where that pays as the base does
+    (:func:`_pays`): the fault-free shard's own residuals, or residuals for the faulty shards
+    alone. ``sets``: each detector's settings, whose adaptive windows the residuals bring
+    their input activity for."""
     if base is None:
         return {}
     own = any(sh.case == FAULT_FREE for sh in shards)
@@ -426,6 +428,7 @@ def _residual_bases(
             t0 = time.process_time()
             res = cell_residuals(det, base, activity_windows(sets[det.name]), save_for=cases,
                                  ts=float(cfg["ts"]))
+            res = save_statistics(det, res, sets[det.name], cases, float(cfg["ts"]))
             out[det.name] = _ResidualBase(res, time.process_time() - t0)
     return out
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -21,6 +21,8 @@ from mexfdi import signals
 from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.config import check_simulation
 from mexfdi.detector import Detector, Outcome, Setting, judge
+from mexfdi.fault_cusum import Checkpoints as CusumCheckpoints
+from mexfdi.fault_cusum import FaultCusum
 from mexfdi.residuals.generation import Checkpoints, resumed_residuals
 from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
 from mexfdi.spacecraft.scenario import Draws, draw
@@ -154,6 +156,12 @@ class CellResiduals:
     checkpoints : Checkpoints or None
         A fault-free cell's residuals with the observers' states saved at the onsets of the
         fault cases to come (:func:`cell_residuals`' ``save_for``).
+    statistics : mapping of str to fault_cusum.Checkpoints
+        A fault-free cell's actuator-fault CUSUM statistics per setting name, their
+        recursions' states saved at the same onsets (:func:`save_statistics`).
+    base : CellResiduals or None
+        The fault-free cell's residuals these were resumed from (:func:`cell_residuals`'
+        ``resume``), whose saved statistics the judging resumes too.
     """
 
     cell: Cell
@@ -162,6 +170,8 @@ class CellResiduals:
     activity: Mapping[int, np.ndarray]
     data: np.ndarray
     checkpoints: Checkpoints | None = None
+    statistics: Mapping[str, CusumCheckpoints] = field(default_factory=dict)
+    base: CellResiduals | None = None
 
     @property
     def fault(self) -> str | None:
@@ -211,7 +221,48 @@ def cell_residuals(
     else:
         channels = det.channels(tel)
     return CellResiduals(cell, channels, tel.flight_mode(),
-                         {int(w): det.activity(tel, int(w)) for w in windows}, tel.data, ck)
+                         {int(w): det.activity(tel, int(w)) for w in windows}, tel.data, ck,
+                         base=resume)
+
+
+def save_statistics(
+    det: Detector, res: CellResiduals, settings: Mapping[str, Setting],
+    save_for: Sequence[tuple[str, float]], ts: float,
+) -> CellResiduals:
+    """A fault-free cell's residuals with the actuator-fault CUSUM of every such setting of
+    ``settings`` computed, each recursion's state saved at the onsets of the fault cases
+    ``save_for`` to come (:attr:`CellResiduals.statistics`): :func:`judge_cell` reads the
+    statistics of the cell itself from there, and resumes those of a fault case resumed
+    from it (the actuator-fault CUSUM is the costliest statistic to judge)."""
+    if res.fault is not None:
+        raise ValueError(f"save_statistics: the base must be fault-free, got {res.fault}")
+    at = onsets(save_for, ts)
+    r = _components(res.channels)
+    return replace(res, statistics={
+        name: b.checkpoints(det.bank, r, res.data, res.mode, ts, at)
+        for name, b in settings.items() if isinstance(b, FaultCusum)
+    })
+
+
+def _components(channels: np.ndarray) -> np.ndarray:
+    """The residual components of directional channels (runs, samples, 2·components)."""
+    return channels[..., : channels.shape[-1] // 2]
+
+
+def _cusum_statistics(res: CellResiduals, name: str, test: FaultCusum, ts: float,
+                      onset: int | None) -> np.ndarray | None:
+    """The actuator-fault CUSUM statistics of setting ``name`` where a fault-free base has
+    them for this very setting: the base's own, or a fault case's resumed from the base's
+    at the onset; None where the judging computes them itself."""
+    own = res.statistics.get(name)
+    if own is not None and own.setting is test:
+        return own.g
+    base = res.base
+    saved = None if base is None else base.statistics.get(name)
+    if saved is None or saved.setting is not test or onset is None:
+        return None
+    return test.resumed(saved, _components(res.channels), res.data, res.mode, ts, onset,
+                        batch_rows(base.cell.runs, res.cell.runs))
 
 
 def _resume_base(det: Detector, resume: CellResiduals) -> Checkpoints:
@@ -259,7 +310,9 @@ def judge_cell(
     out = {
         name: judge(det, res.channels, b, onset, truth, ts, persistence,
                     res.activity.get(b.window) if isinstance(b, AdaptiveThreshold) else None,
-                    res.mode, res.data, picked, valid)
+                    res.mode, res.data, picked, valid,
+                    _cusum_statistics(res, name, b, ts, onset)
+                    if isinstance(b, FaultCusum) else None)
         for name, b in settings.items()
     }
     cpu = (time.process_time() - t0) / (len(c.runs) * max(1, len(settings)))

@@ -373,7 +373,7 @@ def latch(decisions: NDArray[np.int64], isolation: int, release: int) -> NDArray
 
 def _test_decisions(
     det: Detector, test: Matched | FaultCusum, channels: Arr, persistence: int,
-    mode: NDArray[np.int64] | None, data: Arr | None, ts: float,
+    mode: NDArray[np.int64] | None, data: Arr | None, ts: float, statistic: Arr | None = None,
 ) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
     """Per-fault alarms (runs, samples, faults) and per-sample decisions of a test with one
     statistic per fault (the matched test, the actuator-fault CUSUM).
@@ -381,7 +381,8 @@ def _test_decisions(
     The tests read every residual component; the decision is the alarming fault of the best
     score (the matched test's: the direction nearest to the weighted residual vector; the
     CUSUM's: the largest log-likelihood ratio), −1 where none alarms, latched per alarm
-    episode (:func:`latch`, the release ``det.window``).
+    episode (:func:`latch`, the release ``det.window``). ``statistic``: the actuator-fault
+    CUSUM's statistics of these runs where the caller has them (resumed at the onset).
     """
     if test.faults != det.faults:
         raise DetectorError(
@@ -391,6 +392,8 @@ def _test_decisions(
     r = channels[..., : channels.shape[-1] // 2]
     if isinstance(test, Matched):
         g, score = test.test(r)
+    elif statistic is not None:
+        g = score = statistic
     else:
         if data is None or mode is None:
             raise DetectorError("fault cusum: the telemetry and the flight mode are needed "
@@ -506,6 +509,7 @@ def judge(
     data: Arr | None = None,
     picked: Arr | None = None,
     valid: NDArray[np.bool_] | None = None,
+    statistic: Arr | None = None,
 ) -> Outcome:
     """Alarms, detection and isolation for one fault case.
 
@@ -539,6 +543,9 @@ def judge(
     valid : ndarray of bool, shape (runs, samples), optional
         ``~isnan(channels[..., 0])``, the samples read, when the caller has it (a strided
         pass over ``channels`` that every setting of a cell would repeat).
+    statistic : ndarray, shape (runs, samples, faults), optional
+        An actuator-fault CUSUM's statistics of these runs, when the caller has them
+        (:meth:`mexfdi.fault_cusum.FaultCusum.resumed`).
 
     Returns
     -------
@@ -548,7 +555,7 @@ def judge(
         valid = ~np.isnan(channels[..., 0])
     if isinstance(setting, Matched | FaultCusum):
         alarms, decisions = _test_decisions(det, setting, channels, persistence, mode, data,
-                                            ts)
+                                            ts, statistic)
     else:
         sel = list(det.selected)
         r = channels[..., sel] if picked is None else picked

@@ -235,14 +235,42 @@ def _add_product(out, MT, x):  # pragma: no cover - compiled
             out[j] += MT[i, j] * xi
 
 
+def state_size(ns: int, k: int) -> int:
+    """Length of a run's saved recursion state (:func:`_cusum`): the signature filter
+    ``e`` (``ns``), the bias filters ``m_z`` and ``m_ψ`` (``k`` each), the statistic ``s``
+    and whether the test is at rest."""
+    return ns + 2 * k + 2
+
+
+def rest_state(runs: int, ns: int, k: int) -> Arr:
+    """Every run's recursion state at sample 0, at rest: shape (runs, :func:`state_size`)."""
+    state = np.zeros((runs, state_size(ns, k)))
+    state[:, -1] = 1.0
+    return state
+
+
+@njit(cache=True, inline="always")
+def _save_state(out, e, mz, mp, s, rest):  # pragma: no cover - compiled
+    # A run's recursion state in the layout of state_size: e, m_z, m_ψ, s, at rest.
+    ns, k = e.size, mz.size
+    out[:ns] = e
+    out[ns : ns + k] = mz
+    out[ns + k : ns + 2 * k] = mp
+    out[ns + 2 * k] = s
+    out[ns + 2 * k + 1] = 1.0 if rest else 0.0
+
+
 @njit(cache=True)
-def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):  # pragma: no cover
+def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start, t_first, state_in, t_save,
+           state_out):  # pragma: no cover - compiled
     # Per run, the recursion of the module notes with explicit loops (no temporaries: the
     # campaign runs it for every fault on every run). z (R, N, k) whitened residuals; du
     # (R, N, m) the fault's input change; binned (R, N) the whitening bin; Ws (bins, k, k).
     # Every product is summed over its terms in order (_add_product): the outputs' sums run
     # side by side instead of one chain after another, and each output keeps the bits of its
-    # own sum.
+    # own sum. Run r starts at sample t_first[r] from the state state_in[r] (state_size
+    # layout; the rest state at sample 0) and saves its state before each sample of t_save
+    # (ascending) in state_out[r]; g stays NaN before t_first[r].
     runs, n, k = z.shape
     ns, m = Ao.shape[0], du.shape[2]
     AoT, BoT = np.ascontiguousarray(Ao.T), np.ascontiguousarray(Bo.T)
@@ -256,15 +284,22 @@ def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):  # pragma: no 
     mz = np.zeros(k)
     mp = np.zeros(k)
     for r in range(runs):
-        e[:] = 0.0
-        mz[:] = 0.0
-        mp[:] = 0.0
-        s = 0.0
+        st = state_in[r]
+        e[:] = st[:ns]
+        mz[:] = st[ns : ns + k]
+        mp[:] = st[ns + k : ns + 2 * k]
+        s = st[ns + 2 * k]
         # At rest: just restarted (s = 0, m_ψ = 0) with e = 0. A sample of no input change
         # then leaves the test at rest (ψ = 0 exactly, so g stays 0: a stuck-closed valve
         # between its pulses); only the residuals' bias filter moves.
-        rest = True
-        for t in range(n):
+        rest = st[ns + 2 * k + 1] != 0.0
+        i_save = 0
+        while i_save < t_save.size and t_save[i_save] < t_first[r]:
+            i_save += 1
+        for t in range(t_first[r], n):
+            while i_save < t_save.size and t_save[i_save] == t:
+                _save_state(state_out[r, i_save], e, mz, mp, s, rest)
+                i_save += 1
             if not valid[r, t]:
                 continue
             idle = True
@@ -305,6 +340,10 @@ def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start):  # pragma: no 
             e, en = en, e
             rest = fresh and idle
             g[r, t] = s
+        while i_save < t_save.size:
+            # a save at or past the horizon holds the state after the last sample
+            _save_state(state_out[r, i_save], e, mz, mp, s, rest)
+            i_save += 1
     return g
 
 
@@ -339,6 +378,31 @@ def cusum_reference(
                 g[r, t] = 0.0
             mz = lam * mz + (1 - lam) * z[r, t]
     return g
+
+
+@dataclass(frozen=True, eq=False)
+class Checkpoints:
+    """A fault-free cell's actuator-fault CUSUM with its recursions' states saved
+    (:meth:`FaultCusum.checkpoints`).
+
+    Attributes
+    ----------
+    setting : FaultCusum
+    bank : ResidualBank
+    g : ndarray, shape (runs, samples, faults)
+        The statistics of the fault-free runs.
+    save_at : ndarray of int64, shape (saves,)
+        Samples before which the states were saved, ascending.
+    states : ndarray, shape (faults, runs, saves, state_size)
+        Every fault's recursion state per run before each of ``save_at``
+        (:func:`state_size` layout).
+    """
+
+    setting: FaultCusum
+    bank: ResidualBank
+    g: Arr
+    save_at: NDArray[np.int64]
+    states: Arr
 
 
 @dataclass(frozen=True)
@@ -443,6 +507,56 @@ class FaultCusum(JsonSetting):
         """``g_f`` for residual components ``r`` (runs, samples, k) of ``bank`` on telemetry
         ``data`` (runs, samples, signals; catalogue order) with flight modes ``mode``,
         shape (runs, samples, faults); NaN after a run stops."""
+        return self._run(bank, r, data, mode, ts, None, ())[0]
+
+    def checkpoints(
+        self, bank: ResidualBank, r: ArrayLike, data: ArrayLike, mode: ArrayLike, ts: float,
+        save_at: Sequence[int],
+    ) -> Checkpoints:
+        """:meth:`statistics` of fault-free runs with every fault's recursion state saved
+        before each sample of ``save_at`` (the onsets of fault cases of the same runs to
+        come, :meth:`resumed`)."""
+        at = np.unique(np.asarray(save_at, dtype=np.int64))
+        if at.size and at[0] < 0:
+            raise ValueError(f"fault cusum: save_at holds a negative sample {int(at[0])}")
+        g, states = self._run(bank, r, data, mode, ts, None, at)
+        return Checkpoints(self, bank, g, at, states)
+
+    def resumed(
+        self, base: Checkpoints, r: ArrayLike, data: ArrayLike, mode: ArrayLike, ts: float,
+        onset: int, rows: ArrayLike,
+    ) -> Arr:
+        """:meth:`statistics` of a fault case whose runs are rows ``rows`` of the fault-free
+        ``base`` (:meth:`checkpoints`, saved at ``onset``): before its onset a run is the
+        fault-free one (the same residuals and telemetry), so its statistics there are
+        ``base``'s and the recursions start at the onset from their saved states; the same
+        numbers as :meth:`statistics` from sample 0.
+
+        Raises
+        ------
+        ValueError
+            ``base`` of another setting or bank, or no state saved at ``onset``.
+        """
+        if base.setting is not self:
+            raise ValueError("fault cusum: resume from the checkpoints of another setting")
+        hit = np.flatnonzero(base.save_at == onset)
+        if not hit.size:
+            raise ValueError(f"fault cusum: no state saved at the onset sample {onset} "
+                             f"(saved at {base.save_at.tolist()})")
+        rows = np.asarray(rows, dtype=np.int64)
+        g, _ = self._run(base.bank, r, data, mode, ts,
+                         (np.full(rows.size, onset, dtype=np.int64),
+                          base.states[:, rows, hit[0]]), ())
+        g[:, :onset] = base.g[rows, :onset]
+        return g
+
+    def _run(
+        self, bank: ResidualBank, r: ArrayLike, data: ArrayLike, mode: ArrayLike, ts: float,
+        resume: tuple[NDArray[np.int64], Arr] | None, save_at: Sequence[int],
+    ) -> tuple[Arr, Arr]:
+        """``g`` (runs, samples, faults) and the states saved at ``save_at`` (faults, runs,
+        len(save_at), :func:`state_size`); ``resume``: each run's first sample and every
+        fault's state there (faults, runs, state_size), else from rest at sample 0."""
         r = np.asarray(r, dtype=np.float64)
         if r.shape[-1] != self.k or bank.n_components != self.k:
             raise FaultCusumError(f"fault cusum: {self.k} residual components, the bank and "
@@ -456,12 +570,22 @@ class FaultCusum(JsonSetting):
         valid = np.isfinite(z).all(axis=2)
         z = np.where(valid[..., None], z, 0.0)
         sysm = SignatureSystem.of(bank)
+        runs, size = r.shape[0], state_size(sysm.Ao.shape[0], self.k)
+        t_save = np.asarray(save_at, dtype=np.int64)
+        if resume is None:
+            t_first = np.zeros(runs, dtype=np.int64)
+            state_in = np.broadcast_to(rest_state(runs, sysm.Ao.shape[0], self.k),
+                                       (len(self.faults), runs, size))
+        else:
+            t_first, state_in = resume
         out = np.empty((*r.shape[:2], len(self.faults)))
+        states = np.empty((len(self.faults), runs, t_save.size, size))
         for i, f in enumerate(self.faults):
             du = input_change(f, sysm.inputs, data, self.tau[i], ts)
             out[..., i] = _cusum(z, du, valid, binned, Ws, sysm.Ao, sysm.Bo, sysm.Co, sysm.Do,
-                                 self.lam, self.start)
-        return out
+                                 self.lam, self.start, t_first,
+                                 np.ascontiguousarray(state_in[i]), t_save, states[i])
+        return out, states
 
     @classmethod
     def fit(

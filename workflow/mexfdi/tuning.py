@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ from mexfdi.cells import (
     cell_draws,
     cell_residuals,
     judge_cell,
+    save_statistics,
     scenario,
     simulate_cell,
 )
@@ -271,6 +272,20 @@ def _residuals(det: Detector, cells: Sequence[Cell], windows: Sequence[int],
     return [base, *(cell_residuals(det, c, windows, resume=base, ts=ts) for c in faulty)]
 
 
+def _with_statistics(det: Detector, cells: Sequence[CellResiduals],
+                     settings: Mapping[str, Setting], ts: float) -> list[CellResiduals]:
+    """``cells`` (:func:`_residuals`) with the fault-free cell's actuator-fault CUSUMs of
+    ``settings`` saved for the fault cases resumed from it, which then resume them too
+    (:func:`mexfdi.cells.save_statistics`)."""
+    base, faulty = cells[0], cells[1:]
+    resumed = [c for c in faulty if c.base is base]
+    if not resumed:
+        return list(cells)
+    cases = [(c.cell.fault, c.cell.fault_time) for c in resumed]
+    saved = save_statistics(det, base, settings, cases, ts)
+    return [saved, *(replace(c, base=saved) if c.base is base else c for c in faulty)]
+
+
 def tune_detector(
     cfg: Mapping[str, Any], det: Detector, tune_tel: Telemetry,
     held: Sequence[CellResiduals], check: Sequence[CellResiduals], out_dir: Path,
@@ -294,9 +309,11 @@ def tune_detector(
     sets.update(fitted_settings(cfg, det, tune_tel, r_ff, held))
     # The headline setting, chosen on the held-out tuning runs like the bands, and its rates
     # on the second held-out set.
-    scores = score_settings(det, held, sets, ts, persistence)
+    scores = score_settings(det, _with_statistics(det, held, sets, ts), sets, ts, persistence)
     name = choose_setting(scores, fa_target)
-    val = score_settings(det, check, {name: sets[name]}, ts, persistence)[name]
+    chosen = {name: sets[name]}
+    val = score_settings(det, _with_statistics(det, check, chosen, ts), chosen, ts,
+                         persistence)[name]
     log.info("%s: headline setting %s", det.name, name)
     return DetectorThresholds(tuned, sets, Headline(name, scores[name], val))
 
