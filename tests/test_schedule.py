@@ -96,3 +96,29 @@ def test_scheduled_matched_test_sees_a_fault_in_the_quiet_mode() -> None:
     assert not judge(det, directional(free), sched, None, None, 0.1, mode=mode).false_alarm.any()
     with pytest.raises(ScheduleError, match=r"matched test: .*flight mode"):
         judge(det, directional(faulty), sched, onset, 0, 0.1)
+
+
+def _at_by_mask(sched: ModeSchedule, mode: np.ndarray) -> np.ndarray:
+    """``at`` as its definition: per mode, the samples in it get the row of the last start
+    at or before their time in mode (``searchsorted``); other modes the peak."""
+    clock = mode_clock(mode)
+    out = np.broadcast_to(sched.peak, (*mode.shape, sched.peak.size)).copy()
+    for m, s, h in zip(sched.modes, sched.starts, sched.h, strict=True):
+        sel = mode == m
+        out[sel] = h[np.searchsorted(s, clock[sel], side="right") - 1]
+    return out
+
+
+def test_thresholds_along_the_runs_are_the_per_mode_lookup() -> None:
+    # The compiled lookup copies the rows the masks and searchsorted pick: modes visited and
+    # not (the peak), visits shorter and longer than a mode's last step, each mode's steps.
+    rng = np.random.default_rng(3)
+    sched = ModeSchedule(
+        (4, 0, 7),
+        (np.array([0, 3, 10]), np.array([0]), np.array([0, 1, 2, 50])),
+        (rng.uniform(1, 2, (3, 2)), rng.uniform(1, 2, (1, 2)), rng.uniform(1, 3, (4, 2))))
+    mode = np.repeat(rng.choice([0, 4, 7, 9], size=(6, 30)), rng.integers(1, 40, 30), axis=1)
+    got = sched.at(mode)
+    assert got.shape == (*mode.shape, 2)
+    assert got.tobytes() == _at_by_mask(sched, mode).tobytes()
+    assert (got[mode == 9] == sched.peak).all()

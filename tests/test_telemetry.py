@@ -509,3 +509,33 @@ def test_docs_catalogue_matches_code() -> None:
             rows[cells[0].strip("`")] = (cells[1], cells[2])
     assert list(rows) == list(signals.COLUMNS)
     assert rows == {s.column: (s.unit, s.description) for s in signals.SIGNALS}
+
+
+def _first_offence_by_mask(data, n_valid, tail=False):
+    """:func:`first_offence` as its definition: the first True of each run's mask."""
+    for r in range(data.shape[0]):
+        n = int(n_valid[r])
+        bad = ~np.isnan(data[r, n:]) if tail else ~np.isfinite(data[r, :n])
+        if bad.any():
+            k, j = (int(v) for v in np.argwhere(bad)[0])
+            return r, k + (n if tail else 0), j
+    return None
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_first_offence_is_the_first_of_the_masks(seed) -> None:
+    # NaN and ±inf inside the valid part, a value after it, several offences per run and
+    # runs of every length: the compiled pass stops where the masks' first True is.
+    from mexfdi.telemetry import first_offence
+
+    rng = np.random.default_rng(seed)
+    data = rng.normal(size=(5, 60, 7))
+    n_valid = rng.integers(1, 61, 5)
+    for r, n in enumerate(n_valid):
+        data[r, n:] = np.nan
+    for _ in range(rng.integers(0, 4)):
+        r, k, j = rng.integers(0, 5), rng.integers(0, 60), rng.integers(0, 7)
+        data[r, k, j] = rng.choice([np.nan, np.inf, -np.inf, 1.0, -0.0])
+    for tail in (False, True):
+        assert first_offence(data, n_valid, tail) == _first_offence_by_mask(data, n_valid, tail)
+    assert first_offence(data[:, :0], np.zeros(5, int)) is None

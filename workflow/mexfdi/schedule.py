@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 Arr = NDArray[np.float64]
@@ -57,6 +58,31 @@ def mode_clock(mode: ArrayLike) -> NDArray[np.int64]:
     # The sample index of the last change at or before t, carried forward.
     last = np.maximum.accumulate(np.where(change, t, 0), axis=1)
     return t - last
+
+
+@njit(cache=True)
+def _lookup(mode, clock, modes, bounds, starts, h, peak, out):  # pragma: no cover - compiled
+    # Each sample's row of h: its mode's (the last of modes that matches; starts and h of
+    # mode i are rows bounds[i]:bounds[i+1]), at the last start at or before its time in
+    # mode (searchsorted right, minus one); a mode not in modes gets the peak. Copies only.
+    runs, n = mode.shape
+    for r in range(runs):
+        for t in range(n):
+            i = -1
+            for q in range(modes.size):
+                if modes[q] == mode[r, t]:
+                    i = q
+            if i < 0:
+                out[r, t, :] = peak
+                continue
+            a, b = bounds[i], bounds[i + 1]
+            while a < b:
+                mid = (a + b) // 2
+                if starts[mid] <= clock[r, t]:
+                    a = mid + 1
+                else:
+                    b = mid
+            out[r, t, :] = h[a - 1]
 
 
 @dataclass(frozen=True)
@@ -198,12 +224,11 @@ class ModeSchedule:
 
         A mode no fault-free tuning run visited gets the largest threshold of every mode.
         """
-        mode = np.asarray(mode)
-        clock = mode_clock(mode)
-        out = np.broadcast_to(self.peak, (*mode.shape, self.peak.size)).copy()
-        for m, s, h in zip(self.modes, self.starts, self.h, strict=True):
-            sel = mode == m
-            out[sel] = h[np.searchsorted(s, clock[sel], side="right") - 1]
+        mode = np.asarray(mode, dtype=np.int64)
+        out = np.empty((*mode.shape, self.peak.size))
+        bounds = np.cumsum([0] + [s.size for s in self.starts]).astype(np.int64)
+        _lookup(mode, mode_clock(mode), np.array(self.modes, dtype=np.int64), bounds,
+                np.concatenate(self.starts), np.concatenate(self.h), self.peak, out)
         return out
 
     def to_dict(self) -> dict[str, Any]:

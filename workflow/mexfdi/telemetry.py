@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from mexfdi.signals import COLUMNS, TelemetryError, index, indices
 
@@ -35,14 +36,23 @@ def first_offence(data: np.ndarray, n_valid: np.ndarray,
     tail : bool
         Check the samples after ``n_valid`` instead of those before it.
     """
-    # Run by run: a batch-wide mask would be as large as the data.
+    found = _first_offence(data, np.asarray(n_valid, dtype=np.int64), tail)
+    return None if found[0] < 0 else (int(found[0]), int(found[1]), int(found[2]))
+
+
+@njit(cache=True)
+def _first_offence(data, n_valid, tail):  # pragma: no cover - compiled
+    # One pass in run, sample, column order that stops at the first offence: a mask of the
+    # batch would be as large as the data, and one per run is written whole before it is read.
     for r in range(data.shape[0]):
-        n = int(n_valid[r])
-        bad = ~np.isnan(data[r, n:]) if tail else ~np.isfinite(data[r, :n])
-        if bad.any():
-            k, j = (int(v) for v in np.argwhere(bad)[0])
-            return r, k + (n if tail else 0), j
-    return None
+        n = n_valid[r]
+        lo, hi = (n, data.shape[1]) if tail else (0, n)
+        for k in range(lo, hi):
+            for j in range(data.shape[2]):
+                v = data[r, k, j]
+                if (not np.isnan(v)) if tail else (not np.isfinite(v)):
+                    return r, k, j
+    return -1, -1, -1
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
