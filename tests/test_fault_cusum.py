@@ -445,3 +445,8 @@ def test_resumed_statistics_name_what_is_missing() -> None:
         other.resumed(base, r, data, mode, TS, 30, [0, 1])
     with pytest.raises(ValueError, match="negative sample -1"):
         test.checkpoints(bank, r, data, mode, TS, save_at=[-1, 30])
+    # one saved state per run, read unchecked by the compiled recursion
+    for rows in ([0], [0, 1, 1], [0, 2], [-1, 0]):
+        with pytest.raises(ValueError, match=r"rows: one run of the fault-free batch per run "
+                                             r"of the residuals \(2\), got "):
+            test.resumed(base, r, data, mode, TS, 30, rows)

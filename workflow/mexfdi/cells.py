@@ -20,7 +20,7 @@ from mexfdi import evaluation as ev
 from mexfdi import signals
 from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.config import check_simulation
-from mexfdi.detector import Detector, Outcome, Setting, judge
+from mexfdi.detector import Detector, Outcome, Setting, components, judge
 from mexfdi.fault_cusum import Checkpoints as CusumCheckpoints
 from mexfdi.fault_cusum import FaultCusum
 from mexfdi.residuals.generation import Checkpoints, resumed_residuals
@@ -237,16 +237,11 @@ def save_statistics(
     if res.fault is not None:
         raise ValueError(f"save_statistics: the base must be fault-free, got {res.fault}")
     at = onsets(save_for, ts)
-    r = _components(res.channels)
+    r = components(res.channels)
     return replace(res, statistics={
         name: b.checkpoints(det.bank, r, res.data, res.mode, ts, at)
         for name, b in settings.items() if isinstance(b, FaultCusum)
     })
-
-
-def _components(channels: np.ndarray) -> np.ndarray:
-    """The residual components of directional channels (runs, samples, 2·components)."""
-    return channels[..., : channels.shape[-1] // 2]
 
 
 def _cusum_statistics(res: CellResiduals, name: str, test: FaultCusum, ts: float,
@@ -261,7 +256,7 @@ def _cusum_statistics(res: CellResiduals, name: str, test: FaultCusum, ts: float
     saved = None if base is None else base.statistics.get(name)
     if saved is None or saved.setting is not test or onset is None:
         return None
-    return test.resumed(saved, _components(res.channels), res.data, res.mode, ts, onset,
+    return test.resumed(saved, components(res.channels), res.data, res.mode, ts, onset,
                         batch_rows(base.cell.runs, res.cell.runs))
 
 

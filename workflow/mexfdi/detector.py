@@ -56,6 +56,12 @@ def directional(r: Arr) -> Arr:
     return np.concatenate((r, -r), axis=-1)
 
 
+def components(channels: Arr) -> Arr:
+    """``r`` of the directional ``[r, −r]``: (runs, samples, 2k) → (runs, samples, k), a view
+    (the inverse of :func:`directional`)."""
+    return channels[..., : channels.shape[-1] // 2]
+
+
 def directional_labels(labels: Sequence[str]) -> tuple[str, ...]:
     """``r1 … rk`` → ``r1+ … rk+ r1− … rk−`` (the order of :func:`directional`)."""
     return tuple(f"{x}+" for x in labels) + tuple(f"{x}−" for x in labels)
@@ -326,7 +332,7 @@ def channel_alarms(
         return ev.outside(channels[..., sel] if picked is None else picked, db.lower[sel],
                           db.upper[sel])
     if isinstance(setting, Cusum | Chi2):
-        return setting.alarms(channels[..., :k], sel)
+        return setting.alarms(components(channels), sel)
     if activity is None:
         # The message's "band" is the adaptive threshold (its wording is kept).
         raise DetectorError("adaptive band: the input activity is needed")
@@ -389,7 +395,7 @@ def _test_decisions(
             f"{test.kind} test: faults {list(test.faults)} are not the detector's "
             f"{list(det.faults)}"
         )
-    r = channels[..., : channels.shape[-1] // 2]
+    r = components(channels)
     if isinstance(test, Matched):
         g, score = test.test(r)
     elif statistic is not None:

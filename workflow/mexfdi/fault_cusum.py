@@ -535,15 +535,22 @@ class FaultCusum(JsonSetting):
         Raises
         ------
         ValueError
-            ``base`` of another setting or bank, or no state saved at ``onset``.
+            ``base`` of another setting, no state saved at ``onset``, or ``rows`` not one
+            row of ``base`` per run of ``r``.
         """
         if base.setting is not self:
             raise ValueError("fault cusum: resume from the checkpoints of another setting")
+        rows = np.asarray(rows, dtype=np.int64)
+        runs = np.shape(r)[0]
+        if rows.shape != (runs,) or (rows.size and not (
+                0 <= rows.min() and rows.max() < base.g.shape[0])):
+            # the compiled recursion reads one saved state per run, unchecked
+            raise ValueError(f"fault cusum: rows: one run of the fault-free batch per run of "
+                             f"the residuals ({runs}), got {rows.tolist()}")
         hit = np.flatnonzero(base.save_at == onset)
         if not hit.size:
             raise ValueError(f"fault cusum: no state saved at the onset sample {onset} "
                              f"(saved at {base.save_at.tolist()})")
-        rows = np.asarray(rows, dtype=np.int64)
         g, _ = self._run(base.bank, r, data, mode, ts,
                          (np.full(rows.size, onset, dtype=np.int64),
                           base.states[:, rows, hit[0]]), ())

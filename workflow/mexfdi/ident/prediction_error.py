@@ -196,7 +196,7 @@ def _normal_equations(
     dA, dB, dC, dD, dH, dx0 = layout.directions(Qb)
     K = Qb.shape[1]
     N, m = u.shape
-    F = A - H @ C
+    F = np.ascontiguousarray(A - H @ C)  # the dense recursion's dgemm reads it row major
     modal = modal_form(F)
     V = np.eye(n) if modal is None else modal.V  # ∂x̂ = V ξ
     V_inv = np.eye(n) if modal is None else modal.V_inv
@@ -207,7 +207,6 @@ def _normal_equations(
     out = Lw.T @ np.concatenate([dC, dD], axis=2)
     out = out.transpose(2, 1, 0).reshape(n + m, nl * K)
     CVw = Lw.T @ C @ V  # (l, n): ξ ↦ Lwᵀ C ∂x̂
-    Fc = np.ascontiguousarray(F)
     JtJ = np.zeros((K, K))
     Jte = np.zeros(K)
     Ew = E @ Lw
@@ -227,9 +226,9 @@ def _normal_equations(
             if modal is not None:
                 _modal_block(Zb[: Tb + 1], modal.diag, modal.off, modal.partner)
             elif gemm is None:
-                _dense_block_numpy(Zb[: Tb + 1], Fc)
+                _dense_block_numpy(Zb[: Tb + 1], F)
             else:
-                _dense_block(gemm, Zb[: Tb + 1], Fc)
+                _dense_block(gemm, Zb[: Tb + 1], F)
             Yb = Y[b0 - t0 : b0 - t0 + Tb]
             np.matmul(S[rows, : n + m], out, out=Yb.reshape(Tb, nl * K))
             _weighted_psi(Zb[:Tb], CVw, Yb)
