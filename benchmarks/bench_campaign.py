@@ -5,6 +5,7 @@ Usage (from the project root, on a finished study: its config, detectors and thr
 
     python benchmarks/bench_campaign.py --results results
     python benchmarks/bench_campaign.py --results results --runs 10 100 --case Thruster2Closed
+    python benchmarks/bench_campaign.py --results results --jobs   # the study's own jobs
 
 For each number of runs, a fresh process runs one shard of that many runs of the case (at
 the first campaign fault time; ``None`` for fault-free) as a campaign job does, without the
@@ -16,6 +17,14 @@ runs' random draws as a campaign job's shards do. It prints the process CPU time
 batches bound it). The ratio of the largest shard's time to the
 smallest's, over the ratio of their runs, is the linearity figure (1.00: cost proportional to
 the runs).
+
+With ``--jobs`` each campaign job of the study (``campaign.jobs`` of its config: the shards
+dealt as ``snakemake`` runs them) runs in a fresh process the same way, and the figure is its
+CPU time over its runs: the amortised cost of a run as the study pays it, with the fault cases
+that share a job's fault-free runs resuming from them.
+
+Every process runs in a campaign job's environment: ``mexfdi.jobenv``'s and one BLAS thread,
+as Snakemake gives a rule without ``threads:``.
 """
 
 from __future__ import annotations
@@ -27,7 +36,9 @@ import resource
 import subprocess
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from mexfdi import jobenv
 
@@ -38,7 +49,7 @@ def one_batch(results: Path, case: str, runs: int, times: int = 1) -> dict[str, 
     """CPU seconds and peak RSS (MB) of a job of one shard of ``runs`` runs at each of the
     first ``times`` fault times, in this process."""
     from mexfdi import config
-    from mexfdi.campaign import FAULT_FREE, Shard, read_thresholds, run_shards
+    from mexfdi.campaign import FAULT_FREE, Shard, read_thresholds
     from mexfdi.detector import Detector
 
     cfg = config.load(results / "config.json")
@@ -50,11 +61,62 @@ def one_batch(results: Path, case: str, runs: int, times: int = 1) -> dict[str, 
     doc = read_thresholds(results / "tuning" / "thresholds.json",
                           {d.name: [] for d in detectors})
     t_faults = [0.0] if case == FAULT_FREE else cfg["campaign"]["fault_times"][:times]
+    return _timed(cfg, detectors, doc,
+                  [Shard(case, float(t), 0, tuple(range(runs))) for t in t_faults])
+
+
+def one_job(results: Path, index: int) -> dict[str, float]:
+    """CPU seconds, runs and peak RSS (MB) of the study's campaign job ``index``, in this
+    process, without its files."""
+    from mexfdi import config
+    from mexfdi.campaign import jobs, read_thresholds
+    from mexfdi.detector import Detector
+
+    cfg = config.load(results / "config.json")
+    detectors = [Detector.load(results / "design" / f"{d['name']}.json")
+                 for d in cfg["design"]["detectors"]]
+    doc = read_thresholds(results / "tuning" / "thresholds.json",
+                          {d.name: [] for d in detectors})
+    job = jobs(cfg)[index]
+    return {**_timed(cfg, detectors, doc, list(job.shards)),
+            "runs": sum(len(s.runs) for s in job.shards)}
+
+
+def _timed(cfg: Mapping[str, Any], detectors: Sequence[Any], doc: Mapping[str, Any],
+           todo: Sequence[Any]) -> dict[str, float]:
+    """CPU seconds and peak RSS (MB) of ``campaign.run_shards`` of ``todo``."""
+    from mexfdi.campaign import run_shards
+
     t0 = time.process_time()
-    run_shards(cfg, detectors, doc,
-               [Shard(case, float(t), 0, tuple(range(runs))) for t in t_faults])
+    run_shards(cfg, detectors, doc, todo)
     cpu = time.process_time() - t0
     return {"cpu_s": cpu, "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def _child(results: Path, *args: str) -> dict[str, float]:
+    """The last line of this script run with ``args`` in a fresh process in a campaign
+    job's environment, as JSON."""
+    out = subprocess.run([sys.executable, __file__, "--results", str(results), *args],
+                         capture_output=True, text=True, check=True,
+                         env={**os.environ, **jobenv.ENVIRONMENT, **jobenv.threads(1)})
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def study_jobs(results: Path) -> None:
+    """Print every campaign job's CPU per run and the campaign's."""
+    from mexfdi import config
+    from mexfdi.campaign import jobs
+
+    todo = jobs(config.load(results / "config.json"))
+    cpu = runs = 0.0
+    for job in todo:
+        r = _child(results, "--job-child", str(job.index))
+        cpu, runs = cpu + r["cpu_s"], runs + r["runs"]
+        print(f"campaign job {job.id} ({len(job.shards)} shards, {r['runs']} runs): "
+              f"{1e3 * r['cpu_s'] / r['runs']:5.1f} ms of CPU per run, {r['cpu_s']:.1f} s; "
+              f"peak RSS {r['max_rss_mb']:.0f} MB")
+    print(f"the campaign's {len(todo)} jobs: {1e3 * cpu / runs:5.1f} ms of CPU per run "
+          f"(simulate, residuals, every setting), {int(runs)} runs in {cpu:.1f} s")
 
 
 def main() -> int:
@@ -64,21 +126,25 @@ def main() -> int:
     ap.add_argument("--runs", type=int, nargs="+", default=[10, 100])
     ap.add_argument("--times", type=int, default=1,
                     help="shards at the first TIMES fault times, sharing their draws")
+    ap.add_argument("--jobs", action="store_true",
+                    help="time the study's campaign jobs instead (--case, --runs, --times unused)")
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--job-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         print(json.dumps(one_batch(args.results, args.case, args.child, args.times)))
         return 0
+    if args.job_child is not None:
+        print(json.dumps(one_job(args.results, args.job_child)))
+        return 0
+    if args.jobs:
+        study_jobs(args.results)
+        return 0
     shards = 1 if args.case == "None" else args.times
     rows = []
     for n in args.runs:
-        # In a campaign job's environment (mexfdi.jobenv).
-        out = subprocess.run([sys.executable, __file__, "--results", str(args.results),
-                              "--case", args.case, "--times", str(args.times),
-                              "--child", str(n)],
-                             capture_output=True, text=True, check=True,
-                             env={**os.environ, **jobenv.ENVIRONMENT})
-        r = json.loads(out.stdout.strip().splitlines()[-1])
+        r = _child(args.results, "--case", args.case, "--times", str(args.times),
+                   "--child", str(n))
         rows.append((n, r))
         print(f"{args.case}, {shards} x {n:5d} runs: {1e3 * r['cpu_s'] / (n * shards):7.1f} ms "
               f"of CPU per run (simulate, residuals, every setting); peak RSS "

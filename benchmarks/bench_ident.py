@@ -22,6 +22,8 @@ import os
 import sys
 import timeit
 
+from mexfdi import jobenv  # loads no numpy: the threads below are set before it is
+
 
 def _setup_threads() -> tuple[str, int]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -31,8 +33,7 @@ def _setup_threads() -> tuple[str, int]:
     args = ap.parse_args()
     if args.threads > 0:
         # Must happen before numpy is imported to take effect.
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ[var] = str(args.threads)
+        os.environ.update(jobenv.threads(args.threads))
     return f"{args.threads}" if args.threads > 0 else "default", args.repeat
 
 

@@ -28,6 +28,8 @@ import os
 import subprocess
 import sys
 
+from mexfdi import jobenv  # loads no numpy: the threads below are set before it is
+
 
 def _parse() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -46,8 +48,7 @@ if ARGS.threads is None:
     sys.exit(0)
 if ARGS.threads > 0:
     # Must happen before numpy is imported to take effect.
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = str(ARGS.threads)
+    os.environ.update(jobenv.threads(ARGS.threads))
 
 import numpy as np  # noqa: E402
 from ident_case import bench_case, paired  # noqa: E402

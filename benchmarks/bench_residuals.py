@@ -21,6 +21,8 @@ import os
 import sys
 import time
 
+from mexfdi import jobenv  # loads no numpy: the threads below are set before it is
+
 
 def _setup() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -35,8 +37,7 @@ def _setup() -> argparse.Namespace:
     args = ap.parse_args()
     if args.threads > 0:
         # Must happen before numpy is imported to take effect.
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ[var] = str(args.threads)
+        os.environ.update(jobenv.threads(args.threads))
     return args
 
 

@@ -12,19 +12,36 @@ and reuses it: 54 000 faults, 0.8 s, and the peak RSS about one batch's arrays h
 
 The variables are glibc's (``mallopt(3)``, ``M_MMAP_THRESHOLD`` and ``M_TRIM_THRESHOLD``);
 other C libraries ignore them.
+
+Snakemake itself sets a job's BLAS and OpenMP thread counts to its rule's threads (1: no rule
+declares any). A process that stands in for a job, as the benchmarks' do, takes them from
+:func:`threads`: with the libraries' default of one thread per core, a single-threaded job's
+CPU time also counts the idle BLAS threads' spinning (a campaign job's per-run CPU read 31
+instead of 25 ms).
 """
 
 from __future__ import annotations
 
 import shlex
 
-__all__ = ["ENVIRONMENT", "exports"]
+__all__ = ["ENVIRONMENT", "THREAD_VARIABLES", "exports", "threads"]
 
 #: Variable → value, both strings.
 ENVIRONMENT = {
     "MALLOC_MMAP_THRESHOLD_": str(1 << 30),
     "MALLOC_TRIM_THRESHOLD_": str(1 << 30),
 }
+
+
+#: The thread-count variables Snakemake sets to a rule's threads for each of its jobs.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "GOTO_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                    "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def threads(n: int) -> dict[str, str]:
+    """Every variable of ``THREAD_VARIABLES`` set to ``n`` threads (a job of a rule of
+    ``threads: n``); they take effect only in a process that has not loaded its BLAS yet."""
+    return dict.fromkeys(THREAD_VARIABLES, str(n))
 
 
 def exports() -> str:
