@@ -22,6 +22,40 @@ def test_hankel_correlation_equals_explicit_product() -> None:
         np.testing.assert_allclose(hankel_correlation(z, r), Hk @ Hk.T / j, atol=1e-13)
 
 
+def _hankel_correlation_numpy(z: np.ndarray, rows: int) -> np.ndarray:
+    # The numpy form of the windows (the head and tail sums by np.einsum and np.cumsum):
+    # the compiled assembly must give its numbers bit for bit, since the N4SID models feed
+    # the detectors and PEM's starts, and PEM's path turns on the last bits.
+    N, d = z.shape
+    R4 = np.empty((rows, rows, d, d))
+    s_all = np.arange(rows)
+    for tau in range(rows):
+        full = z[: N - tau].T @ z[tau:]
+        k = rows - 1 - tau
+        head = np.einsum("ta,tb->tab", z[:k], z[tau : tau + k])
+        head_cum = np.concatenate([np.zeros((1, d, d)), np.cumsum(head, axis=0)])
+        ts = np.arange(N - tau - 1, N - tau - 1 - k, -1)
+        tail = np.einsum("ta,tb->tab", z[ts], z[ts + tau])
+        tail_cum = np.concatenate([np.zeros((1, d, d)), np.cumsum(tail, axis=0)])
+        s = s_all[: rows - tau]
+        win = full[None] - head_cum[s] - tail_cum[rows - 1 - s - tau]
+        R4[s, s + tau] = win
+        if tau:
+            R4[s + tau, s] = np.swapaxes(win, 1, 2)
+    return R4.transpose(0, 2, 1, 3).reshape(rows * d, rows * d) / (N - rows + 1)
+
+
+@pytest.mark.parametrize(("N", "d", "rows"), [(257, 3, 1), (257, 3, 7), (40, 7, 40),
+                                              (3000, 7, 40), (41, 2, 13)])
+def test_hankel_correlation_is_its_numpy_form_bit_for_bit(N: int, d: int, rows: int) -> None:
+    z = np.random.default_rng(N + rows).normal(size=(N, d))
+    z[5:9, 0] = 0.0  # exact zeros and their signs
+    z[11, -1] = -0.0
+    got = hankel_correlation(z, rows)
+    want = _hankel_correlation_numpy(z, rows)
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
 @pytest.fixture(scope="module")
 def exact_case(random_system, innovation_data):
     rng = np.random.default_rng(21)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import IdentificationError, IoData, as_io_data, check_order
@@ -66,24 +67,44 @@ def hankel_correlation(z: NDArray[np.float64], rows: int) -> NDArray[np.float64]
     j = N - rows + 1
     if j < 1:
         raise IdentificationError(f"rows: {rows} block rows need at least {rows} samples, got {N}")
-    R4 = np.empty((rows, rows, d, d))
-    s_all = np.arange(rows)
+    full = np.empty((rows, d, d))
     for tau in range(rows):
-        full = z[: N - tau].T @ z[tau:]
+        full[tau] = z[: N - tau].T @ z[tau:]
+    return _windows(np.ascontiguousarray(z, dtype=np.float64), full, j)
+
+
+@njit(cache=True)
+def _windows(z, full, j):  # pragma: no cover - compiled
+    # Block (s, s+τ) of the correlation is (full[τ] − head_τ[s] − tail_τ[r−1−s−τ]) / j and
+    # block (s+τ, s) its transpose, for full (r, d, d) the lag sums; head_τ[s] =
+    # Σ_{t<s} z(t) z(t+τ)ᵀ and tail_τ[c] the last c terms of the lag-τ sum, each summed in
+    # the order of numpy's cumsum over the products (the first term alone, then one
+    # addition per term): the numbers of the numpy form (np.einsum of the terms, np.cumsum,
+    # the differences, the blocks moved into place, the division) without its ~10 calls per
+    # lag and its strided copy, which cost a third as much as the r products of the data.
+    rows, d = full.shape[0], full.shape[1]
+    N = z.shape[0]
+    R = np.empty((rows * d, rows * d))
+    head = np.zeros((rows, d, d))
+    tail = np.zeros((rows, d, d))
+    for tau in range(rows):
         k = rows - 1 - tau  # head/tail terms needed for this lag
-        # head_cum[s] = Σ_{t < s} z(t) z(t+τ)ᵀ for s = 0 .. k.
-        head = np.einsum("ta,tb->tab", z[:k], z[tau : tau + k])
-        head_cum = np.concatenate([np.zeros((1, d, d)), np.cumsum(head, axis=0)])
-        # tail_cum[c] = Σ_{t = N-τ-c}^{N-τ-1} z(t) z(t+τ)ᵀ for c = 0 .. k.
-        ts = np.arange(N - tau - 1, N - tau - 1 - k, -1)
-        tail = np.einsum("ta,tb->tab", z[ts], z[ts + tau])
-        tail_cum = np.concatenate([np.zeros((1, d, d)), np.cumsum(tail, axis=0)])
-        s = s_all[: rows - tau]
-        win = full[None] - head_cum[s] - tail_cum[rows - 1 - s - tau]
-        R4[s, s + tau] = win
-        if tau:
-            R4[s + tau, s] = np.swapaxes(win, 1, 2)
-    return R4.transpose(0, 2, 1, 3).reshape(rows * d, rows * d) / j
+        for c in range(1, k + 1):
+            th, tt = c - 1, N - tau - c  # the c-th term from the head and from the tail
+            for a in range(d):
+                for b in range(d):
+                    ph = z[th, a] * z[th + tau, b]
+                    pt = z[tt, a] * z[tt + tau, b]
+                    head[c, a, b] = ph if c == 1 else head[c - 1, a, b] + ph
+                    tail[c, a, b] = pt if c == 1 else tail[c - 1, a, b] + pt
+        for s in range(k + 1):
+            for a in range(d):
+                for b in range(d):
+                    w = (full[tau, a, b] - head[s, a, b] - tail[k - s, a, b]) / j
+                    R[s * d + a, (s + tau) * d + b] = w
+                    if tau:
+                        R[(s + tau) * d + b, s * d + a] = w
+    return R
 
 
 def _factor(R: NDArray[np.float64]) -> tuple[NDArray[np.float64], str]:
