@@ -6,6 +6,7 @@ must not integrate."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from mexfdi.fault_cusum import (
     input_change,
     rest_state,
     state_size,
+    whiten_by_bin,
 )
 from mexfdi.matched import weighted_mean
 from mexfdi.residuals.generation import residuals
@@ -450,3 +452,26 @@ def test_resumed_statistics_name_what_is_missing() -> None:
         with pytest.raises(ValueError, match=r"rows: one run of the fault-free batch per run "
                                              r"of the residuals \(2\), got "):
             test.resumed(base, r, data, mode, TS, 30, rows)
+
+
+def test_whitening_by_bin_is_the_masked_products_bit_for_bit() -> None:
+    # The statistics depend on the whitened residuals' bits: gathered by a counting sort,
+    # each bin's product must see the operands of the boolean mask of that bin. Residual
+    # components that are a view (a bank's directional channels), a run that stops (NaN),
+    # an empty bin and a long stretch in one bin.
+    rng = np.random.default_rng(8)
+    runs, n, k, nb = 4, 700, 5, 6
+    r = rng.standard_normal((runs, n, k + 2))[..., 1:-1]
+    r[2, 650:] = np.nan
+    binned = rng.integers(0, nb - 1, (runs, n))
+    binned[1, 100:300] = 3
+    mean, Ws = rng.standard_normal((nb, k)), rng.standard_normal((nb, k, k))
+    want = np.empty_like(r)
+    for b in np.unique(binned):
+        at = binned == b
+        want[at] = (r[at] - mean[b]) @ Ws[b].T
+    got = whiten_by_bin(r, binned, mean, Ws)
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))
+    with pytest.raises(FaultCusumError, match=re.escape("bins in 0..5, got 0..6")):
+        whiten_by_bin(r, np.where(binned == 3, 6, binned), mean, Ws)
+

@@ -225,6 +225,60 @@ def bins(mode: ArrayLike, edges: ArrayLike, modes: Sequence[int]) -> NDArray[np.
     return out
 
 
+def whiten_by_bin(r: ArrayLike, binned: ArrayLike, mean: ArrayLike, Ws: ArrayLike) -> Arr:
+    """``z = W_b (r − μ_b)`` of every sample with its bin's whitening.
+
+    Parameters
+    ----------
+    r : array_like, shape (runs, samples, k)
+    binned : array_like of int, shape (runs, samples)
+        Each sample's bin (:func:`bins`), in ``0 .. len(Ws) − 1``.
+    mean : array_like, shape (bins, k)
+    Ws : array_like, shape (bins, k, k)
+
+    Returns
+    -------
+    ndarray, shape (runs, samples, k)
+        The numbers of the product of each bin's samples taken through a boolean mask: each
+        bin's samples are gathered in flat order, the rows such a mask takes, so every
+        bin's product has the same operands (one counting sort instead of a mask of every
+        sample per bin).
+    """
+    r = np.asarray(r, dtype=np.float64)
+    Ws = np.asarray(Ws, dtype=np.float64)
+    mean = np.asarray(mean, dtype=np.float64)
+    k = r.shape[-1]
+    b_flat = np.asarray(binned, dtype=np.int64).reshape(-1)
+    if b_flat.size and not (0 <= b_flat.min() and b_flat.max() < Ws.shape[0]):
+        raise FaultCusumError(f"fault cusum: bins in 0..{Ws.shape[0] - 1}, got "
+                              f"{b_flat.min()}..{b_flat.max()}")  # the sort writes unchecked
+    order, starts = _grouped(b_flat, Ws.shape[0])
+    rf, zf = r.reshape(-1, k), np.empty((b_flat.size, k))
+    for b in np.flatnonzero(np.diff(starts)):
+        at = order[starts[b] : starts[b + 1]]
+        zf[at] = (rf[at] - mean[b]) @ Ws[b].T  # z = W_b (r − μ_b)
+    return zf.reshape(r.shape)
+
+
+@njit(cache=True)
+def _grouped(binned, n_bins):  # pragma: no cover - compiled
+    # The indices of binned (values in 0..n_bins-1) grouped by value, ascending within each
+    # group, and the groups' starts (n_bins + 1): a counting sort, one pass to count and one
+    # to place, instead of a boolean mask of every sample per bin.
+    starts = np.zeros(n_bins + 1, dtype=np.int64)
+    for i in range(binned.size):
+        starts[binned[i] + 1] += 1
+    for b in range(n_bins):
+        starts[b + 1] += starts[b]
+    fill = starts[:-1].copy()
+    order = np.empty(binned.size, dtype=np.int64)
+    for i in range(binned.size):
+        b = binned[i]
+        order[fill[b]] = i
+        fill[b] += 1
+    return order, starts
+
+
 @njit(cache=True, inline="always")
 def _add_product(out, MT, x):  # pragma: no cover - compiled
     # out += M x for M given as its transpose MT (len(x), len(out)): each out[j] gets its
@@ -570,12 +624,8 @@ class FaultCusum(JsonSetting):
                                   f"residuals have {bank.n_components} and {r.shape[-1]}")
         binned = bins(mode, self.edges, self.modes)
         Ws = self.whitenings()
-        z = np.empty_like(r)
-        for b in np.unique(binned):
-            at = binned == b
-            z[at] = (r[at] - self.mean[b]) @ Ws[b].T  # z = W_b (r − μ_b)
-        valid = np.isfinite(z).all(axis=2)
-        z = np.where(valid[..., None], z, 0.0)
+        z = whiten_by_bin(r, binned, self.mean, Ws)
+        valid = np.isfinite(z).all(axis=2)  # the recursion reads z only there
         sysm = SignatureSystem.of(bank)
         runs, size = r.shape[0], state_size(sysm.Ao.shape[0], self.k)
         t_save = np.asarray(save_at, dtype=np.int64)
