@@ -14,6 +14,7 @@ from mexfdi.adaptive import AdaptiveThreshold
 from mexfdi.detector import (
     Detector,
     DetectorError,
+    _best_alarming,
     _outcome,
     directional,
     directional_band,
@@ -367,6 +368,64 @@ def test_trailing_count_is_the_sliding_window_sum() -> None:
         ev.trailing_count(flags, 0)
 
 
+def _outcome_numpy(alarms, decisions, valid, onset, truth, ts: float):
+    # The outcome read array by array (the masked alarms and decisions, numpy's any and
+    # argmax along them): the reference of the compiled pass of detector._outcome.
+    alarms = alarms & valid[..., None]
+    decisions = np.where(valid, decisions, -1)
+    d = ev.detect(alarms.any(axis=2), onset, ts)
+    runs, n = decisions.shape
+    named = decisions >= 0
+    last = np.where(named.any(axis=1), n - 1 - np.argmax(named[:, ::-1], axis=1), -1)
+    decided = np.where(last >= 0, decisions[np.arange(runs), np.maximum(last, 0)], -1)
+    if onset is None or truth is None:
+        iso_time = np.full(runs, np.nan)
+    else:
+        wrong = (decisions != truth) & valid
+        wrong[:, : onset + 1] = False
+        last_wrong = np.where(wrong.any(axis=1), n - 1 - np.argmax(wrong[:, ::-1], axis=1),
+                              onset)
+        iso_time = np.where((decided == truth) & d.detected, (last_wrong + 1 - onset) * ts,
+                            np.nan)
+    return d.false_alarm, d.detected, d.detection_time, decided, iso_time, d.first_alarm
+
+
+@pytest.mark.parametrize(("onset", "truth"), [(None, None), (0, 1), (137, 2), (137, None),
+                                              (299, 0), (400, 1)])
+def test_outcome_pass_is_the_array_reading(onset, truth) -> None:
+    # Runs quiet, in alarm from the start, stopping (in alarm and not), deciding the truth
+    # late, wrongly, or never; onsets at 0, inside, at the last sample and past the end.
+    rng = np.random.default_rng(3 + (onset or 0))
+    runs, n, k = 9, 300, 3
+    alarms = rng.random((runs, n, k)) < np.array([0.0, 0.002, 0.02, 0.3, 1.0, 0.01, 0.05,
+                                                    0.5, 0.1])[:, None, None]
+    decisions = np.where(alarms.any(axis=2), rng.integers(0, 3, (runs, n)), -1)
+    decisions[6, 200:] = 2
+    valid = np.ones((runs, n), bool)
+    valid[2, 150:] = False
+    valid[3, 10:] = False
+    valid[7, 290:] = False
+    got = _outcome(alarms, decisions, valid, onset, truth, 0.1)
+    want = _outcome_numpy(alarms, decisions, valid, onset, truth, 0.1)
+    for f, w in zip(fields(got), want, strict=True):
+        np.testing.assert_array_equal(getattr(got, f.name), w, err_msg=f.name)
+
+
+def test_best_alarming_is_numpys_argmax_of_the_alarming_scores() -> None:
+    # Ties (the first wins), NaN scores (the first NaN wins, alarming or quiet), −inf and
+    # +inf scores, samples with no alarm (−1).
+    rng = np.random.default_rng(11)
+    alarms = rng.random((5, 400, 4)) < 0.4
+    score = rng.integers(-2, 3, (5, 400, 4)).astype(float)
+    pick = rng.random((5, 400, 4))
+    score[pick < 0.05] = np.nan
+    score[(pick >= 0.05) & (pick < 0.08)] = -np.inf
+    score[(pick >= 0.08) & (pick < 0.1)] = np.inf
+    want = np.where(alarms.any(axis=2),
+                    np.argmax(np.where(alarms, score, -np.inf), axis=2), -1)
+    np.testing.assert_array_equal(_best_alarming(alarms, score), want)
+
+
 def _chain_reference(det: Detector, raw: np.ndarray, valid: np.ndarray, onset, truth,
                      ts: float, persistence: int):
     # judge's outcome under signature isolation array by array: persistence, burn-in,
@@ -374,8 +433,7 @@ def _chain_reference(det: Detector, raw: np.ndarray, valid: np.ndarray, onset, t
     alarms = ev.persistent(raw, persistence)
     alarms[:, : det.burn_in] = False
     decisions = iso.isolate_signature(ev.trailing_count(alarms, det.window) > 0, det.signature)
-    o = _outcome(alarms, decisions, valid, onset, truth, ts)
-    return o.false_alarm, o.detected, o.detection_time, o.decided, o.isolation_time, o.first_alarm
+    return _outcome_numpy(alarms, decisions, valid, onset, truth, ts)
 
 
 @pytest.mark.parametrize("contiguous", [False, True])

@@ -407,9 +407,38 @@ def _test_decisions(
         g = score = test.statistics(det.bank, r, data, mode, ts)
     alarms = ev.persistent(g > test.thresholds(mode, g.shape[:2]), persistence)
     alarms[:, : det.burn_in] = False
-    best = np.argmax(np.where(alarms, score, -np.inf), axis=2)
-    decisions = np.where(alarms.any(axis=2), best, -1).astype(np.int64)
+    decisions = _best_alarming(alarms, np.asarray(score, dtype=np.float64))
     return alarms, latch(decisions, test.isolation, det.window)
+
+
+@njit(cache=True)
+def _best_alarming(alarms, score):  # pragma: no cover - compiled
+    # Per sample: np.argmax over the faults of the scores with the quiet faults' at −inf,
+    # −1 where no fault alarms; numpy's argmax rule (a value not <= the maximum so far takes
+    # over, and the first NaN ends the scan). One pass instead of the masked scores, argmax
+    # and any over a short last axis, array by array.
+    runs, n, f = alarms.shape
+    out = np.full((runs, n), -1, dtype=np.int64)
+    for r in range(runs):
+        for t in range(n):
+            hit = False
+            for j in range(f):
+                if alarms[r, t, j]:
+                    hit = True
+                    break
+            if not hit:
+                continue
+            best = 0
+            top = score[r, t, 0] if alarms[r, t, 0] else -np.inf
+            if top == top:
+                for j in range(1, f):
+                    v = score[r, t, j] if alarms[r, t, j] else -np.inf
+                    if not v <= top:
+                        best, top = j, v
+                        if top != top:
+                            break
+            out[r, t] = best
+    return out
 
 
 def _signature_outcome(
@@ -600,23 +629,48 @@ def _outcome(
     runs of the array last (the array ends with the longest), so on how the runs were
     batched.
     """
-    alarms = alarms & valid[..., None]
-    decisions = np.where(valid, decisions, -1)
-    d = ev.detect(alarms.any(axis=2), onset, ts)
-    runs, n = decisions.shape
-    named = decisions >= 0
-    last = np.where(named.any(axis=1), n - 1 - np.argmax(named[:, ::-1], axis=1), -1)
-    decided = np.where(last >= 0, decisions[np.arange(runs), np.maximum(last, 0)], -1)
-    last_wrong = None
-    if onset is not None and truth is not None:
-        wrong = (decisions != truth) & valid
-        wrong[:, : onset + 1] = False  # the onset sample holds pre-fault data (see ev.detect)
-        last_wrong = np.where(
-            wrong.any(axis=1), n - 1 - np.argmax(wrong[:, ::-1], axis=1), onset
-        )
+    judged = onset is not None and truth is not None
+    first, after, decided, last_wrong = _outcome_pass(
+        np.asarray(alarms, dtype=np.bool_), np.asarray(decisions, dtype=np.int64),
+        np.asarray(valid, dtype=np.bool_), -1 if onset is None else int(onset),
+        int(truth) if judged else -1, judged)
+    # ev.detect's reading of the alarms: an alarm at or before the onset is a false one.
+    d = ev.detection(first, None if onset is None else after, onset, ts)
     return Outcome(d.false_alarm, d.detected, d.detection_time, decided,
-                   _isolation_time(decided, d.detected, last_wrong, onset, truth, ts),
+                   _isolation_time(decided, d.detected, last_wrong if judged else None,
+                                   onset, truth, ts),
                    d.first_alarm)
+
+
+@njit(cache=True)
+def _outcome_pass(alarms, decisions, valid, onset, truth, judged):  # pragma: no cover
+    # Per run, on its valid samples only: the first sample where any residual alarms and the
+    # first after the onset sample (−1: none), the decision at the last sample that names a
+    # fault (−1: none), and the last sample after the onset whose decision is not `truth`
+    # (the onset where none; read when `judged`). One pass instead of the masked arrays and
+    # numpy's any and argmax over them.
+    runs, n, k = alarms.shape
+    first = np.full(runs, -1, dtype=np.int64)
+    after = np.full(runs, -1, dtype=np.int64)
+    decided = np.full(runs, -1, dtype=np.int64)
+    last_wrong = np.full(runs, onset, dtype=np.int64)
+    for r in range(runs):
+        for t in range(n):
+            if not valid[r, t]:
+                continue
+            for j in range(k):
+                if alarms[r, t, j]:
+                    if first[r] < 0:
+                        first[r] = t
+                    if onset >= 0 and t > onset and after[r] < 0:
+                        after[r] = t
+                    break
+            d = decisions[r, t]
+            if d >= 0:
+                decided[r] = d
+            if judged and t > onset and d != truth:
+                last_wrong[r] = t
+    return first, after, decided, last_wrong
 
 
 def _isolation_time(
