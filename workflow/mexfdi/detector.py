@@ -647,8 +647,9 @@ def _outcome_pass(alarms, decisions, valid, onset, truth, judged):  # pragma: no
     # Per run, on its valid samples only: the first sample where any residual alarms and the
     # first after the onset sample (−1: none), the decision at the last sample that names a
     # fault (−1: none), and the last sample after the onset whose decision is not `truth`
-    # (the onset where none; read when `judged`). One pass instead of the masked arrays and
-    # numpy's any and argmax over them.
+    # (the onset where none; read when `judged`): the onset sample holds pre-fault data
+    # (see ev.detect). One pass instead of the masked arrays and numpy's any and argmax
+    # over them.
     runs, n, k = alarms.shape
     first = np.full(runs, -1, dtype=np.int64)
     after = np.full(runs, -1, dtype=np.int64)

@@ -16,8 +16,8 @@ other C libraries ignore them.
 Snakemake itself sets a job's BLAS and OpenMP thread counts to its rule's threads (1: no rule
 declares any). A process that stands in for a job, as the benchmarks' do, takes them from
 :func:`threads`: with the libraries' default of one thread per core, a single-threaded job's
-CPU time also counts the idle BLAS threads' spinning (a campaign job's per-run CPU read 31
-instead of 25 ms).
+CPU time also counts the idle BLAS threads' spinning (``benchmarks/bench_campaign.py``'s
+per-run CPU read 31 instead of 25 ms).
 """
 
 from __future__ import annotations
