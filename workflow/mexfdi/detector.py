@@ -516,19 +516,27 @@ def _signature_pass(raw, valid, table, persistence, burn_in, window, onset,
                     if memory[j] > 0:
                         code |= 1 << j
                     alarmed = alarmed or on
-            if not valid[r, t]:
-                continue
-            if alarmed:
-                if first[r] < 0:
-                    first[r] = t
-                if onset >= 0 and t > onset and after[r] < 0:
-                    after[r] = t
-            d = table[code]
-            if d >= 0:
-                decided[r] = d
-            if onset >= 0 and truth >= 0 and t > onset and d != truth:
-                last_wrong[r] = t
+            if valid[r, t]:
+                _read_sample(r, t, alarmed, table[code], onset, truth, first, after, decided,
+                             last_wrong)
     return first, after, decided, last_wrong
+
+
+@njit(cache=True, inline="always")
+def _read_sample(r, t, alarmed, d, onset, truth, first, after, decided,
+                 last_wrong):  # pragma: no cover - compiled
+    # A valid sample t of run r read into its outcome (the outputs of _signature_pass and
+    # _outcome_pass): whether any residual alarms there and its decision d. The onset sample
+    # holds pre-fault data (see ev.detect): no detection, no wrong decision there.
+    if alarmed:
+        if first[r] < 0:
+            first[r] = t
+        if onset >= 0 and t > onset and after[r] < 0:
+            after[r] = t
+    if d >= 0:
+        decided[r] = d
+    if onset >= 0 and truth >= 0 and t > onset and d != truth:
+        last_wrong[r] = t
 
 
 def judge(
@@ -633,7 +641,7 @@ def _outcome(
     first, after, decided, last_wrong = _outcome_pass(
         np.asarray(alarms, dtype=np.bool_), np.asarray(decisions, dtype=np.int64),
         np.asarray(valid, dtype=np.bool_), -1 if onset is None else int(onset),
-        int(truth) if judged else -1, judged)
+        int(truth) if judged else -1)
     # ev.detect's reading of the alarms: an alarm at or before the onset is a false one.
     d = ev.detection(first, None if onset is None else after, onset, ts)
     return Outcome(d.false_alarm, d.detected, d.detection_time, decided,
@@ -643,13 +651,12 @@ def _outcome(
 
 
 @njit(cache=True)
-def _outcome_pass(alarms, decisions, valid, onset, truth, judged):  # pragma: no cover
-    # Per run, on its valid samples only: the first sample where any residual alarms and the
-    # first after the onset sample (−1: none), the decision at the last sample that names a
-    # fault (−1: none), and the last sample after the onset whose decision is not `truth`
-    # (the onset where none; read when `judged`): the onset sample holds pre-fault data
-    # (see ev.detect). One pass instead of the masked arrays and numpy's any and argmax
-    # over them.
+def _outcome_pass(alarms, decisions, valid, onset, truth):  # pragma: no cover - compiled
+    # Per run, on its valid samples only (_read_sample): the first sample where any residual
+    # alarms and the first after the onset sample (−1: none), the decision at the last
+    # sample that names a fault (−1: none), and the last sample after the onset whose
+    # decision is not `truth` (the onset where none; −1 for truth or onset: not judged).
+    # One pass instead of the masked arrays and numpy's any and argmax over them.
     runs, n, k = alarms.shape
     first = np.full(runs, -1, dtype=np.int64)
     after = np.full(runs, -1, dtype=np.int64)
@@ -659,18 +666,13 @@ def _outcome_pass(alarms, decisions, valid, onset, truth, judged):  # pragma: no
         for t in range(n):
             if not valid[r, t]:
                 continue
+            alarmed = False
             for j in range(k):
                 if alarms[r, t, j]:
-                    if first[r] < 0:
-                        first[r] = t
-                    if onset >= 0 and t > onset and after[r] < 0:
-                        after[r] = t
+                    alarmed = True
                     break
-            d = decisions[r, t]
-            if d >= 0:
-                decided[r] = d
-            if judged and t > onset and d != truth:
-                last_wrong[r] = t
+            _read_sample(r, t, alarmed, decisions[r, t], onset, truth, first, after, decided,
+                         last_wrong)
     return first, after, decided, last_wrong
 
 
