@@ -36,7 +36,7 @@ import resource
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,18 +48,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def one_batch(results: Path, case: str, runs: int, times: int = 1) -> dict[str, float]:
     """CPU seconds and peak RSS (MB) of a job of one shard of ``runs`` runs at each of the
     first ``times`` fault times, in this process."""
-    from mexfdi import config
-    from mexfdi.campaign import FAULT_FREE, Shard, read_thresholds
-    from mexfdi.detector import Detector
+    from mexfdi.campaign import FAULT_FREE, Shard
 
-    cfg = config.load(results / "config.json")
     # What a campaign job does with a shard of the case (at the first campaign fault time),
     # without the files: simulate and judge campaign.batch_runs runs at a time, with the
     # detectors that have the fault and every setting of thresholds.json.
-    detectors = [Detector.load(results / "design" / f"{d['name']}.json")
-                 for d in cfg["design"]["detectors"] if case == FAULT_FREE or case in d["faults"]]
-    doc = read_thresholds(results / "tuning" / "thresholds.json",
-                          {d.name: [] for d in detectors})
+    cfg, detectors, doc = _study(
+        results, lambda d: case == FAULT_FREE or case in d["faults"])
     t_faults = [0.0] if case == FAULT_FREE else cfg["campaign"]["fault_times"][:times]
     return _timed(cfg, detectors, doc,
                   [Shard(case, float(t), 0, tuple(range(runs))) for t in t_faults])
@@ -68,18 +63,28 @@ def one_batch(results: Path, case: str, runs: int, times: int = 1) -> dict[str, 
 def one_job(results: Path, index: int) -> dict[str, float]:
     """CPU seconds, runs and peak RSS (MB) of the study's campaign job ``index``, in this
     process, without its files."""
+    from mexfdi.campaign import jobs
+
+    cfg, detectors, doc = _study(results, lambda d: True)
+    job = jobs(cfg)[index]
+    return {**_timed(cfg, detectors, doc, list(job.shards)),
+            "runs": sum(len(s.runs) for s in job.shards)}
+
+
+def _study(results: Path, wanted: Callable[[Mapping[str, Any]], bool]
+           ) -> tuple[dict[str, Any], list[Any], dict[str, Any]]:
+    """A finished study's config, the detectors of its config entries that ``wanted``
+    accepts, and their thresholds document."""
     from mexfdi import config
-    from mexfdi.campaign import jobs, read_thresholds
+    from mexfdi.campaign import read_thresholds
     from mexfdi.detector import Detector
 
     cfg = config.load(results / "config.json")
     detectors = [Detector.load(results / "design" / f"{d['name']}.json")
-                 for d in cfg["design"]["detectors"]]
+                 for d in cfg["design"]["detectors"] if wanted(d)]
     doc = read_thresholds(results / "tuning" / "thresholds.json",
                           {d.name: [] for d in detectors})
-    job = jobs(cfg)[index]
-    return {**_timed(cfg, detectors, doc, list(job.shards)),
-            "runs": sum(len(s.runs) for s in job.shards)}
+    return cfg, detectors, doc
 
 
 def _timed(cfg: Mapping[str, Any], detectors: Sequence[Any], doc: Mapping[str, Any],
