@@ -477,14 +477,14 @@ def _signature_pass(raw, valid, table, persistence, burn_in, window, onset,
     # names one, and the last sample after the onset whose decision is not `truth` (onset
     # where none).
     runs, n, k = raw.shape
-    first = np.full(runs, -1, dtype=np.int64)
-    after = np.full(runs, -1, dtype=np.int64)
-    decided = np.full(runs, -1, dtype=np.int64)
-    last_wrong = np.full(runs, onset, dtype=np.int64)
+    first, after = np.empty(runs, dtype=np.int64), np.empty(runs, dtype=np.int64)
+    decided, last_wrong = np.empty(runs, dtype=np.int64), np.empty(runs, dtype=np.int64)
     held = np.zeros(k, dtype=np.int64)  # samples outside within the persistence window
     memory = np.zeros(k, dtype=np.int64)  # alarms within the symptom window
     ring = np.zeros((window, k), dtype=np.bool_)
     for r in range(runs):
+        first_r = after_r = decided_r = -1
+        wrong_r = onset
         held[:] = 0
         memory[:] = 0
         ring[:, :] = False
@@ -517,26 +517,31 @@ def _signature_pass(raw, valid, table, persistence, burn_in, window, onset,
                         code |= 1 << j
                     alarmed = alarmed or on
             if valid[r, t]:
-                _read_sample(r, t, alarmed, table[code], onset, truth, first, after, decided,
-                             last_wrong)
+                first_r, after_r, decided_r, wrong_r = _read_sample(
+                    t, alarmed, table[code], onset, truth, first_r, after_r, decided_r, wrong_r)
+        first[r], after[r], decided[r], last_wrong[r] = first_r, after_r, decided_r, wrong_r
     return first, after, decided, last_wrong
 
 
 @njit(cache=True, inline="always")
-def _read_sample(r, t, alarmed, d, onset, truth, first, after, decided,
+def _read_sample(t, alarmed, d, onset, truth, first, after, decided,
                  last_wrong):  # pragma: no cover - compiled
-    # A valid sample t of run r read into its outcome (the outputs of _signature_pass and
-    # _outcome_pass): whether any residual alarms there and its decision d. The onset sample
-    # holds pre-fault data (see ev.detect): no detection, no wrong decision there.
+    # A valid sample t of a run read into its outcome so far (the scalars that
+    # _signature_pass and _outcome_pass keep per run): whether any residual alarms there and
+    # its decision d; returns the outcome updated. Scalars, not the output arrays: arrays
+    # passed to an inlined helper cost a reference count each per sample, 2.5 x the pass.
+    # The onset sample holds pre-fault data (see ev.detect): no detection, no wrong
+    # decision there.
     if alarmed:
-        if first[r] < 0:
-            first[r] = t
-        if onset >= 0 and t > onset and after[r] < 0:
-            after[r] = t
+        if first < 0:
+            first = t
+        if onset >= 0 and t > onset and after < 0:
+            after = t
     if d >= 0:
-        decided[r] = d
+        decided = d
     if onset >= 0 and truth >= 0 and t > onset and d != truth:
-        last_wrong[r] = t
+        last_wrong = t
+    return first, after, decided, last_wrong
 
 
 def judge(
@@ -658,11 +663,11 @@ def _outcome_pass(alarms, decisions, valid, onset, truth):  # pragma: no cover -
     # decision is not `truth` (the onset where none; −1 for truth or onset: not judged).
     # One pass instead of the masked arrays and numpy's any and argmax over them.
     runs, n, k = alarms.shape
-    first = np.full(runs, -1, dtype=np.int64)
-    after = np.full(runs, -1, dtype=np.int64)
-    decided = np.full(runs, -1, dtype=np.int64)
-    last_wrong = np.full(runs, onset, dtype=np.int64)
+    first, after = np.empty(runs, dtype=np.int64), np.empty(runs, dtype=np.int64)
+    decided, last_wrong = np.empty(runs, dtype=np.int64), np.empty(runs, dtype=np.int64)
     for r in range(runs):
+        first_r = after_r = decided_r = -1
+        wrong_r = onset
         for t in range(n):
             if not valid[r, t]:
                 continue
@@ -671,8 +676,9 @@ def _outcome_pass(alarms, decisions, valid, onset, truth):  # pragma: no cover -
                 if alarms[r, t, j]:
                     alarmed = True
                     break
-            _read_sample(r, t, alarmed, decisions[r, t], onset, truth, first, after, decided,
-                         last_wrong)
+            first_r, after_r, decided_r, wrong_r = _read_sample(
+                t, alarmed, decisions[r, t], onset, truth, first_r, after_r, decided_r, wrong_r)
+        first[r], after[r], decided[r], last_wrong[r] = first_r, after_r, decided_r, wrong_r
     return first, after, decided, last_wrong
 
 
