@@ -1,0 +1,109 @@
+"""Judging one setting under signature isolation: the compiled pass against the array chain
+(prints; asserts nothing).
+
+Usage (from the project root)::
+
+    python benchmarks/bench_judging.py [--runs 100] [--samples 10000] [--repeat 5]
+
+Case: the default study's thruster detector in shape (3 selected directional residuals of 3
+components, 4 faults, a symptom window and burn-in of 200 samples, persistence 1), a fixed
+band, a fault from sample 3000 in half the runs and a quarter of the runs stopping early.
+Timed, best of ``--repeat``: :func:`mexfdi.detector.judge` as a campaign cell calls it for
+each band setting (the selected residuals picked once, the alarms and outcome in one
+compiled pass per run), and the same outcome read array by array from the library's
+functions: the band's alarms, persistence, burn-in, the symptom memory
+(``trailing_count``), :func:`mexfdi.isolation.isolate_signature` and the outcome of the
+alarms and decisions. The two outcomes are checked equal; the ratio is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Callable
+from dataclasses import fields
+
+from mexfdi import jobenv
+
+os.environ.update(jobenv.threads(1))  # a campaign job's BLAS threads, before numpy loads
+
+import numpy as np
+
+from mexfdi import evaluation as ev
+from mexfdi import isolation as iso
+from mexfdi.detector import (
+    Detector,
+    Outcome,
+    _outcome,
+    directional,
+    directional_band,
+    judge,
+)
+
+TS = 0.1
+SIGNATURE = np.array([[1, 1, 0], [0, 1, 1], [1, 0, 1], [1, 1, 1]], dtype=np.int8)
+SELECTED = (0, 1, 5)
+
+
+def case(runs: int, samples: int) -> tuple[Detector, np.ndarray, ev.Band, int]:
+    """The detector, its directional residuals (runs, samples, 6), a band and the onset."""
+    rng = np.random.default_rng(15)
+    # No bank: judging reads the residuals, not the observers.
+    det = Detector("thruster", None,  # type: ignore[arg-type]
+                   ("T2Open", "T2Closed", "T4Open", "T4Closed"), SELECTED, SIGNATURE,
+                   ("r1+", "r2+", "r3-"), 200, 200)
+    r = rng.standard_normal((runs, samples, 3))
+    onset = min(3000, samples // 3)
+    r[: runs // 2, onset + 1 :] += np.array([4.0, 4.0, -4.0])
+    for i in range(0, runs, 4):
+        r[i, samples - samples // (5 + i % 3) :] = np.nan
+    band = ev.Band(np.full(3, -3.9), np.full(3, 3.9), "th", 0.0)
+    return det, directional(r), band, onset
+
+
+def chain(det: Detector, ch: np.ndarray, band: ev.Band, onset: int, truth: int) -> Outcome:
+    """The outcome array by array (what the compiled pass stands for)."""
+    sel = list(det.selected)
+    db = directional_band(band)
+    alarms = ev.persistent(ev.outside(ch[..., sel], db.lower[sel], db.upper[sel]), 1)
+    alarms[:, : det.burn_in] = False
+    memory = ev.trailing_count(alarms, det.window) > 0
+    decisions = iso.isolate_signature(memory, det.signature)
+    return _outcome(alarms, decisions, ~np.isnan(ch[..., 0]), onset, truth, TS)
+
+
+def best(f: Callable[[], Outcome], repeat: int) -> tuple[float, Outcome]:
+    out = f()  # compiles or loads the cache
+    t_best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = f()
+        t_best = min(t_best, time.perf_counter() - t0)
+    return t_best, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=100)
+    ap.add_argument("--samples", type=int, default=10000)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    det, ch, band, onset = case(args.runs, args.samples)
+    picked = ch[..., list(det.selected)]
+    valid = ~np.isnan(ch[..., 0])
+    t_pass, got = best(lambda: judge(det, ch, band, onset, 1, TS, 1, picked=picked,
+                                     valid=valid), args.repeat)
+    t_chain, want = best(lambda: chain(det, ch, band, onset, 1), args.repeat)
+    same = all(np.array_equal(getattr(got, f.name), getattr(want, f.name), equal_nan=True)
+               for f in fields(Outcome))
+    print(f"signature judging of one band setting, {args.runs} runs x {args.samples} samples, "
+          f"{len(det.selected)} residuals, {len(det.faults)} faults (best of {args.repeat})")
+    print(f"  compiled pass (judge)   {1e3 * t_pass:8.2f} ms")
+    print(f"  array chain             {1e3 * t_chain:8.2f} ms")
+    print(f"  chain / pass = {t_chain / t_pass:.1f}; outcomes {'equal' if same else 'DIFFER'}; "
+          f"detected {int(got.detected.sum())}, false alarms {int(got.false_alarm.sum())}")
+
+
+if __name__ == "__main__":
+    main()
