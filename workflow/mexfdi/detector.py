@@ -528,8 +528,9 @@ def _read_sample(t, alarmed, d, onset, truth, first, after, decided,
                  last_wrong):  # pragma: no cover - compiled
     # A valid sample t of a run read into its outcome so far (the scalars that
     # _signature_pass and _outcome_pass keep per run): whether any residual alarms there and
-    # its decision d; returns the outcome updated. Scalars, not the output arrays: arrays
-    # passed to an inlined helper cost a reference count each per sample, 2.5 x the pass.
+    # its decision d; returns the outcome updated. Scalars, not the output arrays: numba
+    # counts a reference to each array passed to an inlined helper, per call, and per sample
+    # that made the pass 2.5 x slower (benchmarks/bench_judging.py).
     # The onset sample holds pre-fault data (see ev.detect): no detection, no wrong
     # decision there.
     if alarmed:
