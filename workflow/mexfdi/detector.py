@@ -459,10 +459,7 @@ def _signature_outcome(
         np.asarray(raw, dtype=np.bool_), np.ascontiguousarray(valid), table,
         int(persistence), int(det.burn_in), int(det.window),
         -1 if onset is None else int(onset), -1 if truth is None else int(truth))
-    d = ev.detection(first, None if onset is None else after, onset, ts)
-    return Outcome(d.false_alarm, d.detected, d.detection_time, decided,
-                   _isolation_time(decided, d.detected, last_wrong, onset, truth, ts),
-                   d.first_alarm)
+    return _read_outcome(first, after, decided, last_wrong, onset, truth, ts)
 
 
 @njit(cache=True)
@@ -643,16 +640,24 @@ def _outcome(
     runs of the array last (the array ends with the longest), so on how the runs were
     batched.
     """
-    judged = onset is not None and truth is not None
     first, after, decided, last_wrong = _outcome_pass(
         np.asarray(alarms, dtype=np.bool_), np.asarray(decisions, dtype=np.int64),
         np.asarray(valid, dtype=np.bool_), -1 if onset is None else int(onset),
-        int(truth) if judged else -1)
+        -1 if truth is None else int(truth))
+    return _read_outcome(first, after, decided, last_wrong, onset, truth, ts)
+
+
+def _read_outcome(
+    first: NDArray[np.int64], after: NDArray[np.int64], decided: NDArray[np.int64],
+    last_wrong: NDArray[np.int64], onset: int | None, truth: int | None, ts: float,
+) -> Outcome:
+    """The outcome from a pass's per-run readings (:func:`_signature_pass`,
+    :func:`_outcome_pass`): the first alarm and the first after the onset, the last decision
+    and the last wrong sample, each an array (runs,)."""
     # ev.detect's reading of the alarms: an alarm at or before the onset is a false one.
     d = ev.detection(first, None if onset is None else after, onset, ts)
     return Outcome(d.false_alarm, d.detected, d.detection_time, decided,
-                   _isolation_time(decided, d.detected, last_wrong if judged else None,
-                                   onset, truth, ts),
+                   _isolation_time(decided, d.detected, last_wrong, onset, truth, ts),
                    d.first_alarm)
 
 
@@ -684,14 +689,14 @@ def _outcome_pass(alarms, decisions, valid, onset, truth):  # pragma: no cover -
 
 
 def _isolation_time(
-    decided: NDArray[np.int64], detected: NDArray[np.bool_], last_wrong: NDArray[np.int64] | None,
+    decided: NDArray[np.int64], detected: NDArray[np.bool_], last_wrong: NDArray[np.int64],
     onset: int | None, truth: int | None, ts: float,
 ) -> Arr:
     """Per run, s: from the onset to the first sample after which the decision is the true
     fault until the end of the valid data (``last_wrong``: the last sample after the onset
     whose decision is not, the onset where none); NaN where the run is not detected, is
     decided otherwise, or is fault-free."""
-    if onset is None or truth is None or last_wrong is None:
+    if onset is None or truth is None:
         return np.full(decided.shape[0], np.nan)
     ok = (decided == truth) & detected
     return np.where(ok, (last_wrong + 1 - onset) * ts, np.nan)
