@@ -439,18 +439,18 @@ def test_resumed_statistics_name_what_is_missing() -> None:
     mode = np.zeros(r.shape[:2], dtype=np.int64)
     test = _two_fault_setting(bank, tau)
     base = test.checkpoints(bank, r, data, mode, TS, save_at=[30])
-    with pytest.raises(ValueError,
+    with pytest.raises(FaultCusumError,
                        match=r"no state saved at the onset sample 40 \(saved at \[30\]"):
         test.resumed(base, r, data, mode, TS, 40, [0, 1])
     other = _two_fault_setting(bank, tau)
-    with pytest.raises(ValueError, match="checkpoints of another setting"):
+    with pytest.raises(FaultCusumError, match="checkpoints of another setting"):
         other.resumed(base, r, data, mode, TS, 30, [0, 1])
-    with pytest.raises(ValueError, match="negative sample -1"):
+    with pytest.raises(FaultCusumError, match="negative sample -1"):
         test.checkpoints(bank, r, data, mode, TS, save_at=[-1, 30])
     # one saved state per run, read unchecked by the compiled recursion
     for rows in ([0], [0, 1, 1], [0, 2], [-1, 0]):
-        with pytest.raises(ValueError, match=r"rows: one run of the fault-free batch per run "
-                                             r"of the residuals \(2\), got "):
+        with pytest.raises(FaultCusumError, match=r"rows: one run of the fault-free batch "
+                                                  r"per run of the residuals \(2\), got "):
             test.resumed(base, r, data, mode, TS, 30, rows)
 
 

@@ -572,7 +572,7 @@ class FaultCusum(JsonSetting):
         come, :meth:`resumed`)."""
         at = np.unique(np.asarray(save_at, dtype=np.int64))
         if at.size and at[0] < 0:
-            raise ValueError(f"fault cusum: save_at holds a negative sample {int(at[0])}")
+            raise FaultCusumError(f"fault cusum: save_at holds a negative sample {int(at[0])}")
         g, states = self._run(bank, r, data, mode, ts, None, at)
         return Checkpoints(self, bank, g, at, states)
 
@@ -588,22 +588,22 @@ class FaultCusum(JsonSetting):
 
         Raises
         ------
-        ValueError
+        FaultCusumError
             ``base`` of another setting, no state saved at ``onset``, or ``rows`` not one
             row of ``base`` per run of ``r``.
         """
         if base.setting is not self:
-            raise ValueError("fault cusum: resume from the checkpoints of another setting")
+            raise FaultCusumError("fault cusum: resume from the checkpoints of another setting")
         rows = np.asarray(rows, dtype=np.int64)
         runs = np.shape(r)[0]
         if rows.shape != (runs,) or (rows.size and not (
                 0 <= rows.min() and rows.max() < base.g.shape[0])):
             # the compiled recursion reads one saved state per run, unchecked
-            raise ValueError(f"fault cusum: rows: one run of the fault-free batch per run of "
+            raise FaultCusumError(f"fault cusum: rows: one run of the fault-free batch per run of "
                              f"the residuals ({runs}), got {rows.tolist()}")
         hit = np.flatnonzero(base.save_at == onset)
         if not hit.size:
-            raise ValueError(f"fault cusum: no state saved at the onset sample {onset} "
+            raise FaultCusumError(f"fault cusum: no state saved at the onset sample {onset} "
                              f"(saved at {base.save_at.tolist()})")
         g, _ = self._run(base.bank, r, data, mode, ts,
                          (np.full(rows.size, onset, dtype=np.int64),
