@@ -15,7 +15,9 @@ def test_exports_set_the_environment_in_a_shell() -> None:
     out = subprocess.run(["bash", "-c", jobenv.exports() + "env"], capture_output=True,
                          text=True, check=True, env={"PATH": "/usr/bin:/bin"}).stdout
     got = dict(line.split("=", 1) for line in out.splitlines() if "=" in line)
-    for k, v in jobenv.ENVIRONMENT.items():
+    want = jobenv.environment()
+    assert set(jobenv.ENVIRONMENT) | set(jobenv.numerics()) == set(want)
+    for k, v in want.items():
         assert got[k] == v
 
 

@@ -36,6 +36,49 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 
+def _cofactors3(M: Array) -> tuple[Array, Array]:
+    """The transposed cofactor matrix (adjugate) and the determinant of a stack of 3×3
+    matrices, shape (..., 3, 3) and (...,), each entry one fixed sequence of products and
+    sums."""
+    a, b, c = M[..., 0, 0], M[..., 0, 1], M[..., 0, 2]
+    d, e, f = M[..., 1, 0], M[..., 1, 1], M[..., 1, 2]
+    g, h, i = M[..., 2, 0], M[..., 2, 1], M[..., 2, 2]
+    adj = np.stack([
+        np.stack([e * i - f * h, c * h - b * i, b * f - c * e], axis=-1),
+        np.stack([f * g - d * i, a * i - c * g, c * d - a * f], axis=-1),
+        np.stack([d * h - e * g, b * g - a * h, a * e - b * d], axis=-1),
+    ], axis=-2)
+    det = a * adj[..., 0, 0] + b * adj[..., 1, 0] + c * adj[..., 2, 0]  # expansion by row 0
+    return adj, det
+
+
+def inverse3(M: Array) -> Array:
+    """Inverse of each 3×3 matrix of a stack, ``adj(M) / det(M)``.
+
+    Written out rather than through LAPACK, whose result depends on the BLAS kernel the host
+    picks; for the well-conditioned inertias here it agrees with ``numpy.linalg.inv`` to a
+    few ulp.
+
+    Parameters
+    ----------
+    M : ndarray, shape (..., 3, 3)
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+    """
+    adj, det = _cofactors3(M)
+    return adj / det[..., None, None]
+
+
+def positive_definite3(M: Array) -> NDArray[np.bool_]:
+    """Whether each symmetric 3×3 matrix of a stack is positive definite (Sylvester's
+    criterion: its leading principal minors are positive), shape (...,)."""
+    _, det = _cofactors3(M)
+    m2 = M[..., 0, 0] * M[..., 1, 1] - M[..., 0, 1] * M[..., 1, 0]
+    return (M[..., 0, 0] > 0.0) & (m2 > 0.0) & (det > 0.0)
+
+
 @dataclass(frozen=True)
 class Body:
     """Mass properties of a batch of spacecraft (one per run).
@@ -58,14 +101,15 @@ class Body:
     zeta: Array
 
     def __post_init__(self) -> None:
-        J_eff = self.J - self.delta @ self.delta.T
-        if np.any(np.linalg.eigvalsh(J_eff) <= 0.0):
+        # ΔΔᵀ and the inverse written out, not BLAS/LAPACK: their bits depend on no kernel.
+        J_eff = self.J - (self.delta[:, None, :] * self.delta[None, :, :]).sum(axis=-1)
+        if not positive_definite3(J_eff).all():
             raise ValueError(
                 "J - delta·deltaᵀ is not positive definite: the flexible-mode coupling exceeds "
                 "the inertia it couples to"
             )
         # Cached inverse of the constrained inertia: the only matrix the step inverts.
-        object.__setattr__(self, "J_eff_inv", np.linalg.inv(J_eff))
+        object.__setattr__(self, "J_eff_inv", inverse3(J_eff))
         object.__setattr__(self, "_c1", 2.0 * self.zeta * self.omega)
         object.__setattr__(self, "_c0", self.omega**2)
 
