@@ -31,3 +31,4 @@ rule all:
         rules.thresholds.output,
         rules.tables.output,
         rules.recordings.output,
+        rules.provenance.output,

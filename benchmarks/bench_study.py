@@ -5,6 +5,7 @@ Usage (from the project root, with the project's environment active)::
     python benchmarks/bench_study.py --run            # the default study in a scratch folder
     python benchmarks/bench_study.py --run -c 2 --configfile config/test.yaml
     python benchmarks/bench_study.py --results results  # summarise a finished study
+    python benchmarks/bench_study.py --numerics 2     # pinned numerics against the host's
 
 With ``--run`` the workflow runs from an empty ``results/`` in a temporary folder (``-d``), so
 a study already in the project is left alone, and its wall time is printed. Either way the
@@ -14,12 +15,18 @@ Snakemake samples it, and here jobs of 20–40 s read about 15 s). Start-up is m
 same run: the wall time of a fresh interpreter importing what each stage's job imports
 (``python -m mexfdi <stage>`` runs ``mexfdi.cli`` and then the stage's module), times the
 number of jobs of that stage; its share of the job-seconds is printed.
+
+With ``--numerics K`` the study runs 2K times back to back, alternately with the pinned
+numerics (``mexfdi.jobenv``) and with every choice left to the host (``MEXFDI_NUMERICS=host``),
+after one unmeasured run of each to compile both targets' kernels; it prints every wall time
+and the ratio of the medians, pinned / host: what the pinning costs.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import os
 import statistics
 import subprocess
 import sys
@@ -75,14 +82,33 @@ def startup_s(module: str, repeat: int = 3) -> float:
     return statistics.median(times)
 
 
-def run_study(cores: int, extra: list[str]) -> tuple[Path, float]:
+def run_study(cores: int, extra: list[str], env: dict[str, str] | None = None
+              ) -> tuple[Path, float]:
     """Run the workflow from an empty results folder in a scratch directory; its wall time."""
     work = Path(tempfile.mkdtemp(prefix="mexfdi-study-"))
     cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(work),
            f"-c{cores}", "-q", *extra]
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, cwd=ROOT)
+    subprocess.run(cmd, check=True, cwd=ROOT, env=env)
     return work / "results", time.perf_counter() - t0
+
+
+def numerics_ratio(cores: int, extra: list[str], pairs: int) -> None:
+    """Print the wall times of ``pairs`` pinned and host runs, alternated, and their ratio."""
+    from mexfdi import jobenv
+
+    pinned = {k: v for k, v in os.environ.items() if k != jobenv.SWITCH}
+    envs = {"pinned": pinned, "host": {**pinned, jobenv.SWITCH: "host"}}
+    for env in envs.values():  # compiles each target's kernels into numba's cache
+        run_study(cores, extra, env)
+    walls: dict[str, list[float]] = {k: [] for k in envs}
+    for i in range(pairs):
+        for name in (("pinned", "host") if i % 2 == 0 else ("host", "pinned")):
+            walls[name].append(run_study(cores, extra, envs[name])[1])
+            print(f"{name:<7} run {len(walls[name])}: {walls[name][-1]:.1f} s", flush=True)
+    med = {k: statistics.median(v) for k, v in walls.items()}
+    print(f"median wall, pinned {med['pinned']:.1f} s, host {med['host']:.1f} s: "
+          f"pinned / host = {med['pinned'] / med['host']:.3f}")
 
 
 def main() -> int:
@@ -91,11 +117,16 @@ def main() -> int:
     ap.add_argument("-c", "--cores", type=int, default=2)
     ap.add_argument("--configfile", nargs="*", default=[], help="passed to snakemake")
     ap.add_argument("--results", type=Path, default=ROOT / "results")
+    ap.add_argument("--numerics", type=int, metavar="K",
+                    help="K alternated pairs of pinned and host runs: the pinning's cost")
     args = ap.parse_args()
     wall = None
     results = args.results
+    extra = ["--configfile", *args.configfile] if args.configfile else []
+    if args.numerics:
+        numerics_ratio(args.cores, extra, args.numerics)
+        return 0
     if args.run:
-        extra = ["--configfile", *args.configfile] if args.configfile else []
         results, wall = run_study(args.cores, extra)
     stages = summarise(results)
     start = {s: startup_s(m) for s, m in STAGE_MODULES.items() if s in stages}

@@ -1,13 +1,12 @@
-"""Check that two studies wrote the same tables (prints the differences; exit 1 if any).
+"""Where two studies' tables differ, cell by cell (prints the differences; exit 1 if any).
 
 Usage (from the project root)::
 
     python benchmarks/compare_tables.py BEFORE/results/tables AFTER/results/tables
 
-Every ``*.tsv`` of either folder is compared cell by cell, except ``mean_cpu_time_s`` (CPU
-time is measured, not computed, so it differs between any two runs). A table present in one
-folder only is a difference. This is the "no result changes" check of a refactor or a speed-up:
-the same config must give the same tables byte for byte.
+Every ``*.tsv`` of either folder is compared cell by cell; a table present in one folder only
+is a difference. ``python -m mexfdi checksums`` says which files of a study differ from the
+published manifest; this says which figures.
 """
 
 from __future__ import annotations
@@ -16,17 +15,10 @@ import argparse
 import sys
 from pathlib import Path
 
-#: Columns that are measurements of the machine, not results of the study.
-UNCOMPARED = frozenset({"mean_cpu_time_s"})
-
 
 def _rows(path: Path) -> list[list[str]]:
-    """The table's rows (header first) without the uncompared columns."""
-    lines = path.read_text(encoding="utf-8").splitlines()
-    rows = [line.split("\t") for line in lines]
-    header = rows[0] if rows else []
-    keep = [i for i, name in enumerate(header) if name not in UNCOMPARED]
-    return [[r[i] if i < len(r) else "<missing>" for i in keep] for r in rows]
+    """The table's rows, header first."""
+    return [line.split("\t") for line in path.read_text(encoding="utf-8").splitlines()]
 
 
 def differences(before: Path, after: Path) -> list[str]:
@@ -66,7 +58,7 @@ def main() -> int:
     n = len(list(args.before.glob("*.tsv")))
     for line in diff[:200]:
         print(line)
-    print(f"{n} tables compared (mean_cpu_time_s excepted): "
+    print(f"{n} tables compared: "
           f"{'identical' if not diff else f'{len(diff)} differences'}")
     return 1 if diff else 0
 

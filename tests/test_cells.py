@@ -91,7 +91,7 @@ def test_an_unknown_shard_is_a_config_error_from_the_cli(tmp_path, capsys) -> No
     status = cli.main(["campaign-shard", "--config", str(tmp_path / "config.json"), "--shard",
                        "Thruster9Open_100_0", "--thresholds", str(tmp_path / "t.json"),
                        "--detectors", str(tmp_path / "d.json"), "--out",
-                       str(tmp_path / "o.parquet")])
+                       str(tmp_path / "o.parquet"), "--timing", str(tmp_path / "t.parquet")])
     assert status == 2
     assert "shard 'Thruster9Open_100_0' is not part" in capsys.readouterr().err
 
@@ -128,12 +128,15 @@ def test_a_job_with_a_bad_shard_writes_none_of_its_files(tmp_path, capsys) -> No
     base = ["campaign-shard", "--config", str(tmp_path / "config.json"), "--thresholds",
             str(tmp_path / "t.json"), "--detectors", str(tmp_path / "d.json")]
     outs = [str(tmp_path / "a.parquet"), str(tmp_path / "b.parquet")]
-    status = cli.main([*base, "--shard", "None_0_0", "Thruster9Open_100_0", "--out", *outs])
+    timing = [str(tmp_path / "ta.parquet"), str(tmp_path / "tb.parquet")]
+    status = cli.main([*base, "--shard", "None_0_0", "Thruster9Open_100_0", "--out", *outs,
+                       "--timing", *timing])
     assert status == 2
     assert "shard 'Thruster9Open_100_0' is not part" in capsys.readouterr().err
-    status = cli.main([*base, "--shard", "None_0_0", "None_0_1", "--out", outs[0]])
+    status = cli.main([*base, "--shard", "None_0_0", "None_0_1", "--out", outs[0], "--timing",
+                       *timing])
     assert status == 2
-    assert "2 shards for 1 outcome files" in capsys.readouterr().err
+    assert "2 shards for 1 outcome and 2 timing files" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.parquet"))
 
 

@@ -63,9 +63,10 @@ def _cli(capsys: pytest.CaptureFixture[str], *argv: str) -> str:
 
 def _tables(capsys, res: Path, outcomes: list[Path] | None = None) -> str:
     outcomes = outcomes if outcomes is not None else sorted((res / "campaign").glob("*.parquet"))
+    timing = sorted((res / "timing" / "campaign").glob("*.parquet"))
     return _cli(capsys, "tables", "--config", res / "config.json", "--outcomes", *outcomes,
-                "--thresholds", res / "tuning" / "thresholds.json",
-                "--out-dir", res / "tables")
+                "--timing", *timing, "--thresholds", res / "tuning" / "thresholds.json",
+                "--out-dir", res / "tables", "--timing-dir", res / "timing")
 
 
 # -- thresholds.json -----------------------------------------------------------------------
@@ -120,7 +121,8 @@ def test_campaign_shard_rejects_damaged_thresholds(res: Path, capsys) -> None:
     _edit_json(path, lambda d: d["gyro"]["settings"]["adaptive"].update(window="100"))
     line = _cli(capsys, "campaign-shard", "--config", res / "config.json", "--shard",
                 "None_0_0", "--thresholds", path, "--detectors", res / "design" / "thruster.json",
-                res / "design" / "gyro.json", "--out", res / "x.parquet")
+                res / "design" / "gyro.json", "--out", res / "x.parquet", "--timing",
+                res / "t.parquet")
     assert "setting 'adaptive': field 'window' is '100'" in line
     assert not (res / "x.parquet").exists()
 
@@ -174,8 +176,8 @@ def test_missing_or_repeated_shard_file_is_rejected(res: Path, capsys) -> None:
 def test_outcomes_unchanged_on_valid_files(res: Path, cfg: dict) -> None:
     files = sorted((res / "campaign").glob("*.parquet"))
     thresholds = read_thresholds(res / "tuning" / "thresholds.json")
-    (checked, wall), (plain, wall2) = read_outcomes(files, cfg, thresholds), read_outcomes(files)
-    assert _same_rows(checked, plain) and wall == wall2 and len(checked) > 0
+    checked, plain = read_outcomes(files, cfg, thresholds), read_outcomes(files)
+    assert _same_rows(checked, plain) and len(checked) > 0
 
 
 # -- models and banks ----------------------------------------------------------------------
@@ -257,7 +259,7 @@ def test_detector_missing_a_config_fault_stops_the_shard(res: Path, capsys) -> N
     _edit_json(path, lambda d: d.update(faults=d["faults"][1:], signature=d["signature"][1:]))
     line = _cli(capsys, "campaign-shard", "--config", res / "config.json", "--shard",
                 "Thruster2Open_50_0", "--thresholds", res / "tuning" / "thresholds.json",
-                "--detectors", path, "--out", res / "x.parquet")
+                "--detectors", path, "--out", res / "x.parquet", "--timing", res / "t.parquet")
     assert str(path) in line and "field 'faults'" in line
 
 
@@ -508,10 +510,7 @@ def test_fuzz_damaged_parquet_files(study: Path, tmp_path_factory, cfg: dict, da
             assert str(bad) in str(e)
             return
         ref = read_outcomes([*others, src], cfg, thresholds)
-        if kind == "scale":  # cpu_time_s has no physical bound (only in the CPU-time column)
-            got = ([{**r, "cpu_time_s": 0.0} for r in got[0]], None)
-            ref = ([{**r, "cpu_time_s": 0.0} for r in ref[0]], None)
-        assert _same_rows(got[0], ref[0])
+        assert _same_rows(got, ref)
 
 
 def _same_rows(a: list[dict], b: list[dict]) -> bool:

@@ -120,7 +120,8 @@ def test_manifest_and_lecture_columns() -> None:
                                      "21a", "22a", "23a", "24a"]
     for s in specs:
         header = lecture.rows(s)[0].keys()
-        cols = tb.MC_COLUMNS if s.kind == "monte_carlo" else tb.SINGLE_COLUMNS
+        # The lecture's CPU-time column is in our CPU-time table, not beside the rates.
+        cols = (*tb.MC_COLUMNS, tb.MEAN_CPU) if s.kind == "monte_carlo" else tb.SINGLE_COLUMNS
         assert tuple(header) == cols
     assert specs[0].setting == "sigma2.316" and specs[5].setting == "th0.1"
 
@@ -163,3 +164,22 @@ def test_vs_lecture_puts_every_lecture_table_beside_ours() -> None:
     ours = lecture.TableSpec("x", "monte_carlo", "thruster", "sigma", 3.0, "", math.nan)
     assert "0.020 / —" in tb.vs_lecture([row], ("fault_case", "fault_time", "missed_fault_rate"),
                                         [ours], "T")
+
+
+def test_cpu_time_rows_by_hand() -> None:
+    from mexfdi.campaign import Timings
+
+    def t(case, ft, run, cpu, setting="s"):
+        return {"detector": "thruster", "setting": setting, "fault_case": case,
+                "fault_time": ft, "run": run, "cpu_time_s": cpu}
+
+    timings = Timings([t("Thruster2Open", 100.0, 0, 0.2), t("Thruster2Open", 100.0, 1, 0.4),
+                       t("Thruster2Open", 100.0, 0, 0.2, "other"),
+                       t("Thruster2Open", 300.0, 0, 1.0),
+                       {**t("Thruster2Open", 100.0, 0, 9.0), "detector": "gyro"}],
+                      {"None": 1.0, "Thruster2Open": 2.0})
+    rows = tb.cpu_time_rows(timings, "thruster", [("Thruster2Open", 100.0),
+                                                  ("Thruster2Open", 300.0)])
+    assert [r["monte_carlo_runs"] for r in rows] == [2, 1]
+    assert rows[0][tb.MEAN_CPU] == pytest.approx((0.2 + 0.4 + 0.2) / 3)  # runs and settings
+    assert rows[1][tb.MEAN_CPU] == 1.0

@@ -18,8 +18,10 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from packaging.requirements import Requirement
+from packaging.specifiers import SpecifierSet
 
-from mexfdi import cli, config, lecture, telemetry_files, tsv
+from mexfdi import checksums, cli, config, lecture, telemetry_files, tsv
 from mexfdi.datasets import simulate_scenario
 from mexfdi.design import SIGNATURE_COLUMNS
 from mexfdi.detector import Detector
@@ -158,7 +160,9 @@ def test_tables_have_the_lectures_ids_columns_and_row_order(study: Path) -> None
     for spec in lecture.manifest():
         theirs = lecture.rows(spec)
         rows = _table(out / f"{spec.id}.tsv")
-        assert rows[0][: len(theirs[0])] == list(theirs[0])
+        # The lecture's columns first, but its CPU time (in timing/cpu_time.tsv).
+        want = [c for c in theirs[0] if c != "mean_cpu_time_s"]
+        assert rows[0][: len(want)] == want
         faults = next(d["faults"] for d in cfg["design"]["detectors"] if d["name"] == spec.detector)
         cells = [(f, t) for f in cfg["campaign"]["faults"] if f in faults
                  for t in cfg["campaign"]["fault_times"]]
@@ -172,8 +176,7 @@ def test_tables_have_the_lectures_ids_columns_and_row_order(study: Path) -> None
             assert (out / f"{spec.id}.{ext}").stat().st_size > 0
         assert "ours / lecture" in (out / f"{spec.id}_vs_lecture.md").read_text()
         if spec.kind == "monte_carlo":
-            text = (out / f"{spec.id}.md").read_text()
-            assert "The Monte Carlo simulation took:" in text
+            assert "timing/cpu_time.md" in (out / f"{spec.id}.md").read_text()
             for r in rows[1:]:
                 assert int(r[rows[0].index("monte_carlo_runs")]) == cfg["campaign"]["runs"]
 
@@ -191,9 +194,12 @@ def test_tables_without_the_lectures(
     src.write_text(json.dumps(cfg))
     out = tmp_path / "tables"
     outcomes = sorted(str(p) for p in (study / "results" / "campaign").glob("*.parquet"))
+    timing = ["--timing", *sorted(str(p) for p in
+                                  (study / "results" / "timing" / "campaign").glob("*.parquet")),
+              "--timing-dir", str(tmp_path / "timing")]
     status = cli.main(["tables", "--config", str(src), "--outcomes", *outcomes, "--thresholds",
                        str(study / "results" / "tuning" / "thresholds.json"),
-                       "--out-dir", str(out)])
+                       "--out-dir", str(out), *timing])
     assert status == 0
     written = {p.name for p in out.iterdir()}
     assert not any(f"{spec.id}.tsv" in written for spec in lecture.manifest())
@@ -221,7 +227,7 @@ def test_tables_without_the_lectures(
         pq.write_table(t.filter(keep), shards / Path(p).name, write_page_checksum=True)
     assert cli.main(["tables", "--config", str(src), "--outcomes",
                      *sorted(str(p) for p in shards.iterdir()), "--thresholds", str(lean),
-                     "--out-dir", str(tmp_path / "lean")]) == 0
+                     "--out-dir", str(tmp_path / "lean"), *timing]) == 0
     off = tmp_path / "off.yaml"
     off.write_text("tables: {lecture: false}\n")
     proc = run_snakemake(tmp_path, "-n", "--configfile", str(ROOT / "config" / "test.yaml"),
@@ -229,6 +235,18 @@ def test_tables_without_the_lectures(
     assert proc.returncode == 0, proc.stderr[-3000:]
     text = proc.stdout + proc.stderr
     assert "_vs_lecture.md" not in text and "thruster_headline.md" in text
+
+
+def test_cpu_time_table_beside_the_lectures(study: Path) -> None:
+    cfg = config.load(study / "results" / "config.json")
+    timing = study / "results" / "timing"
+    rows = tsv.read(timing / "cpu_time.tsv")
+    cells = {(d["name"], f, float(t)) for d in cfg["design"]["detectors"] for f in d["faults"]
+             if f in cfg["campaign"]["faults"] for t in cfg["campaign"]["fault_times"]}
+    assert {(r["detector"], r["fault_case"], float(r["fault_time"])) for r in rows} == cells
+    assert all(float(r["mean_cpu_time_s"]) > 0 for r in rows)
+    text = (timing / "cpu_time.md").read_text()
+    assert "The Monte Carlo simulation took:" in text and "lecture 21 / 22 / 25 / 26" in text
 
 
 def test_tables_reproducible_across_cores_and_shard_sizes(
@@ -246,15 +264,9 @@ def test_tables_reproducible_across_cores_and_shard_sizes(
     assert len(list((tmp_path / "results" / "campaign").glob("*.parquet"))) < len(
         list((study / "results" / "campaign").glob("*.parquet"))
     )
-    for spec in lecture.manifest():
-        a = study / "results" / "tables" / f"{spec.id}.tsv"
-        b = tmp_path / "results" / "tables" / f"{spec.id}.tsv"
-        if spec.kind == "single_run":
-            assert a.read_bytes() == b.read_bytes()
-        else:
-            # CPU time is a measurement of this machine, not a result: every other column is
-            # identical to the byte.
-            assert _table(a, ("mean_cpu_time_s",)) == _table(b, ("mean_cpu_time_s",))
+    # Every table, its Markdown and LaTeX included, to the byte (the measured CPU and wall
+    # times are in timing/, not in the tables).
+    assert _tables(study) == _tables(tmp_path)
 
 
 def test_cluster_executor_gives_the_local_tables(
@@ -274,10 +286,15 @@ def test_cluster_executor_gives_the_local_tables(
     assert proc.returncode == 0, proc.stderr[-3000:]
     submitted = (tmp_path / ".snakemake" / "local-cluster-jobs.log").read_text().splitlines()
     assert len(submitted) >= len(list((tmp_path / "results" / "campaign").glob("*.parquet")))
-    for spec in lecture.manifest():
-        a = study / "results" / "tables" / f"{spec.id}.tsv"
-        b = tmp_path / "results" / "tables" / f"{spec.id}.tsv"
-        assert _table(a, ("mean_cpu_time_s",)) == _table(b, ("mean_cpu_time_s",))
+    assert _tables(study) == _tables(tmp_path)
+
+
+def _tables(work: Path) -> dict[str, str]:
+    """The checksums of every table file of a study."""
+    got = {k: v for k, v in checksums.digest(work / "results").items()
+           if k.startswith("tables/")}
+    assert len(got) > 40
+    return got
 
 
 def test_bad_config_stops_the_workflow_and_writes_nothing(
@@ -308,16 +325,21 @@ def test_cli_help_lists_the_stages() -> None:
 
 
 def test_conda_env_mirrors_the_dependencies() -> None:
-    # Every rule's conda: environment holds pyproject.toml's dependencies with the same bounds
-    # (conda-forge's names where they differ), and not the project, which the jobs import from
-    # the workflow's tree.
+    # Every rule's conda: environment holds pyproject.toml's dependencies (conda-forge's names
+    # where they differ), each pinned inside pyproject's bounds (tests/test_lock.py checks that
+    # the pins are requirements.lock's), and not the project, which the jobs import from the
+    # workflow's tree.
     conda_names = {"control": "python-control", "matplotlib": "matplotlib-base",
                    "snakemake": "snakemake-minimal"}
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    want = {f"python{project['requires-python']}"}
+    want = {"python": SpecifierSet(project["requires-python"])}
     for dep in project["dependencies"]:
-        name, bound = re.fullmatch(r"([\w.-]+)(.*)", dep).groups()
-        want.add(conda_names.get(name, name) + bound)
+        req = Requirement(dep)
+        want[conda_names.get(req.name, req.name)] = req.specifier
     env = yaml.safe_load((ROOT / "envs" / "mexfdi.yaml").read_text())["dependencies"]
     pip = next(d["pip"] for d in env if isinstance(d, dict))
-    assert {d for d in env if isinstance(d, str) and d != "pip"} | set(pip) == want
+    pinned = dict(re.fullmatch(r"([\w.-]+)==?([\w.]+)", d).groups()
+                  for d in [*env, *pip] if isinstance(d, str) and d != "pip")
+    assert pinned.keys() == want.keys()
+    for name, version in pinned.items():
+        assert want[name].contains(version, prereleases=True), (name, version, str(want[name]))

@@ -1,7 +1,9 @@
 """The Monte-Carlo campaign: shards of (fault case × fault time × chunk of runs), each
 simulated, its residuals generated and every threshold setting judged, ``batch_runs`` runs at
 a time, and its per-run outcomes (never traces) stored as a Parquet file; shards are dealt
-into independent jobs (:func:`jobs`).
+into independent jobs (:func:`jobs`). What a shard measured of this machine (its process and
+wall times) goes to a timing file of its own, so that the outcome file is the same bits
+wherever it is computed.
 
 Run ``r`` of every cell uses the campaign stream's run-``r`` random numbers and is judged on
 its own valid samples, so a cell's outcomes do not depend on how its runs are chunked,
@@ -58,8 +60,13 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 FAULT_FREE = "None"
-#: Extra per-run columns of the campaign beyond :data:`mexfdi.cells.OUTCOME_COLUMNS`.
-CAMPAIGN_COLUMNS = (*OUTCOME_COLUMNS, "max_disturbance_time", "simulation_time")
+#: The measured column of an in-memory outcome row: in the timing file, not the outcomes.
+CPU_TIME = "cpu_time_s"
+#: Columns of an outcome file: :data:`mexfdi.cells.OUTCOME_COLUMNS` and the campaign's.
+CAMPAIGN_COLUMNS = (*(c for c in OUTCOME_COLUMNS if c != CPU_TIME), "max_disturbance_time",
+                    "simulation_time")
+#: Columns of a timing file: the outcome row's key and its process time, s.
+TIMING_COLUMNS = ("detector", "setting", "fault_case", "fault_time", "run", CPU_TIME)
 
 
 class ThresholdsError(ValueError):
@@ -471,20 +478,23 @@ def _batch_rows(
 def shard_stage(
     cfg: Mapping[str, Any], shard_ids: Sequence[str], detectors: Sequence[str | os.PathLike[str]],
     thresholds: str | os.PathLike[str], outs: Sequence[str | os.PathLike[str]],
+    timings: Sequence[str | os.PathLike[str]],
 ) -> None:
     """The campaign stage of one job: each of the shards ``shard_ids`` judged by the
     detectors of files ``detectors`` (checked against the config) with every setting of
     ``thresholds``; its per-run outcomes written to the file of ``outs`` at the same place
-    (:func:`write_outcomes`), all of them once every shard has run.
+    (:func:`write_outcomes`) and its times to that of ``timings`` (:func:`write_timing`),
+    all of them once every shard has run.
 
     Raises
     ------
     ConfigError
-        A shard not of the configured campaign, or not one file per shard.
+        A shard not of the configured campaign, or not one outcome and one timing file per
+        shard.
     """
-    if len(shard_ids) != len(outs):
+    if not len(shard_ids) == len(outs) == len(timings):
         raise ConfigError(f"campaign-shard: {len(shard_ids)} shards for {len(outs)} outcome "
-                          "files (one file per shard)")
+                          f"and {len(timings)} timing files (one of each per shard)")
     todo = [find_shard(cfg, s) for s in shard_ids]
     dets = [load_configured(cfg, p) for p in detectors]
     doc = read_thresholds(thresholds, {d.name: () for d in dets},
@@ -495,29 +505,44 @@ def shard_stage(
         log.info("shard %s: %d runs, %d outcome rows in %.2f s", shard.id, len(shard.runs),
                  len(rows), wall)
     # Written once every shard has run: a job that fails leaves none of its files.
-    for (shard, rows, wall), out in zip(done, outs, strict=True):
-        write_outcomes(out, rows, {"shard": shard.id, "case": shard.case,
-                                   "wall_s": f"{wall:.6f}"})
+    for (shard, rows, wall), out, timing in zip(done, outs, timings, strict=True):
+        meta = {"shard": shard.id, "case": shard.case}
+        write_outcomes(out, rows, meta)
+        write_timing(timing, rows, {**meta, "wall_s": f"{wall:.6f}"})
 
 
-def _schema() -> pa.Schema:
+def _schema(columns: Sequence[str] = CAMPAIGN_COLUMNS) -> pa.Schema:
     kinds = {
         "detector": pa.string(), "setting": pa.string(), "fault_case": pa.string(),
         "decided_fault": pa.string(), "failure_criterion": pa.string(), "run": pa.int64(),
         "n_valid": pa.int64(), "false_alarm": pa.bool_(), "detected": pa.bool_(),
         "correct_isolation": pa.bool_(), "dormant": pa.bool_(),
     }
-    return pa.schema([(c, kinds.get(c, pa.float64())) for c in CAMPAIGN_COLUMNS])
+    return pa.schema([(c, kinds.get(c, pa.float64())) for c in columns])
+
+
+def _write(path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]],
+           meta: Mapping[str, str], columns: Sequence[str]) -> None:
+    schema = _schema(columns).with_metadata({k: str(v) for k, v in meta.items()})
+    table = pa.Table.from_pylist([{c: r[c] for c in columns} for r in rows], schema=schema)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, write_page_checksum=True)
 
 
 def write_outcomes(
     path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]], meta: Mapping[str, str]
 ) -> None:
-    """Per-run outcomes as Parquet (atomic), with page checksums (verified on read)."""
-    schema = _schema().with_metadata({k: str(v) for k, v in meta.items()})
-    table = pa.Table.from_pylist(list(rows), schema=schema)
-    with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, write_page_checksum=True)
+    """Per-run outcomes as Parquet (atomic), with page checksums (verified on read): the
+    columns :data:`CAMPAIGN_COLUMNS` of ``rows``, none measured."""
+    _write(path, rows, meta, CAMPAIGN_COLUMNS)
+
+
+def write_timing(
+    path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]], meta: Mapping[str, str]
+) -> None:
+    """The process time of each outcome row (:data:`TIMING_COLUMNS`) as Parquet, like
+    :func:`write_outcomes`; ``meta`` also holds the shard's wall time, ``wall_s``."""
+    _write(path, rows, meta, TIMING_COLUMNS)
 
 
 def _order(r: Mapping[str, Any]) -> tuple[Any, ...]:
@@ -543,10 +568,11 @@ def expected_runs(
     return out
 
 
-def _read_shard(p: Path) -> pa.Table:
-    with reading(p, OutcomeError, "campaign outcome"):
+def _read_shard(p: Path, columns: Sequence[str] = CAMPAIGN_COLUMNS,
+                what: str = "campaign outcome") -> pa.Table:
+    with reading(p, OutcomeError, what):
         t = pq.read_table(p, page_checksum_verification=True)
-    want = _schema()
+    want = _schema(columns)
     for f in want:
         if f.name not in t.column_names:
             raise OutcomeError(f"{p}: outcome column {f.name!r} is missing")
@@ -568,7 +594,7 @@ def _check_rows(p: Path, rows: Sequence[Mapping[str, Any]], shard: Shard,
     limits = {
         "detection_time": (-span, span), "isolation_time": (-span, span),
         "failure_time": (0.0, span), "max_disturbance_time": (0.0, span),
-        "simulation_time": (0.0, span), "cpu_time_s": (0.0, math.inf),
+        "simulation_time": (0.0, span),
         "max_depointing": (0.0, telemetry_checks.PHYSICAL_BOUNDS["attitude"]),
         "max_rate": (0.0, telemetry_checks.PHYSICAL_BOUNDS["gyro"]),
     }
@@ -605,12 +631,17 @@ def _check_rows(p: Path, rows: Sequence[Mapping[str, Any]], shard: Shard,
                            f"(file has {len(rows)} rows)")
 
 
+def _metadata(t: pa.Table) -> dict[str, str]:
+    return {k.decode(errors="replace"): v.decode(errors="replace")
+            for k, v in (t.schema.metadata or {}).items()}
+
+
 def read_outcomes(
     paths: Sequence[str | os.PathLike[str]],
     cfg: Mapping[str, Any] | None = None,
     thresholds: Mapping[str, Any] | None = None,
-) -> tuple[list[dict[str, Any]], dict[str, float]]:
-    """All rows of the shard files, sorted, and the wall time (s) per fault case.
+) -> list[dict[str, Any]]:
+    """All rows of the shard files, sorted.
 
     Parameters
     ----------
@@ -628,18 +659,12 @@ def read_outcomes(
         another type, a shard's rows not its expected runs; the message names the file.
     """
     rows: list[dict[str, Any]] = []
-    wall: dict[str, float] = {}
     expected = expected_runs(cfg, thresholds) if cfg is not None and thresholds else None
     done: dict[str, Path] = {}
     for p in map(Path, paths):
         t = _read_shard(p)
-        meta = {k.decode(errors="replace"): v.decode(errors="replace")
-                for k, v in (t.schema.metadata or {}).items()}
+        meta = _metadata(t)
         part = t.to_pylist()
-        try:
-            w = float(meta.get("wall_s", "nan"))
-        except ValueError:
-            w = math.nan
         if expected is not None:
             sid = meta.get("shard")
             if sid not in expected:
@@ -652,17 +677,54 @@ def read_outcomes(
             if meta.get("case") != shard.case:
                 raise OutcomeError(f"{p}: metadata 'case' is {meta.get('case')!r}, expected "
                                    f"{shard.case!r}")
-            if not (math.isfinite(w) and w >= 0):
-                raise OutcomeError(f"{p}: metadata 'wall_s' is {meta.get('wall_s')!r}, "
-                                   "expected a time >= 0 s")
             _check_rows(p, part, shard, keys, cfg)
         rows.extend(part)
-        case = meta.get("case", "?")
-        wall[case] = wall.get(case, 0.0) + w
     if expected is not None:
         absent = [sid for sid in expected if sid not in done]
         if absent:
             raise OutcomeError(f"shard {absent[0]} of the configured campaign has no outcome "
                                f"file among the {len(done)} given")
     rows.sort(key=_order)
-    return rows, wall
+    return rows
+
+
+@dataclass(frozen=True)
+class Timings:
+    """What the campaign's jobs measured: per outcome row its process time (columns
+    :data:`TIMING_COLUMNS`), and per fault case the wall time of its shards, s."""
+
+    rows: list[dict[str, Any]]
+    wall_s: dict[str, float]
+
+
+def read_timings(paths: Sequence[str | os.PathLike[str]]) -> Timings:
+    """The timing files of the campaign's shards (:func:`write_timing`).
+
+    Raises
+    ------
+    OutcomeError
+        An unreadable or damaged file, a column missing or of another type, a time that is
+        not a finite number of seconds >= 0; the message names the file and the field.
+    """
+    rows: list[dict[str, Any]] = []
+    wall: dict[str, float] = {}
+    for p in map(Path, paths):
+        t = _read_shard(p, TIMING_COLUMNS, "campaign timing")
+        meta = _metadata(t)
+        try:
+            w = float(meta.get("wall_s", "nan"))
+        except ValueError:
+            w = math.nan
+        if not (math.isfinite(w) and w >= 0):
+            raise OutcomeError(f"{p}: metadata 'wall_s' is {meta.get('wall_s')!r}, expected a "
+                               "time >= 0 s")
+        part = t.to_pylist()
+        for i, r in enumerate(part):
+            if not (math.isfinite(r[CPU_TIME]) and r[CPU_TIME] >= 0):
+                raise OutcomeError(f"{p}: row {i}: field {CPU_TIME!r} is {r[CPU_TIME]!r}, "
+                                   "expected a time >= 0 s")
+        rows.extend(part)
+        case = meta.get("case", "?")
+        wall[case] = wall.get(case, 0.0) + w
+    rows.sort(key=_order)
+    return Timings(rows, wall)

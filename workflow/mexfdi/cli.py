@@ -18,6 +18,7 @@ from pathlib import Path
 from mexfdi import __version__
 from mexfdi import config as cfgmod
 from mexfdi.campaign import OutcomeError, ThresholdsError
+from mexfdi.checksums import ManifestError
 from mexfdi.detector import DetectorError
 from mexfdi.evaluation import EvaluationError
 from mexfdi.ident.errors import IdentificationError, ModelFileError
@@ -26,6 +27,7 @@ from mexfdi.schedule import ScheduleError
 from mexfdi.signals import TelemetryError
 from mexfdi.signatures import IsolationError
 from mexfdi.spacecraft.faults import FaultError
+from mexfdi.summary import SummaryError
 
 log = logging.getLogger("mexfdi")
 
@@ -43,6 +45,8 @@ _INPUT_ERRORS: tuple[type[Exception], ...] = (
     DetectorError,
     ThresholdsError,
     OutcomeError,
+    ManifestError,
+    SummaryError,
 )
 
 
@@ -119,14 +123,16 @@ def cmd_campaign_shard(args: argparse.Namespace) -> None:
     per shard."""
     from mexfdi.campaign import shard_stage
 
-    shard_stage(_config(args), args.shard, args.detectors, args.thresholds, args.out)
+    shard_stage(_config(args), args.shard, args.detectors, args.thresholds, args.out,
+                args.timing)
 
 
 def cmd_tables(args: argparse.Namespace) -> None:
     """The lecture's tables (TSV, Markdown, LaTeX) and ours beside the lecture's."""
     from mexfdi.tables import write_tables
 
-    write_tables(_config(args), args.outcomes, args.thresholds, Path(args.out_dir))
+    write_tables(_config(args), args.outcomes, args.timing, args.thresholds,
+                 Path(args.out_dir), Path(args.timing_dir))
 
 
 def cmd_calibration(args: argparse.Namespace) -> None:
@@ -144,6 +150,56 @@ def cmd_recordings(args: argparse.Namespace) -> None:
 
     write_recordings(_config(args), args.detectors, args.thresholds, args.setting,
                      Path(args.out_dir))
+
+
+def cmd_provenance(args: argparse.Namespace) -> None:
+    """Record what computed the study: code, config, interpreter, packages, CPU, and the
+    kernels numpy's and scipy's OpenBLAS, numpy and numba use in this process."""
+    from mexfdi import provenance
+
+    record = provenance.collect(args.config, args.root)
+    provenance.write(args.out, record)
+    log.info("provenance written to %s (numerics pinned: %s)", args.out,
+             record["numerics"]["pinned"])
+
+
+def cmd_checksums(args: argparse.Namespace) -> int:
+    """Check the reproducible files of a results folder against a checksum manifest (exit
+    status 1 unless every file is the same), or write the manifest with --write."""
+    from mexfdi import checksums
+
+    if args.write:
+        n = checksums.write_manifest(args.results, args.manifest)
+        log.info("%d checksums of %s written to %s", n, args.results, args.manifest)
+        return 0
+    report = checksums.check(args.results, args.manifest)
+    for e in report.entries:
+        print(f"{e.status:<8} {e.path}")
+    c = {s: report.count(s) for s in checksums.STATUSES}
+    print(f"{c['same']} same, {c['differs']} differ, {c['missing']} missing, "
+          f"{c['unexpected']} unexpected")
+    return 0 if report.ok else 1
+
+
+def cmd_summary(args: argparse.Namespace) -> int:
+    """The headline figures of a study as the README's block: printed, written into a file
+    (--write) or checked against it (--check: exit status 1 when it differs)."""
+    from mexfdi import summary
+
+    block = summary.render(summary.read(args.tables, args.thresholds))
+    if args.write:
+        path = Path(args.write)
+        text = summary.replace_block(path.read_text(encoding="utf-8"), block, str(path))
+        path.write_text(text, encoding="utf-8")
+        return 0
+    if args.check:
+        if summary.check(args.check, summary.read(args.tables, args.thresholds)):
+            return 0
+        log.error("%s: the headline figures differ from %s; rewrite them with --write",
+                  args.check, args.tables)
+        return 1
+    print(block)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -212,10 +268,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
     sp.add_argument("--out", nargs="+", required=True,
                     help="outcomes Parquet, one per shard in the same order")
+    sp.add_argument("--timing", nargs="+", required=True,
+                    help="timing Parquet (process and wall times), one per shard in the same "
+                    "order")
     sp = add("tables", cmd_tables, "the lecture's tables from the campaign outcomes")
     sp.add_argument("--outcomes", nargs="+", required=True, help="campaign shard Parquet files")
     sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
+    sp.add_argument("--timing", nargs="+", required=True, help="campaign timing Parquet files")
     sp.add_argument("--out-dir", required=True, help="results/tables")
+    sp.add_argument("--timing-dir", required=True,
+                    help="results/timing (the CPU-time table: measured, not reproduced)")
     sp = add("calibration", cmd_calibration, "failure pattern of the plant against the lecture")
     sp.add_argument("--runs", type=int, default=20, help="runs per cell (20)")
     sp.add_argument("--stream", default="calibration",
@@ -225,6 +287,28 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
     sp.add_argument("--setting", default="tuned_sigma", help="threshold setting (tuned_sigma)")
     sp.add_argument("--out-dir", required=True, help="results/rerun")
+    sp = sub.add_parser("provenance", help="record what computed the study",
+                        description=cmd_provenance.__doc__)
+    sp.set_defaults(func=cmd_provenance)
+    sp.add_argument("--config", required=True, help="the resolved config, results/config.json")
+    sp.add_argument("--out", required=True, help="results/provenance.json")
+    sp.add_argument("--root", default=".", help="the project's git checkout (.)")
+    sp = sub.add_parser("checksums", help="check the results against a checksum manifest",
+                        description=cmd_checksums.__doc__)
+    sp.set_defaults(func=cmd_checksums)
+    sp.add_argument("--results", required=True, help="the results folder")
+    sp.add_argument("--manifest", required=True, help="sha256sum manifest, e.g. "
+                    "config/default.sha256")
+    sp.add_argument("--write", action="store_true",
+                    help="write the manifest from the results instead of checking")
+    sp = sub.add_parser("summary", help="the headline figures of a study (the README's)",
+                        description=cmd_summary.__doc__)
+    sp.set_defaults(func=cmd_summary)
+    sp.add_argument("--tables", required=True, help="results/tables")
+    sp.add_argument("--thresholds", required=True, help="results/tuning/thresholds.json")
+    mode = sp.add_mutually_exclusive_group()
+    mode.add_argument("--write", metavar="FILE", help="replace FILE's headline block")
+    mode.add_argument("--check", metavar="FILE", help="exit 1 unless FILE's block is current")
     return p
 
 
@@ -236,8 +320,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
     )
     try:
-        args.func(args)
+        # A stage may return an exit status (checksums: 1 when a file differs).
+        status = args.func(args)
     except _INPUT_ERRORS as exc:
         print(f"mexfdi {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    return status or 0

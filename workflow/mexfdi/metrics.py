@@ -161,7 +161,6 @@ def cell_row(runs: Sequence[Mapping[str, Any]],
         "mean_detection_time": r.mean_detection_time,
         "mean_isolation_time": r.mean_isolation_time,
         "fault_alarm_probability": r.fault_alarm_probability, "monte_carlo_runs": n,
-        "mean_cpu_time_s": _mean(col(runs, "cpu_time_s", float)),
         "pre_onset_false_alarm_rate": int(col(runs, "false_alarm", bool).sum()) / n,
         "detection_time_p50": float(np.median(detected)) if detected.size else float("nan"),
         "detection_time_p90": float(np.percentile(detected, 90)) if detected.size

@@ -1,6 +1,8 @@
 """The tables stage: the lecture's tables (TSV, Markdown, LaTeX) from the campaign outcomes,
 ours shaped like them, each beside the lecture's (``*_vs_lecture.md``), and the plant's failure
-pattern (``failures.*``).
+pattern (``failures.*``). What the campaign measured of the machine (CPU per run, wall time)
+is a table of its own under ``timing/`` (:func:`write_cpu_times`), so that every table here is
+the same bits wherever the study runs.
 
 Which tables there are comes from the lecture's manifest (:mod:`mexfdi.lecture`) and our
 settings (:data:`mexfdi.lecture.OUR_SETTINGS`); what a figure means and how it is computed is
@@ -16,7 +18,7 @@ from typing import Any
 
 from mexfdi import failures, metrics, plots, tsv
 from mexfdi import lecture as lec
-from mexfdi.campaign import read_outcomes, read_thresholds
+from mexfdi.campaign import CPU_TIME, Timings, read_outcomes, read_thresholds, read_timings
 from mexfdi.config import ConfigError, lecture_tables
 from mexfdi.fileio import write_text
 from mexfdi.lecture import TableSpec
@@ -24,8 +26,11 @@ from mexfdi.lecture import TableSpec
 MC_COLUMNS = (
     "fault_case", "fault_time", "false_alarm_rate", "correct_isolation_rate",
     "wrong_isolation_rate", "missed_fault_rate", "mean_detection_time", "mean_isolation_time",
-    "fault_alarm_probability", "monte_carlo_runs", "mean_cpu_time_s",
+    "fault_alarm_probability", "monte_carlo_runs",
 )
+#: The lecture's column measured of a machine: in the CPU-time table, not beside the rates.
+MEAN_CPU = "mean_cpu_time_s"
+CPU_COLUMNS = ("detector", "fault_case", "fault_time", "monte_carlo_runs", MEAN_CPU)
 MC_EXTRA = (
     "pre_onset_false_alarm_rate",
     "false_alarm_rate_lo", "false_alarm_rate_hi",
@@ -40,6 +45,13 @@ SINGLE_COLUMNS = (
     "max_rate", "min_detection_delay", "fault_detection", "fault_isolation",
     "not_isolable_from", "max_simulation_time_with_fault",
 )
+
+
+#: The footer of a Monte-Carlo table: where its measured times are.
+CPU_NOTE = "CPU and wall times: `timing/cpu_time.md` (measured on the machine, not reproduced)."
+#: The footer of every table: what made its bits.
+PROVENANCE_NOTE = ("Computed with the pinned numerics that `provenance.json` records (OpenBLAS "
+                   "kernel, numpy's code paths, numba's target).")
 
 
 def _row_order(spec: TableSpec, cells: Sequence[tuple[str, float]]) -> list[tuple[str, float]]:
@@ -99,6 +111,8 @@ def _fmt(v: Any, col: str) -> str:
         return str(int(v))
     if col == "fault_time":
         return f"{v:g}"
+    if col == MEAN_CPU:  # a run's share is about a millisecond: to the microsecond
+        return f"{v:.6f}"
     if isinstance(v, float):
         return "nan" if math.isnan(v) else f"{v:.3f}"
     return str(v)
@@ -115,7 +129,7 @@ def to_markdown(
     head = "| " + " | ".join(c.replace("_", " ") for c in cols) + " |"
     sep = "| " + " | ".join("---" for _ in cols) + " |"
     body = ["| " + " | ".join(_fmt(r[c], c) for c in cols) + " |" for r in rows]
-    return "\n".join([f"# {title}", "", head, sep, *body, "", *notes]) + "\n"
+    return "\n".join([f"# {title}", "", head, sep, *body, "", *notes, PROVENANCE_NOTE]) + "\n"
 
 
 def to_latex(
@@ -130,7 +144,7 @@ def to_latex(
         r"\toprule", " & ".join(esc(c.replace("_", " ")) for c in cols) + r" \\", r"\midrule",
     ]
     lines += [" & ".join(esc(_fmt(r[c], c)) for c in cols) + r" \\" for r in rows]
-    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}", f"% {PROVENANCE_NOTE}"]
     return "\n".join(lines) + "\n"
 
 
@@ -161,7 +175,7 @@ def vs_lecture(
                           for t in theirs_by_table] or ["—"]
                 cells.append(" / ".join([ours, *theirs]))
         out.append("| " + " | ".join(cells) + " |")
-    return "\n".join(out) + "\n"
+    return "\n".join([*out, "", PROVENANCE_NOTE]) + "\n"
 
 
 def wall_time_sentence(seconds: float) -> str:
@@ -173,11 +187,12 @@ def wall_time_sentence(seconds: float) -> str:
             f"minute(s) and {s:.2f} seconds.")
 
 
-def write_tables(cfg: Mapping[str, Any], outcomes: Sequence[str], thresholds_path: str,
-                 out: Path) -> None:
+def write_tables(cfg: Mapping[str, Any], outcomes: Sequence[str], timings: Sequence[str],
+                 thresholds_path: str, out: Path, timing_out: Path) -> None:
     """The tables stage: every table of the lecture's manifest (unless ``tables.lecture`` is
     false) and of ours, each detector's headline table and detection-time plot, and the
-    failure pattern, into ``out``.
+    failure pattern, into ``out``; the CPU and wall times of the campaign's shards
+    (``timings``) beside the lecture's into ``timing_out`` (:func:`write_cpu_times`).
 
     Raises
     ------
@@ -196,7 +211,7 @@ def write_tables(cfg: Mapping[str, Any], outcomes: Sequence[str], thresholds_pat
         if spec.detector in need:
             need[spec.detector].append(spec.setting)
     thresholds = read_thresholds(thresholds_path, need)
-    rows, wall = read_outcomes(outcomes, cfg, thresholds)
+    rows = read_outcomes(outcomes, cfg, thresholds)
     for spec in specs:
         if spec.detector not in detectors:
             raise ConfigError(f"config key 'design.detectors': table {spec.id} needs a detector "
@@ -208,18 +223,18 @@ def write_tables(cfg: Mapping[str, Any], outcomes: Sequence[str], thresholds_pat
         else:
             body = single_run_rows(rows, spec.detector, spec.setting, cells, spec)
             cols = lecture_cols = SINGLE_COLUMNS
-        notes = [_wall_note(wall, cells),
-                 thresholds[spec.detector]["settings"][spec.setting]["text"]]
-        if spec.kind == "monte_carlo" and not math.isnan(spec.wall_time_s):
-            notes.append("The lecture's: " + wall_time_sentence(spec.wall_time_s))
+        notes = [thresholds[spec.detector]["settings"][spec.setting]["text"]]
+        if spec.kind == "monte_carlo":
+            notes.append(CPU_NOTE)
         _write_table(out, spec.id, body, cols, lecture_cols,
                      f"Table {spec.id}: {spec.detector} faults, {spec.setting}", notes,
                      [spec] if spec.lecture else [])
     for d in detectors:
         family = [s for s in lecture if s.kind == "monte_carlo" and s.detector == d]
-        _write_headline(rows, cfg, thresholds, d, detectors[d], family, wall, out)
+        _write_headline(rows, cfg, thresholds, d, detectors[d], family, out)
         plots.detection_times(rows, d, "tuned_sigma", out / f"{d}_detection_times.png")
     _write_failures(rows, cfg, out)
+    write_cpu_times(read_timings(timings), cfg, lecture, timing_out)
 
 
 def _cells(cfg: Mapping[str, Any], faults: Sequence[str]) -> list[tuple[str, float]]:
@@ -230,7 +245,7 @@ def _cells(cfg: Mapping[str, Any], faults: Sequence[str]) -> list[tuple[str, flo
 
 def _write_headline(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any],
                     thresholds: Mapping[str, Any], detector: str, faults: Sequence[str],
-                    family: Sequence[TableSpec], wall: Mapping[str, float], out: Path) -> None:
+                    family: Sequence[TableSpec], out: Path) -> None:
     """``{detector}_headline.{tsv,md,tex}`` and ``_vs_lecture.md``: the detector's headline
     setting (chosen on the tuning runs) beside ``family``, the lecture's Monte-Carlo tables
     of its fault family."""
@@ -240,17 +255,68 @@ def _write_headline(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any],
     cells = _cells(cfg, faults)
     body = monte_carlo_rows(rows, detector, setting, cells, spec)
     cols = (*MC_COLUMNS, *MC_EXTRA)
-    notes = [_wall_note(wall, cells), thresholds[detector]["settings"][setting]["text"],
+    notes = [thresholds[detector]["settings"][setting]["text"],
              "Headline: the detector's best setting on the held-out tuning runs (false alarm, "
-             "then missed, then wrong isolation, then detection time)."]
+             "then missed, then wrong isolation, then detection time).", CPU_NOTE]
     _write_table(out, spec.id, body, cols, cols, f"{detector} detector, headline setting "
                  f"{setting}", notes, family, MC_COLUMNS)
 
 
-def _wall_note(wall: Mapping[str, float], cells: Sequence[tuple[str, float]]) -> str:
-    seconds = wall.get("None", 0.0) + sum(wall.get(f, 0.0) for f, _ in cells)
-    return (wall_time_sentence(seconds) + " (serial sum of this detector's shards; every "
+def _wall_sentence(wall: Mapping[str, float], cases: Sequence[str]) -> str:
+    seconds = wall.get("None", 0.0) + sum(wall.get(f, 0.0) for f in cases)
+    return (wall_time_sentence(seconds) + " (serial sum of the detector's shards; every "
             "threshold setting is judged in the same pass)")
+
+
+def cpu_time_rows(timings: Timings, detector: str,
+                  cells: Sequence[tuple[str, float]]) -> list[dict[str, Any]]:
+    """Per cell of ``detector``, the mean process time of a run and setting, s (columns
+    :data:`CPU_COLUMNS`): each batch's time is shared evenly by its runs and settings."""
+    mine = [r for r in timings.rows if r["detector"] == detector]
+    out = []
+    for case, t in cells:
+        cpu = [r[CPU_TIME] for r in mine if r["fault_case"] == case and r["fault_time"] == t]
+        runs = {r["run"] for r in mine if r["fault_case"] == case and r["fault_time"] == t}
+        out.append({"detector": detector, "fault_case": case, "fault_time": t,
+                    "monte_carlo_runs": len(runs),
+                    MEAN_CPU: sum(cpu) / len(cpu) if cpu else math.nan})
+    return out
+
+
+def write_cpu_times(timings: Timings, cfg: Mapping[str, Any], lecture: Sequence[TableSpec],
+                    out: Path) -> None:
+    """``cpu_time.{tsv,md}`` in ``out``: the lecture's CPU-time column and wall-time sentence
+    for our campaign, per detector and cell, beside the lecture's Monte-Carlo tables of the
+    detector's fault family (the Markdown). Measured: they differ from run to run."""
+    body, lines = [], []
+    for d, faults in ((d["name"], d["faults"]) for d in cfg["design"]["detectors"]):
+        rows = cpu_time_rows(timings, d, _cells(cfg, faults))
+        body += rows
+        family = [s for s in lecture if s.kind == "monte_carlo" and s.detector == d]
+        theirs = [{(r["fault_case"], float(r["fault_time"])): r for r in lec.rows(s)}
+                  for s in family]
+        ids = " / ".join(s.id for s in family)
+        cols = ["fault case", "fault time", "runs", "mean cpu time s"]
+        if family:
+            cols.append(f"lecture {ids}")
+        lines += [f"## {d} detector", "", "| " + " | ".join(cols) + " |",
+                  "| " + " | ".join("---" for _ in cols) + " |"]
+        for r in rows:
+            cells = [r["fault_case"], _fmt(r["fault_time"], "fault_time"),
+                     _fmt(r["monte_carlo_runs"], "monte_carlo_runs"), _fmt(r[MEAN_CPU], MEAN_CPU)]
+            if family:
+                key = (r["fault_case"], r["fault_time"])
+                cells.append(" / ".join(t[key][MEAN_CPU] if key in t else "—" for t in theirs))
+            lines.append("| " + " | ".join(cells) + " |")
+        lines += ["", _wall_sentence(timings.wall_s, faults)]
+        lines += [f"The lecture's table {s.id}: {wall_time_sentence(s.wall_time_s)}"
+                  for s in family if not math.isnan(s.wall_time_s)]
+        lines.append("")
+    write_text(out / "cpu_time.tsv", to_tsv(body, CPU_COLUMNS))
+    write_text(out / "cpu_time.md", "\n".join(["# CPU time of the Monte-Carlo campaign", "",
+                                               "Process time per run and setting, s, and the "
+                                               "wall time of the campaign's shards, measured on "
+                                               "this machine.", "", *lines]))
 
 
 def _write_table(out: Path, table_id: str, body: Sequence[Mapping[str, Any]],

@@ -35,7 +35,10 @@ for job in CAMPAIGN_JOBS:
             detectors=rules.design.output.detectors,
             banks=rules.design.output.banks,
         output:
-            [f"results/campaign/{s.id}.parquet" for s in job.shards],
+            outcomes=[f"results/campaign/{s.id}.parquet" for s in job.shards],
+            # What the job measured (process and wall times): not part of the outcomes,
+            # which are the same bits on any machine.
+            timing=[f"results/timing/campaign/{s.id}.parquet" for s in job.shards],
         log:
             f"results/logs/campaign/{job.id}.log",
         benchmark:
@@ -50,8 +53,8 @@ for job in CAMPAIGN_JOBS:
             shards=[s.id for s in job.shards],
         shell:
             "python -m mexfdi campaign-shard --config {input.cfg} --shard {params.shards}"
-            " --thresholds {input.thresholds} --detectors {input.detectors} --out {output}"
-            " 2> {log}"
+            " --thresholds {input.thresholds} --detectors {input.detectors}"
+            " --out {output.outcomes} --timing {output.timing} 2> {log}"
 
 
 rule tables:
@@ -59,6 +62,7 @@ rule tables:
         cfg=RESOLVED,
         thresholds="results/tuning/thresholds.json",
         outcomes=expand("results/campaign/{shard}.parquet", shard=SHARDS),
+        timing=expand("results/timing/campaign/{shard}.parquet", shard=SHARDS),
     output:
         lecture=report(
             expand("results/tables/{id}.tsv", id=TABLE_IDS),
@@ -104,6 +108,12 @@ rule tables:
             category="Monte-Carlo campaign",
         ),
         failures_tsv="results/tables/failures.tsv",
+        cpu_time=report(
+            "results/timing/cpu_time.md",
+            caption="../report/cpu_time.rst",
+            category="Monte-Carlo campaign",
+        ),
+        cpu_time_tsv="results/timing/cpu_time.tsv",
         detection_times=report(
             expand(
                 "results/tables/{detector}_detection_times.png", detector=DETECTORS
@@ -122,6 +132,8 @@ rule tables:
         runtime=10,
     params:
         out_dir=subpath(output.failures, parent=True),
+        timing_dir=subpath(output.cpu_time, parent=True),
     shell:
         "python -m mexfdi tables --config {input.cfg} --outcomes {input.outcomes}"
-        " --thresholds {input.thresholds} --out-dir {params.out_dir} 2> {log}"
+        " --timing {input.timing} --thresholds {input.thresholds}"
+        " --out-dir {params.out_dir} --timing-dir {params.timing_dir} 2> {log}"

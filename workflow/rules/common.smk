@@ -4,6 +4,7 @@
 # Snakemake's validator then checks the same schema.
 from mexfdi import config as mexfdi_config
 from mexfdi import jobenv
+from mexfdi import provenance as mexfdi_provenance
 from mexfdi.campaign import jobs as campaign_jobs
 
 mexfdi_config.validate(config)
@@ -49,3 +50,32 @@ rule resolved_config:
     shell:
         "printf '%s' {params.text:q} | python -m mexfdi config --config - --out {output.cfg}"
         " 2> {log}"
+
+
+rule provenance:
+    """What computed the study (commit, config, packages, CPU, the BLAS kernel and numerics
+    in use), recorded by a job run as every stage's is."""
+    input:
+        cfg=RESOLVED,
+    output:
+        report(
+            "results/provenance.json",
+            caption="../report/provenance.rst",
+            category="Provenance",
+        ),
+    log:
+        "results/logs/provenance.log",
+    benchmark:
+        "results/benchmarks/provenance.tsv"
+    conda:
+        CONDA_ENV
+    resources:
+        mem_mb=500,
+        runtime=5,
+    params:
+        # Rewritten when the code changes (Snakemake reruns a job whose params changed).
+        code=mexfdi_provenance.git_record(workflow.basedir),
+        root=workflow.basedir,
+    shell:
+        "python -m mexfdi provenance --config {input.cfg} --out {output}"
+        " --root {params.root:q} 2> {log}"
