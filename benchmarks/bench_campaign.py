@@ -48,7 +48,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def one_batch(results: Path, case: str, runs: int, times: int = 1) -> dict[str, float]:
     """CPU seconds and peak RSS (MB) of a job of one shard of ``runs`` runs at each of the
     first ``times`` fault times, in this process."""
-    from mexfdi.campaign import FAULT_FREE, Shard
+    from mexfdi.campaign.shards import FAULT_FREE, Shard
 
     # What a campaign job does with a shard of the case (at the first campaign fault time),
     # without the files: simulate and judge campaign.batch_runs runs at a time, with the
@@ -63,7 +63,7 @@ def one_batch(results: Path, case: str, runs: int, times: int = 1) -> dict[str, 
 def one_job(results: Path, index: int) -> dict[str, float]:
     """CPU seconds, runs and peak RSS (MB) of the study's campaign job ``index``, in this
     process, without its files."""
-    from mexfdi.campaign import jobs
+    from mexfdi.campaign.shards import jobs
 
     cfg, detectors, doc = _study(results, lambda d: True)
     job = jobs(cfg)[index]
@@ -76,8 +76,8 @@ def _study(results: Path, wanted: Callable[[Mapping[str, Any]], bool]
     """A finished study's config, the detectors of its config entries that ``wanted``
     accepts, and their thresholds document."""
     from mexfdi import config
-    from mexfdi.campaign import read_thresholds
-    from mexfdi.detector import Detector
+    from mexfdi.detection.detector import Detector
+    from mexfdi.files.thresholds import read_thresholds
 
     cfg = config.load(results / "config.json")
     detectors = [Detector.load(results / "design" / f"{d['name']}.json")
@@ -90,7 +90,7 @@ def _study(results: Path, wanted: Callable[[Mapping[str, Any]], bool]
 def _timed(cfg: Mapping[str, Any], detectors: Sequence[Any], doc: Mapping[str, Any],
            todo: Sequence[Any]) -> dict[str, float]:
     """CPU seconds and peak RSS (MB) of ``campaign.run_shards`` of ``todo``."""
-    from mexfdi.campaign import run_shards
+    from mexfdi.campaign.shards import run_shards
 
     t0 = time.process_time()
     run_shards(cfg, detectors, doc, todo)
@@ -110,7 +110,7 @@ def _child(results: Path, *args: str) -> dict[str, float]:
 def study_jobs(results: Path) -> None:
     """Print every campaign job's CPU per run and the campaign's."""
     from mexfdi import config
-    from mexfdi.campaign import jobs
+    from mexfdi.campaign.shards import jobs
 
     todo = jobs(config.load(results / "config.json"))
     cpu = runs = 0.0

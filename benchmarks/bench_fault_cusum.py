@@ -9,7 +9,7 @@ Case: the default study's thruster detector in shape (a signature system of 15 s
 residual components, 6 input columns, 14 whitening bins), 25 runs × 10000 samples of white
 whitened residuals, and two input changes: a valve stuck closed (a change on 15 % of the
 samples, the commanded pulses) and one stuck open (a change on 97 %). Reported: the best of
-``--repeat`` calls of the compiled recursion (``mexfdi.fault_cusum._cusum``, what
+``--repeat`` calls of the compiled recursion (``mexfdi.detection.fault_cusum._cusum``, what
 :meth:`FaultCusum.statistics` runs once per fault), in ms per run, and the ratio to its numpy
 reference (``cusum_reference``, one sample at a time) timed on ``--baseline-samples`` samples
 and scaled linearly; the two are checked to agree on those samples.
@@ -22,7 +22,13 @@ import timeit
 
 import numpy as np
 
-from mexfdi.fault_cusum import SignatureSystem, _cusum, cusum_reference, rest_state, state_size
+from mexfdi.detection.fault_cusum import (
+    SignatureSystem,
+    _cusum,
+    cusum_reference,
+    rest_state,
+    state_size,
+)
 
 
 def main() -> None:

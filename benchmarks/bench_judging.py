@@ -8,11 +8,11 @@ Usage (from the project root)::
 Case: the default study's thruster detector in shape (3 selected directional residuals of 3
 components, 4 faults, a symptom window and burn-in of 200 samples, persistence 1), a fixed
 band, a fault from sample 3000 in half the runs and a quarter of the runs stopping early.
-Timed, best of ``--repeat``: :func:`mexfdi.detector.judge` as a campaign cell calls it for
+Timed, best of ``--repeat``: :func:`mexfdi.detection.detector.judge` as a campaign cell calls it for
 each band setting (the selected residuals picked once, the alarms and outcome in one
 compiled pass per run), and the same outcome read array by array from the library's
 functions: the band's alarms, persistence, burn-in, the symptom memory
-(``trailing_count``), :func:`mexfdi.isolation.isolate_signature` and the outcome of the
+(``trailing_count``), :func:`mexfdi.detection.isolation.isolate_signature` and the outcome of the
 alarms and decisions. The two outcomes are checked equal; the ratio is printed.
 """
 
@@ -30,9 +30,9 @@ os.environ.update(jobenv.threads(1))  # a campaign job's BLAS threads, before nu
 
 import numpy as np
 
-from mexfdi import evaluation as ev
-from mexfdi import isolation as iso
-from mexfdi.detector import (
+from mexfdi.detection import evaluation as ev
+from mexfdi.detection import isolation as iso
+from mexfdi.detection.detector import (
     Detector,
     Outcome,
     _outcome,

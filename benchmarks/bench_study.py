@@ -40,13 +40,13 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The module each stage's job imports after ``mexfdi.cli`` (benchmark file → stage).
 STAGE_MODULES = {
     "config": "mexfdi.config",
-    "datasets": "mexfdi.datasets",
-    "models": "mexfdi.ident.study",
-    "design": "mexfdi.design",
-    "thresholds": "mexfdi.tuning",
-    "campaign": "mexfdi.campaign",
-    "tables": "mexfdi.tables",
-    "recordings": "mexfdi.recording",
+    "datasets": "mexfdi.stages.datasets",
+    "models": "mexfdi.stages.models",
+    "design": "mexfdi.stages.design",
+    "thresholds": "mexfdi.stages.thresholds",
+    "campaign": "mexfdi.stages.campaign",
+    "tables": "mexfdi.stages.tables",
+    "recordings": "mexfdi.stages.recordings",
 }
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mexfdi.adaptive import AdaptiveThreshold, fit_adaptive
-from mexfdi.evaluation import outside
+from mexfdi.detection.adaptive import AdaptiveThreshold, fit_adaptive
+from mexfdi.detection.evaluation import outside
 
 
 def test_adaptive_threshold_recovers_activity_envelope() -> None:

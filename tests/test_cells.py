@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from mexfdi import config
-from mexfdi.cells import cell_draws, dormant, first_action, scenario, simulate_cell
+from mexfdi.campaign.cells import cell_draws, dormant, first_action, scenario, simulate_cell
 
 
 def test_dormant_runs_are_exactly_the_runs_the_fault_never_touched() -> None:
@@ -98,7 +98,7 @@ def test_an_unknown_shard_is_a_config_error_from_the_cli(tmp_path, capsys) -> No
 
 def test_jobs_deal_every_shard_once_in_jobs_of_at_most_shards_per_job() -> None:
     from mexfdi import config
-    from mexfdi.campaign import jobs, shards
+    from mexfdi.campaign.shards import jobs, shards
 
     root = Path(__file__).resolve().parents[1]
     cfg = config.load(root / "config" / "config.yaml")
@@ -147,10 +147,11 @@ def test_a_jobs_faulty_shards_resumed_from_one_fault_free_base_judge_as_alone(
     residuals and actuator-fault CUSUMs; a thin job simulates its one shard from sample 0.
     Every outcome row is the same but the CPU time."""
     from mexfdi import config as cfgmod
-    from mexfdi.campaign import FAULT_FREE, _fault_free_base, read_thresholds, run_shards
-    from mexfdi.campaign import shards as campaign_shards
-    from mexfdi.detector import load_configured
-    from mexfdi.fault_cusum import FaultCusum
+    from mexfdi.campaign.shards import FAULT_FREE, _fault_free_base, run_shards
+    from mexfdi.campaign.shards import shards as campaign_shards
+    from mexfdi.detection.detector import load_configured
+    from mexfdi.detection.fault_cusum import FaultCusum
+    from mexfdi.files.thresholds import read_thresholds
 
     resumed = []
     real = FaultCusum.resumed
@@ -196,12 +197,12 @@ def test_tuning_cells_resumed_from_the_fault_free_cell_are_the_cells_from_sample
     CUSUMs from its saved recursions: each cell, its residuals, its activity and its outcomes
     are those computed from sample 0, bit for bit."""
     from mexfdi import config as cfgmod
-    from mexfdi import tuning
-    from mexfdi.campaign import read_thresholds, settings
-    from mexfdi.cells import cell_residuals, judge_cell
-    from mexfdi.detector import load_configured
-    from mexfdi.fault_cusum import FaultCusum
+    from mexfdi.campaign.cells import cell_residuals, judge_cell
+    from mexfdi.detection.detector import load_configured
+    from mexfdi.detection.fault_cusum import FaultCusum
+    from mexfdi.files.thresholds import read_thresholds, settings
     from mexfdi.spacecraft.faults import all_actuator
+    from mexfdi.stages import thresholds as tuning
 
     res = study / "results"
     cfg = cfgmod.load(res / "config.json")

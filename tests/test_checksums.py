@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from mexfdi import checksums, cli
+from mexfdi import cli
+from mexfdi.files import checksums
 
 #: Reproducible files of the synthetic study: relative path → content.
 PRODUCTS = {

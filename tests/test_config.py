@@ -16,9 +16,10 @@ import pytest
 import yaml
 
 from mexfdi import cli, config
-from mexfdi.campaign import shards
+from mexfdi.campaign.cells import simulate_scenario
+from mexfdi.campaign.shards import shards
 from mexfdi.config import ConfigError
-from mexfdi.datasets import simulate_scenario, write_scenario
+from mexfdi.stages.datasets import write_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = (ROOT / "config" / "config.yaml", ROOT / "config" / "test.yaml")

@@ -22,9 +22,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mexfdi import config
-from mexfdi.campaign import shards
+from mexfdi.campaign.shards import shards
 from mexfdi.config import ConfigError
-from mexfdi.tuning import grid
+from mexfdi.stages.thresholds import grid
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = (ROOT / "config" / "config.yaml", ROOT / "config" / "test.yaml")

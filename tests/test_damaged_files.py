@@ -23,13 +23,16 @@ import pytest
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from mexfdi import cli, config, fileio, signals, telemetry_files
-from mexfdi.campaign import OutcomeError, ThresholdsError, read_outcomes, read_thresholds
-from mexfdi.design import load_model
-from mexfdi.detector import Detector, DetectorError
+from mexfdi import cli, config, fileio, signals
+from mexfdi.campaign.outcomes import read_outcomes
+from mexfdi.detection.detector import Detector, DetectorError
+from mexfdi.errors import OutcomeError, ThresholdsError
+from mexfdi.files import telemetry as telemetry_files
+from mexfdi.files.thresholds import read_thresholds
 from mexfdi.ident.errors import ModelFileError, SweepFileError
-from mexfdi.ident.study import read_sweep
 from mexfdi.residuals.bankfile import ResidualFileError, load_bank
+from mexfdi.stages.design import load_model
+from mexfdi.stages.models import read_sweep
 from mexfdi.telemetry import Telemetry
 
 pytestmark = pytest.mark.workflow
@@ -423,7 +426,7 @@ def test_kill_during_write_then_rerun_leaves_no_temp_and_a_complete_file(
     script = textwrap.dedent(f"""
         import sys, time
         import pyarrow.parquet as pq
-        from mexfdi import telemetry_files
+        from mexfdi.files import telemetry as telemetry_files
         tel = telemetry_files.read(sys.argv[1])
         if sys.argv[2] == "hang":
             real = pq.write_table

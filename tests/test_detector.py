@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy import signal, stats
 
-from mexfdi import evaluation as ev
-from mexfdi import isolation as iso
-from mexfdi.adaptive import AdaptiveThreshold
-from mexfdi.detector import (
+from mexfdi.detection import evaluation as ev
+from mexfdi.detection import isolation as iso
+from mexfdi.detection.adaptive import AdaptiveThreshold
+from mexfdi.detection.detector import (
     Detector,
     DetectorError,
     _best_alarming,
@@ -21,9 +21,9 @@ from mexfdi.detector import (
     judge,
     latch,
 )
-from mexfdi.matched import Matched, weighted_mean
-from mexfdi.schedule import ModeSchedule
-from mexfdi.statistical import Chi2, Cusum, chi2_statistic, cusum_alarms
+from mexfdi.detection.matched import Matched, weighted_mean
+from mexfdi.detection.schedule import ModeSchedule
+from mexfdi.detection.statistical import Chi2, Cusum, chi2_statistic, cusum_alarms
 
 
 def _detector(signature: list[list[int]], selected: tuple[int, ...], window: int = 1) -> Detector:
@@ -151,7 +151,7 @@ def test_bad_detector_file(tmp_path) -> None:
 
 
 def test_cusum_and_adaptive_evaluators_give_directional_alarms() -> None:
-    from mexfdi.detector import channel_alarms
+    from mexfdi.detection.detector import channel_alarms
 
     rng = np.random.default_rng(1)
     r = rng.standard_normal((2, 300, 2))
@@ -174,7 +174,7 @@ def test_cusum_and_adaptive_evaluators_give_directional_alarms() -> None:
 def test_alarms_of_the_selected_residuals_alone_are_those_of_all_selected() -> None:
     # judge evaluates a per-residual threshold on the selected directional residuals only;
     # every setting kind must give the same alarms as evaluating all and selecting after.
-    from mexfdi.detector import channel_alarms
+    from mexfdi.detection.detector import channel_alarms
 
     rng = np.random.default_rng(3)
     r = rng.standard_normal((2, 400, 3)) * np.array([1.0, 2.0, 0.5])
@@ -191,7 +191,7 @@ def test_alarms_of_the_selected_residuals_alone_are_those_of_all_selected() -> N
 
 
 def test_chi2_evaluator_detects_with_the_test_and_isolates_by_direction() -> None:
-    from mexfdi.detector import channel_alarms
+    from mexfdi.detection.detector import channel_alarms
 
     rng = np.random.default_rng(2)
     chi = Chi2.fit(rng.standard_normal((1, 20000, 3)), arl=1e4)

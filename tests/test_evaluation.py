@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from mexfdi import evaluation as ev
-from mexfdi.setting_fields import SettingFieldError
+from mexfdi.detection import evaluation as ev
+from mexfdi.detection.setting_fields import SettingFieldError
 
 
 def test_th_band_by_hand_with_negative_minima() -> None:

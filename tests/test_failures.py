@@ -1,4 +1,5 @@
-"""The failure-pattern table (``mexfdi.failures``): the lecture's single-run tables read back
+"""The failure-pattern table (``mexfdi.campaign.failures``): the lecture's single-run tables read
+back
 against their own TSV values, and the cell rules (fate, criterion, factor-2 time match) on
 hand-made cells."""
 
@@ -8,7 +9,7 @@ import math
 
 import pytest
 
-from mexfdi import failures as fl
+from mexfdi.campaign import failures as fl
 
 
 def test_lecture_failures_read_from_single_run_tables() -> None:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from mexfdi import signals
-from mexfdi.fault_cusum import (
+from mexfdi.detection.fault_cusum import (
     FaultCusum,
     FaultCusumError,
     SignatureSystem,
@@ -24,11 +24,11 @@ from mexfdi.fault_cusum import (
     state_size,
     whiten_by_bin,
 )
-from mexfdi.matched import weighted_mean
+from mexfdi.detection.matched import weighted_mean
+from mexfdi.detection.schedule import ModeSchedule
+from mexfdi.detection.setting_fields import SettingFieldError
 from mexfdi.residuals.generation import residuals
 from mexfdi.residuals.observer import Observer, ResidualBank
-from mexfdi.schedule import ModeSchedule
-from mexfdi.setting_fields import SettingFieldError
 from mexfdi.spacecraft.faults import Fault
 
 TS = 0.1

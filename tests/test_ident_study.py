@@ -9,7 +9,8 @@ import pytest
 from mexfdi import signals, telemetry
 from mexfdi.ident import vaf
 from mexfdi.ident.errors import IdentificationError
-from mexfdi.ident.study import ModelSpec, columns, records, sweep, vaf_table
+from mexfdi.signals import columns
+from mexfdi.stages.models import ModelSpec, records, sweep, vaf_table
 
 
 def _known_system(seed: int, n_samples: int = 4000) -> tuple[telemetry.Telemetry, dict]:

@@ -4,7 +4,7 @@ pair of them through the bank equal to the weighted share computed by hand."""
 import numpy as np
 import pytest
 
-from mexfdi import indicators
+from mexfdi.residuals import indicators
 from mexfdi.residuals.generation import residuals
 from mexfdi.residuals.observer import ResidualBank
 from mexfdi.residuals.structured import redundancy_observer

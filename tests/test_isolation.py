@@ -1,5 +1,5 @@
-"""Fault signatures (mexfdi.signatures), residual-set choice, isolability and isolation
-decisions (mexfdi.isolation).
+"""Fault signatures (mexfdi.detection.signatures), residual-set choice, isolability and isolation
+decisions (mexfdi.detection.isolation).
 
 The structural-vs-simulated tests use a known linear "spacecraft": three decoupled axes
 (one gyro output each) driven by four on/off thrusters through a known incidence pattern,
@@ -19,10 +19,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mexfdi import config, signals
-from mexfdi.datasets import simulate_scenario
-from mexfdi.design import identical_readings, signatures_tsv
-from mexfdi.evaluation import Band, th_band
-from mexfdi.isolation import (
+from mexfdi.campaign.cells import simulate_scenario
+from mexfdi.detection.evaluation import Band, th_band
+from mexfdi.detection.isolation import (
     AMBIGUOUS,
     NO_ALARM,
     choose_residual_set,
@@ -31,9 +30,7 @@ from mexfdi.isolation import (
     isolate_signature,
     isolate_voting,
 )
-from mexfdi.residuals.generation import residual_norms, residuals
-from mexfdi.residuals.observer import Observer, ResidualBank
-from mexfdi.signatures import (
+from mexfdi.detection.signatures import (
     FaultEntryPoint,
     IsolationError,
     Signature,
@@ -42,7 +39,10 @@ from mexfdi.signatures import (
     simulated_signature,
     structural_signature,
 )
+from mexfdi.residuals.generation import residual_norms, residuals
+from mexfdi.residuals.observer import Observer, ResidualBank
 from mexfdi.spacecraft import Fault
+from mexfdi.stages.design import identical_readings, signatures_tsv
 
 # The lecture's tables ("Analytical Performance Analysis (13)–(14)"), as in workflow/lecture/*.tsv.
 LECTURE_3RES = """fault_case\tr1\tr2\tr3\tdetection_delay

@@ -4,7 +4,7 @@ would make by themselves gives the same bits.
 A host's CPU picks OpenBLAS's kernel, numpy's widest code paths and numba's target; the job
 environment (``mexfdi.jobenv``) pins all three. Each variant here sets what another machine
 would pick in the caller's environment and runs the whole test study; every reproducible file
-(``mexfdi.checksums``) must equal the plainly run study's. The reference that the variants do
+(``mexfdi.files.checksums``) must equal the plainly run study's. The reference that the variants do
 change the bits: the same variable with the pinning switched off changes the models.
 """
 
@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from mexfdi import checksums, jobenv
+from mexfdi import jobenv
+from mexfdi.files import checksums
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.workflow

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from mexfdi import metrics
-from mexfdi.detector import Outcome
+from mexfdi.campaign import metrics
+from mexfdi.detection.detector import Outcome
 
 
 def _outcome(fa, det, dt, dec, it) -> Outcome:

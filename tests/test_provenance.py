@@ -17,7 +17,8 @@ from typing import Any
 import pytest
 
 from mexfdi import config as cfgmod
-from mexfdi import jobenv, provenance
+from mexfdi import jobenv
+from mexfdi.stages import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 

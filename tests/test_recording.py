@@ -13,14 +13,13 @@ from rerun.chunk import RrdReader
 
 import mexfdi.ident as mi
 from mexfdi import cli, config, signals
-from mexfdi import evaluation as ev
-from mexfdi import recording as rec
-from mexfdi.cells import scenario, simulate_cell
-from mexfdi.datasets import simulate_scenario
-from mexfdi.detector import Detector, judge
+from mexfdi.campaign.cells import scenario, simulate_cell, simulate_scenario
+from mexfdi.detection import evaluation as ev
+from mexfdi.detection.detector import Detector, judge
 from mexfdi.residuals.bankfile import save_bank
 from mexfdi.residuals.structured import dedicated_output_bank
 from mexfdi.spacecraft import Spacecraft
+from mexfdi.stages import recordings as rec
 
 ROOT = Path(__file__).resolve().parents[1]
 N_SAMPLES = 900  # 90 s: the fault of config/test.yaml is at 50 s

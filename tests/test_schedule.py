@@ -5,9 +5,9 @@ other, with a transient at every mode change."""
 import numpy as np
 import pytest
 
-from mexfdi.detector import Detector, directional, judge
-from mexfdi.matched import Matched
-from mexfdi.schedule import ModeSchedule, ScheduleError, mode_clock
+from mexfdi.detection.detector import Detector, directional, judge
+from mexfdi.detection.matched import Matched
+from mexfdi.detection.schedule import ModeSchedule, ScheduleError, mode_clock
 
 
 def test_mode_clock_counts_samples_since_each_change() -> None:

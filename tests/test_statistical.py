@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mexfdi.evaluation import first_true
-from mexfdi.setting_fields import SettingFieldError
-from mexfdi.statistical import (
+from mexfdi.detection.evaluation import first_true
+from mexfdi.detection.setting_fields import SettingFieldError
+from mexfdi.detection.statistical import (
     Chi2,
     Cusum,
     chi2_statistic,

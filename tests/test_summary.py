@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from mexfdi import summary
+from mexfdi.stages import summary
 
 ROOT = Path(__file__).resolve().parents[1]
 COLS = ("fault_case", "fault_time", "correct_isolation_rate", "median_detection_time",

@@ -8,8 +8,9 @@ import math
 import pytest
 from scipy import stats
 
-from mexfdi import lecture, metrics
-from mexfdi import tables as tb
+from mexfdi.campaign import metrics
+from mexfdi.files import lecture
+from mexfdi.stages import tables as tb
 
 
 def _o(case, t, run, *, fa=False, det=True, ok=True, dt=1.0, it=2.0, cpu=0.5, setting="s",
@@ -167,7 +168,7 @@ def test_vs_lecture_puts_every_lecture_table_beside_ours() -> None:
 
 
 def test_cpu_time_rows_by_hand() -> None:
-    from mexfdi.campaign import Timings
+    from mexfdi.campaign.outcomes import Timings
 
     def t(case, ft, run, cpu, setting="s"):
         return {"detector": "thruster", "setting": setting, "fault_case": case,

@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 from mcap.reader import SeekingReader, make_reader
 from mcap.writer import Writer
 
-from mexfdi import signals, telemetry_files
+from mexfdi import signals
+from mexfdi.files import telemetry as telemetry_files
 from mexfdi.telemetry import Telemetry
 
 K = len(signals.COLUMNS)

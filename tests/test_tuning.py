@@ -7,10 +7,10 @@ import zlib
 import numpy as np
 
 from mexfdi import config
-from mexfdi.cells import scenario
+from mexfdi.campaign.cells import scenario
 from mexfdi.spacecraft import Spacecraft, draw
 from mexfdi.spacecraft.scenario import run_seed
-from mexfdi.tuning import choose, grid
+from mexfdi.stages.thresholds import choose, grid
 
 
 def _row(p, fa, miss, wrong, delay):

@@ -21,13 +21,14 @@ import yaml
 from packaging.requirements import Requirement
 from packaging.specifiers import SpecifierSet
 
-from mexfdi import checksums, cli, config, lecture, telemetry_files, tsv
-from mexfdi.datasets import simulate_scenario
-from mexfdi.design import SIGNATURE_COLUMNS
-from mexfdi.detector import Detector
+from mexfdi import cli, config, signals, tsv
+from mexfdi.campaign.cells import simulate_scenario
+from mexfdi.detection.detector import Detector
+from mexfdi.files import checksums, lecture
+from mexfdi.files import telemetry as telemetry_files
 from mexfdi.ident import StateSpaceModel
-from mexfdi.ident.study import columns
-from mexfdi.tuning import choose
+from mexfdi.stages.design import SIGNATURE_COLUMNS
+from mexfdi.stages.thresholds import choose
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.workflow
@@ -75,7 +76,7 @@ def test_models_tables_and_files(study: Path) -> None:
         assert int(r["order"]) == min(ok)
         model = StateSpaceModel.load(res / "models" / f"{r['model']}.npz")
         assert model.n_states == int(r["order"]) or model.meta["method"] in ("arx", "eiv")
-        assert model.meta["outputs"] == columns(
+        assert model.meta["outputs"] == signals.columns(
             next(m for m in cfg["ident"]["models"] if m["name"] == r["model"])["outputs"]
         )
         sys_ = model.to_statespace()

@@ -15,55 +15,33 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from mexfdi import __version__
-from mexfdi import config as cfgmod
-from mexfdi.campaign import OutcomeError, ThresholdsError
-from mexfdi.checksums import ManifestError
-from mexfdi.detector import DetectorError
-from mexfdi.evaluation import EvaluationError
-from mexfdi.ident.errors import IdentificationError, ModelFileError
-from mexfdi.residuals.observer import ResidualError
-from mexfdi.schedule import ScheduleError
-from mexfdi.signals import TelemetryError
-from mexfdi.signatures import IsolationError
-from mexfdi.spacecraft.faults import FaultError
-from mexfdi.summary import SummaryError
+from mexfdi import __version__, errors
 
 log = logging.getLogger("mexfdi")
 
-#: Errors that mean "bad input", reported without a traceback.
-_INPUT_ERRORS: tuple[type[Exception], ...] = (
-    cfgmod.ConfigError,
-    FaultError,
-    TelemetryError,
-    IdentificationError,
-    ModelFileError,
-    ResidualError,
-    IsolationError,
-    EvaluationError,
-    ScheduleError,
-    DetectorError,
-    ThresholdsError,
-    OutcomeError,
-    ManifestError,
-    SummaryError,
-)
+#: Errors that mean "bad input", reported without a traceback: every typed error of the
+#: project (:mod:`mexfdi.errors`, which imports nothing, so no stage loads to catch them).
+_INPUT_ERRORS: tuple[type[Exception], ...] = tuple(getattr(errors, n) for n in errors.__all__)
 
 
 def _config(args: argparse.Namespace) -> dict:
-    return cfgmod.load(*args.config)
+    from mexfdi import config
+
+    return config.load(*args.config)
 
 
 def cmd_config(args: argparse.Namespace) -> None:
     """Validate and merge config files; write the resolved config as JSON."""
+    from mexfdi import config
+
     cfg = _config(args)
-    cfgmod.write_resolved(cfg, args.out)
-    log.info("config %s valid, written to %s", cfgmod.config_hash(cfg), args.out)
+    config.write_resolved(cfg, args.out)
+    log.info("config %s valid, written to %s", config.config_hash(cfg), args.out)
 
 
 def cmd_datasets(args: argparse.Namespace) -> None:
     """Simulate one scenario and write its telemetry (Parquet and/or MCAP)."""
-    from mexfdi.datasets import write_scenario
+    from mexfdi.stages.datasets import write_scenario
 
     t0 = time.perf_counter()
     tel = write_scenario(_config(args), args.scenario, args.out)
@@ -73,7 +51,7 @@ def cmd_datasets(args: argparse.Namespace) -> None:
 
 def cmd_models(args: argparse.Namespace) -> None:
     """Order sweep of one model set: fit, score, select; write the sweep, plots and model."""
-    from mexfdi.ident.study import fit_model_set
+    from mexfdi.stages.models import fit_model_set
 
     fit_model_set(_config(args), args.model, args.ident, args.valid, args.sweep, args.vaf_plot,
                   args.sv_plot, args.out)
@@ -81,14 +59,14 @@ def cmd_models(args: argparse.Namespace) -> None:
 
 def cmd_vaf_table(args: argparse.Namespace) -> None:
     """Merge the per-model sweeps into order_sweep.tsv and the lecture-style vaf_table.tsv."""
-    from mexfdi.ident.study import merge_sweeps
+    from mexfdi.stages.models import merge_sweeps
 
     merge_sweeps(args.sweeps, args.order_sweep, args.vaf_table)
 
 
 def cmd_design(args: argparse.Namespace) -> None:
     """Residual banks, fault signatures and residual-set choice of every detector."""
-    from mexfdi.design import write_design
+    from mexfdi.stages.design import write_design
 
     write_design(_config(args), args.ident, args.tune, args.models, args.lecture,
                  Path(args.out_dir))
@@ -98,22 +76,23 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     """Tune th and σ of every detector on held-out tuning runs; validate on a second set."""
     from pathlib import Path
 
-    from mexfdi import telemetry_files
-    from mexfdi.campaign import write_thresholds
-    from mexfdi.detector import load_configured
-    from mexfdi.tuning import thresholds_stage
+    from mexfdi.detection.detector import load_configured
+    from mexfdi.files import telemetry as telemetry_files
+    from mexfdi.files.thresholds import write_thresholds
+    from mexfdi.stages.thresholds import thresholds_stage
 
     cfg = _config(args)
     tune = telemetry_files.read(args.tune, ts=float(cfg["ts"]), n_samples=int(cfg["n_samples"]))
     detectors = [load_configured(cfg, p) for p in args.detectors]
     doc = thresholds_stage(cfg, tune, detectors, Path(args.out_dir))
-    write_thresholds(args.out or Path(args.out_dir) / "thresholds.json", doc)
+    write_thresholds(args.out or Path(args.out_dir) / "thresholds.json",
+                     {d: t.entry() for d, t in doc.items()})
 
 
 def cmd_merge_thresholds(args: argparse.Namespace) -> None:
     """One thresholds.json from per-detector ones (the thresholds stage runs a job per
     detector)."""
-    from mexfdi.campaign import merge_thresholds, write_thresholds
+    from mexfdi.files.thresholds import merge_thresholds, write_thresholds
 
     write_thresholds(args.out, merge_thresholds(args.parts))
 
@@ -121,7 +100,7 @@ def cmd_merge_thresholds(args: argparse.Namespace) -> None:
 def cmd_campaign_shard(args: argparse.Namespace) -> None:
     """Monte-Carlo shards: simulate, generate residuals, judge every setting; a Parquet file
     per shard."""
-    from mexfdi.campaign import shard_stage
+    from mexfdi.stages.campaign import shard_stage
 
     shard_stage(_config(args), args.shard, args.detectors, args.thresholds, args.out,
                 args.timing)
@@ -129,7 +108,7 @@ def cmd_campaign_shard(args: argparse.Namespace) -> None:
 
 def cmd_tables(args: argparse.Namespace) -> None:
     """The lecture's tables (TSV, Markdown, LaTeX) and ours beside the lecture's."""
-    from mexfdi.tables import write_tables
+    from mexfdi.stages.tables import write_tables
 
     write_tables(_config(args), args.outcomes, args.timing, args.thresholds,
                  Path(args.out_dir), Path(args.timing_dir))
@@ -138,7 +117,7 @@ def cmd_tables(args: argparse.Namespace) -> None:
 def cmd_calibration(args: argparse.Namespace) -> None:
     """Time to failure per fault case and time on held-out plants, and how many of the
     lecture's cells the plant reproduces (re-measure it whenever the plant changes)."""
-    from mexfdi.tables import calibration_report
+    from mexfdi.stages.tables import calibration_report
 
     sys.stdout.write(calibration_report(_config(args), args.runs, args.stream))
 
@@ -146,7 +125,7 @@ def cmd_calibration(args: argparse.Namespace) -> None:
 def cmd_recordings(args: argparse.Namespace) -> None:
     """Rerun recordings (.rrd) of run 0 of every fault case and a fault-free run, and a PNG of
     each detector's residuals with their bands."""
-    from mexfdi.recording import write_recordings
+    from mexfdi.stages.recordings import write_recordings
 
     write_recordings(_config(args), args.detectors, args.thresholds, args.setting,
                      Path(args.out_dir))
@@ -155,7 +134,7 @@ def cmd_recordings(args: argparse.Namespace) -> None:
 def cmd_provenance(args: argparse.Namespace) -> None:
     """Record what computed the study: code, config, interpreter, packages, CPU, and the
     kernels numpy's and scipy's OpenBLAS, numpy and numba use in this process."""
-    from mexfdi import provenance
+    from mexfdi.stages import provenance
 
     record = provenance.collect(args.config, args.root)
     provenance.write(args.out, record)
@@ -166,7 +145,7 @@ def cmd_provenance(args: argparse.Namespace) -> None:
 def cmd_checksums(args: argparse.Namespace) -> int:
     """Check the reproducible files of a results folder against a checksum manifest (exit
     status 1 unless every file is the same), or write the manifest with --write."""
-    from mexfdi import checksums
+    from mexfdi.files import checksums
 
     if args.write:
         n = checksums.write_manifest(args.results, args.manifest)
@@ -184,7 +163,7 @@ def cmd_checksums(args: argparse.Namespace) -> int:
 def cmd_summary(args: argparse.Namespace) -> int:
     """The headline figures of a study as the README's block: printed, written into a file
     (--write) or checked against it (--check: exit status 1 when it differs)."""
-    from mexfdi import summary
+    from mexfdi.stages import summary
 
     block = summary.render(summary.read(args.tables, args.thresholds))
     if args.write:

@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 
 from mexfdi import signals
+from mexfdi.errors import ConfigError
 from mexfdi.fileio import write_text
 from mexfdi.spacecraft.faults import Fault, FaultError, all_actuator
 from mexfdi.spacecraft.params import Flexible, Thrusters
@@ -40,14 +41,11 @@ SCHEMA_PATH = Path(__file__).resolve().parents[2] / "config" / "schema.yaml"
 
 #: Most candidate values of a tuning grid (``tuning.sigma_grid``, ``tuning.th_grid``).
 MAX_GRID_POINTS = 10_000
-#: Finest step of a tuning grid: :func:`mexfdi.tuning.grid` rounds the values to 6 decimals.
+#: Finest step of a tuning grid: :func:`mexfdi.stages.thresholds.grid` rounds the values to 6
+#: decimals.
 MIN_GRID_STEP = 1e-6
 #: RK4's stability limit on the imaginary axis, |h·λ| ≤ 2√2.
 RK4_LIMIT = 2.0 * np.sqrt(2.0)
-
-
-class ConfigError(ValueError):
-    """A configuration value that the study cannot run with."""
 
 
 def _key(path: Any) -> str:
@@ -527,7 +525,7 @@ def _check_fixed(cfg: Mapping[str, Any]) -> None:
 
 def _check_lecture_tables(cfg: Mapping[str, Any]) -> None:
     """The detectors and ``tuning.fixed`` settings the lecture's tables are computed with."""
-    from mexfdi import lecture
+    from mexfdi.files import lecture
 
     names = [d["name"] for d in cfg["design"]["detectors"]]
     fixed = cfg["tuning"]["fixed"]
@@ -651,7 +649,8 @@ def _check_design(cfg: Mapping[str, Any]) -> None:
 
 
 def _check_actuator_inputs(i: int, d: Mapping[str, Any], inputs: list[str]) -> None:
-    """A detector of thruster faults (it gets the actuator-fault CUSUM, mexfdi.fault_cusum):
+    """A detector of thruster faults (it gets the actuator-fault CUSUM,
+    mexfdi.detection.fault_cusum):
     its model's inputs must carry every one of them."""
     if not all_actuator(d["faults"]):
         return

@@ -17,6 +17,8 @@ from collections.abc import Mapping, Sequence
 from types import MappingProxyType
 from typing import Any
 
+from mexfdi.errors import TelemetryError
+
 __all__ = [
     "COLUMNS",
     "GROUPS",
@@ -24,14 +26,11 @@ __all__ = [
     "SIGNALS",
     "Signal",
     "TelemetryError",
+    "columns",
     "index",
     "indices",
     "signal",
 ]
-
-
-class TelemetryError(ValueError):
-    """Telemetry that breaks the catalogue or the file layout (message names field and value)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,3 +258,9 @@ def indices(group: str) -> range:
         raise _unknown("group", group, GROUPS)
     first = _INDEX[GROUPS[group][0]]
     return range(first, first + len(GROUPS[group]))
+
+
+def columns(names: Sequence[str], exclude: Sequence[str] = ()) -> list[str]:
+    """Expand group names to their columns (catalogue order) and drop ``exclude``."""
+    out = [signal(c).column for c in expand(names)]
+    return [c for c in out if c not in set(exclude)]

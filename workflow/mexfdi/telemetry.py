@@ -2,8 +2,8 @@
 
 ``data`` has shape ``(runs, samples, signals)``, signals in the order of the catalogue
 (:mod:`mexfdi.signals`); run ``r`` holds ``n_valid[r]`` valid samples followed by NaN (a run
-stops when a failure criterion is met). Its files are :mod:`mexfdi.telemetry_files`; the
-checks of a batch against the pipeline's config are :mod:`mexfdi.telemetry_checks`.
+stops when a failure criterion is met). Its files are :mod:`mexfdi.files.telemetry`; the
+checks of a batch against the pipeline's config are :mod:`mexfdi.files.telemetry_checks`.
 """
 
 from __future__ import annotations

@@ -10,6 +10,7 @@ is here.
 from __future__ import annotations
 
 import csv
+import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -28,3 +29,15 @@ def read(path: str | os.PathLike[str]) -> list[dict[str, str]]:
     """The rows of a TSV file as dictionaries keyed by its header (values unparsed)."""
     with open(path, newline="", encoding="utf-8") as f:
         return list(csv.DictReader(f, delimiter="\t"))
+
+
+def _four_decimals(v: Any, col: str) -> str:
+    if isinstance(v, float):
+        return "nan" if not math.isfinite(v) else f"{v:.4f}"
+    return str(v)
+
+
+def scores(rows: Sequence[Mapping[str, Any]], cols: Sequence[str]) -> str:
+    """Tab-separated text of a table of scores (order sweeps, trade-off curves): floats to
+    four decimals, ``nan`` for a non-finite one."""
+    return to_text(rows, cols, _four_decimals)

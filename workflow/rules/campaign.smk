@@ -1,8 +1,8 @@
 # Stage 5: the Monte-Carlo campaign in independent shards (an outcome file each), dealt into
 # jobs of campaign.shards_per_job shards (a rule per job: Snakemake outputs cannot vary in
 # number with a wildcard), and the lecture's tables.
-from mexfdi.campaign import shards as campaign_shards
-from mexfdi.lecture import manifest, our_table_specs
+from mexfdi.campaign.shards import shards as campaign_shards
+from mexfdi.files.lecture import manifest, our_table_specs
 
 SHARDS = [s.id for s in campaign_shards(config)]
 # The lecture's tables unless tables.lecture is false (mexfdi.config.lecture_tables).
@@ -17,7 +17,7 @@ OUR_TABLE_IDS = [
 
 
 # After the critical path and before the jobs that fill (priorities: models.smk), costliest first
-# (mexfdi.campaign.jobs deals them nearly even; where they are not, the last job to start
+# (mexfdi.campaign.shards.jobs deals them nearly even; where they are not, the last job to start
 # should not be the longest: one ran alone for 30 s).
 WEIGHT_RANK = {
     j.id: rank for rank, j in enumerate(sorted(CAMPAIGN_JOBS, key=lambda j: j.weight))

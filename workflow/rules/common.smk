@@ -4,8 +4,8 @@
 # Snakemake's validator then checks the same schema.
 from mexfdi import config as mexfdi_config
 from mexfdi import jobenv
-from mexfdi import provenance as mexfdi_provenance
-from mexfdi.campaign import jobs as campaign_jobs
+from mexfdi.stages import provenance as mexfdi_provenance
+from mexfdi.campaign.shards import jobs as campaign_jobs
 
 mexfdi_config.validate(config)
 validate(config, str(Path(workflow.basedir) / "config" / "schema.yaml"))

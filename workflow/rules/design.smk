@@ -1,5 +1,5 @@
 # Stage 3: residual generators, fault signatures and isolation design.
-from mexfdi.lecture import LECTURE_DIR
+from mexfdi.files.lecture import LECTURE_DIR
 
 DETECTORS = [d["name"] for d in config["design"]["detectors"]]
 

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi.errors import IdentificationError, ModelFileError, SweepFileError
+
 __all__ = [
     "IdentificationError",
     "IoData",
@@ -20,27 +22,6 @@ __all__ = [
     "as_io_data",
     "check_order",
 ]
-
-
-class IdentificationError(ValueError):
-    """Invalid data or settings passed to an identification routine.
-
-    The message always names the argument (``u``, ``y``, ``order``, ...) and the value or
-    shape that was rejected.
-    """
-
-
-class ModelFileError(ValueError):
-    """A model file that cannot be read back as a valid model.
-
-    Raised for a missing file, a missing array, an array of the wrong shape, non-finite
-    entries or unreadable metadata. The message names the field and the value/shape.
-    """
-
-
-class SweepFileError(ModelFileError):
-    """An order-sweep table of a model set that cannot be merged (missing, empty, wrong
-    columns, values that are not numbers, not exactly one selected order)."""
 
 
 @dataclass(frozen=True, eq=False)

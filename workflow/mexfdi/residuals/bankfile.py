@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from mexfdi.errors import ResidualFileError
 from mexfdi.fileio import atomic_open, read_npz
 from mexfdi.residuals.observer import _MATRICES, _VECTORS, Observer, ResidualBank, ResidualError
 
@@ -18,10 +19,6 @@ __all__ = ["FILE_FORMAT", "ResidualFileError", "load_bank", "save_bank"]
 
 #: Tag stored in every bank file, checked on load.
 FILE_FORMAT = "mexfdi.residuals.ResidualBank/1"
-
-
-class ResidualFileError(ResidualError):
-    """A bank file that cannot be read back; the message names the file and the field."""
 
 
 def save_bank(bank: ResidualBank, path: str | os.PathLike[str]) -> Path:

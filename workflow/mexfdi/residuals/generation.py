@@ -28,8 +28,8 @@ import scipy.linalg
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from mexfdi import indicators
-from mexfdi.indicators import FROZEN, ZERO
+from mexfdi.residuals import indicators
+from mexfdi.residuals.indicators import FROZEN, ZERO
 from mexfdi.residuals.observer import Observer, ResidualBank, ResidualError
 
 __all__ = ["Checkpoints", "observer_states", "observer_system", "residual_checkpoints",
@@ -178,7 +178,7 @@ def _gather(data, src, code, n_valid, z, t_first):  # pragma: no cover - compile
     # z[t, k, r] = column k at data[r, t] inside the valid part, 0 after it (keeps the
     # recursion finite; those residuals become NaN), from sample t_first on (the samples
     # before are a resumed batch's, left alone). Column k is data[..., src[k]] as it is
-    # (code PLAIN) or its indicator (FROZEN, ZERO: mexfdi.indicators.indicator, NaN where
+    # (code PLAIN) or its indicator (FROZEN, ZERO: mexfdi.residuals.indicators.indicator, NaN where
     # the reading is NaN). Returns the first non-finite value inside a valid part as
     # (run, sample, k) or (-1, -1, -1).
     runs, samples = data.shape[0], data.shape[1]
@@ -289,7 +289,8 @@ def _column_indices(obs: Observer, index: Mapping[str, int]) -> tuple[NDArray[np
 def _prepare(arr: Arr, src: NDArray[np.int64], code: NDArray[np.int64],
              nv: NDArray[np.int64] | None, names: Sequence[str],
              t_first: int = 0) -> tuple[Arr, NDArray[np.int64]]:
-    """Gather the used columns (``src``, ``code`` as :func:`mexfdi.indicators.sources` gives
+    """Gather the used columns (``src``, ``code`` as :func:`mexfdi.residuals.indicators.sources`
+    gives
     them, named ``names``) into the kernel layout, from sample ``t_first`` on; infer and check
     ``n_valid``.
 
@@ -358,7 +359,8 @@ def residuals(
         ``threads``.
     directional : bool
         Return the directional residuals ``[r, −r]`` (last axis ``2·n_components``, the
-        form :meth:`mexfdi.detector.Detector.channels` judges), written in one pass instead
+        form :meth:`mexfdi.detection.detector.Detector.channels` judges), written in one pass
+        instead
         of a concatenation of the signed ones.
 
     Returns

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi.errors import ResidualError
 from mexfdi.ident.model import Dimensions, frozen_array
 
 __all__ = ["Observer", "ResidualBank", "ResidualError"]
@@ -24,10 +25,6 @@ _MATRICES = ("A", "B", "C", "D", "H", "W")
 _VECTORS = ("u_mean", "y_mean", "x0")
 
 Arr = NDArray[np.float64]
-
-
-class ResidualError(ValueError):
-    """Invalid observer, bank or residual data; the message names the field and the value."""
 
 
 @dataclass(frozen=True, eq=False)

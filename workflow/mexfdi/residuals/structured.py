@@ -9,7 +9,7 @@ that subset alone (:func:`identify_bank`; Gertler 1998, ch. 7; Chen & Patton 199
   but ``i``; insensitive to an error in the *measurement* of input ``i``. An actuator fault
   (the plant receives an input that differs from the measured one, as for a stuck thruster
   valve) is **not** decoupled by leaving the input out: its physical effect reaches every
-  output it drives. See :mod:`mexfdi.signatures` for the exact semantics.
+  output it drives. See :mod:`mexfdi.detection.signatures` for the exact semantics.
 
 Hardware redundancy needs no identification: :func:`redundancy_observer` is the residual of
 two co-aligned sensors as the observer of a known model.
@@ -202,7 +202,7 @@ def generalised_input_bank(identify: Identify, data: Any, columns: Sequence[str]
     """Observer ``i`` uses every input but ``i`` and every output.
 
     Insensitive to an error in the *measured* value of input ``i``; an actuator fault on
-    input ``i`` still reaches it through the plant (see :mod:`mexfdi.isolation`).
+    input ``i`` still reaches it through the plant (see :mod:`mexfdi.detection.isolation`).
     """
     if len(inputs) < 2:
         raise ResidualError(f"inputs: the generalised scheme needs >= 2 inputs, got {inputs}")

@@ -19,6 +19,8 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from mexfdi.errors import FaultError
+
 LECTURE_FAULTS = (
     "Thruster2Open",
     "Thruster2Closed",
@@ -30,10 +32,6 @@ LECTURE_FAULTS = (
 )
 
 _PATTERN = re.compile(r"^(?:Thruster([1-8])(Open|Closed)|Gyro([1-6])(Null|Drift|Const))$")
-
-
-class FaultError(ValueError):
-    """An unknown fault name or an onset outside the run."""
 
 
 @dataclass(frozen=True)

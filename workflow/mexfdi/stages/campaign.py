@@ -1,0 +1,55 @@
+"""The campaign stage: one job's shards simulated and judged
+(:func:`~mexfdi.campaign.shards.run_shards`),
+their outcomes and timings written once every shard has run.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from mexfdi.campaign.outcomes import write_outcomes, write_timing
+from mexfdi.campaign.shards import find_shard, run_shards
+from mexfdi.detection.detector import load_configured
+from mexfdi.errors import ConfigError
+from mexfdi.files.thresholds import read_thresholds
+
+log = logging.getLogger(__name__)
+
+
+def shard_stage(
+    cfg: Mapping[str, Any], shard_ids: Sequence[str], detectors: Sequence[str | os.PathLike[str]],
+    thresholds: str | os.PathLike[str], outs: Sequence[str | os.PathLike[str]],
+    timings: Sequence[str | os.PathLike[str]],
+) -> None:
+    """The campaign stage of one job: each of the shards ``shard_ids`` judged by the
+    detectors of files ``detectors`` (checked against the config) with every setting of
+    ``thresholds``; its per-run outcomes written to the file of ``outs`` at the same place
+    (:func:`write_outcomes`) and its times to that of ``timings`` (:func:`write_timing`),
+    all of them once every shard has run.
+
+    Raises
+    ------
+    ConfigError
+        A shard not of the configured campaign, or not one outcome and one timing file per
+        shard.
+    """
+    if not len(shard_ids) == len(outs) == len(timings):
+        raise ConfigError(f"campaign-shard: {len(shard_ids)} shards for {len(outs)} outcome "
+                          f"and {len(timings)} timing files (one of each per shard)")
+    todo = [find_shard(cfg, s) for s in shard_ids]
+    dets = [load_configured(cfg, p) for p in detectors]
+    doc = read_thresholds(thresholds, {d.name: () for d in dets},
+                          {d.name: d.bank.n_components for d in dets})
+    done = []
+    for shard, (rows, wall) in zip(todo, run_shards(cfg, dets, doc, todo), strict=True):
+        done.append((shard, rows, wall))
+        log.info("shard %s: %d runs, %d outcome rows in %.2f s", shard.id, len(shard.runs),
+                 len(rows), wall)
+    # Written once every shard has run: a job that fails leaves none of its files.
+    for (shard, rows, wall), out, timing in zip(done, outs, timings, strict=True):
+        meta = {"shard": shard.id, "case": shard.case}
+        write_outcomes(out, rows, meta)
+        write_timing(timing, rows, {**meta, "wall_s": f"{wall:.6f}"})

@@ -1,0 +1,368 @@
+"""The tables stage: the lecture's tables (TSV, Markdown, LaTeX) from the campaign outcomes,
+ours shaped like them, each beside the lecture's (``*_vs_lecture.md``), and the plant's failure
+pattern (``failures.*``). What the campaign measured of the machine (CPU per run, wall time)
+is a table of its own under ``timing/`` (:func:`write_cpu_times`), so that every table here is
+the same bits wherever the study runs.
+
+Which tables there are comes from the lecture's manifest (:mod:`mexfdi.files.lecture`) and our
+settings (:data:`mexfdi.files.lecture.OUR_SETTINGS`); what a figure means and how it is computed is
+:mod:`mexfdi.campaign.metrics`; this module picks each table's rows and lays them out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from mexfdi import tsv
+from mexfdi.campaign import failures, metrics
+from mexfdi.campaign.outcomes import CPU_TIME, Timings, read_outcomes, read_timings
+from mexfdi.config import ConfigError, lecture_tables
+from mexfdi.fileio import write_text
+from mexfdi.files import lecture as lec
+from mexfdi.files import plots
+from mexfdi.files.lecture import TableSpec
+from mexfdi.files.thresholds import read_thresholds
+
+MC_COLUMNS = (
+    "fault_case", "fault_time", "false_alarm_rate", "correct_isolation_rate",
+    "wrong_isolation_rate", "missed_fault_rate", "mean_detection_time", "mean_isolation_time",
+    "fault_alarm_probability", "monte_carlo_runs",
+)
+#: The lecture's column measured of a machine: in the CPU-time table, not beside the rates.
+MEAN_CPU = "mean_cpu_time_s"
+CPU_COLUMNS = ("detector", "fault_case", "fault_time", "monte_carlo_runs", MEAN_CPU)
+MC_EXTRA = (
+    "pre_onset_false_alarm_rate",
+    "false_alarm_rate_lo", "false_alarm_rate_hi",
+    "correct_isolation_rate_lo", "correct_isolation_rate_hi",
+    "wrong_isolation_rate_lo", "wrong_isolation_rate_hi",
+    "missed_fault_rate_lo", "missed_fault_rate_hi",
+    "detection_time_p50", "detection_time_p90", "fault_free_runs",
+    "detected_before_failure_rate", "dormant_rate", "median_detection_time",
+)
+SINGLE_COLUMNS = (
+    "fault_case", "fault_time", "failure_criterion", "max_disturbance_time", "max_depointing",
+    "max_rate", "min_detection_delay", "fault_detection", "fault_isolation",
+    "not_isolable_from", "max_simulation_time_with_fault",
+)
+
+
+#: The footer of a Monte-Carlo table: where its measured times are.
+CPU_NOTE = "CPU and wall times: `timing/cpu_time.md` (measured on the machine, not reproduced)."
+#: The footer of every table: what made its bits.
+PROVENANCE_NOTE = ("Computed with the pinned numerics that `provenance.json` records (OpenBLAS "
+                   "kernel, numpy's code paths, numba's target).")
+
+
+def _row_order(spec: TableSpec, cells: Sequence[tuple[str, float]]) -> list[tuple[str, float]]:
+    # The lecture's row order where it has the row, then ours in campaign order.
+    order = [(r["fault_case"], float(r["fault_time"])) for r in lec.rows(spec)]
+    known = [c for c in order if c in set(cells)]
+    return known + [c for c in cells if c not in set(known)]
+
+
+def monte_carlo_rows(
+    outcomes: Sequence[Mapping[str, Any]], detector: str, setting: str,
+    cells: Sequence[tuple[str, float]], spec: TableSpec,
+) -> list[dict[str, Any]]:
+    """The rows of a Monte-Carlo table (columns :data:`MC_COLUMNS` + :data:`MC_EXTRA`)."""
+    mine = [o for o in outcomes if o["detector"] == detector and o["setting"] == setting]
+    free = [o for o in mine if o["fault_case"] == "None"]
+    rows = []
+    for case, t in _row_order(spec, cells):
+        runs = [o for o in mine if o["fault_case"] == case and o["fault_time"] == t]
+        if not runs:
+            raise ValueError(f"table {spec.id}: no outcome of {case} at {t:g} s for {setting}")
+        rows.append({"fault_case": case, "fault_time": t, **metrics.cell_row(runs, free)})
+    return rows
+
+
+def single_run_rows(
+    outcomes: Sequence[Mapping[str, Any]], detector: str, setting: str,
+    cells: Sequence[tuple[str, float]], spec: TableSpec,
+) -> list[dict[str, Any]]:
+    """One Monte-Carlo experiment (the first run of each cell), the lecture's 21a–24a."""
+    mine = [o for o in outcomes if o["detector"] == detector and o["setting"] == setting]
+    rows = []
+    for case, t in _row_order(spec, cells):
+        runs = sorted((o for o in mine if o["fault_case"] == case and o["fault_time"] == t),
+                      key=lambda o: o["run"])
+        if not runs:
+            continue
+        o = runs[0]
+        wrong = o["detected"] and not o["correct_isolation"]
+        rows.append({
+            "fault_case": case, "fault_time": t,
+            "failure_criterion": "NotDetected" if o["failure_criterion"] == "None"
+            else o["failure_criterion"],
+            "max_disturbance_time": o["max_disturbance_time"],
+            "max_depointing": o["max_depointing"], "max_rate": o["max_rate"],
+            "min_detection_delay": o["detection_time"],
+            "fault_detection": "Detectable" if o["detected"] else "Not detectable",
+            "fault_isolation": "Isolable" if o["correct_isolation"] else "Not Isolable",
+            "not_isolable_from": o["decided_fault"] if wrong else "None",
+            "max_simulation_time_with_fault": o["simulation_time"],
+        })
+    return rows
+
+
+def _fmt(v: Any, col: str) -> str:
+    if col in ("monte_carlo_runs", "fault_free_runs"):
+        return str(int(v))
+    if col == "fault_time":
+        return f"{v:g}"
+    if col == MEAN_CPU:  # a run's share is about a millisecond: to the microsecond
+        return f"{v:.6f}"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.3f}"
+    return str(v)
+
+
+def to_tsv(rows: Sequence[Mapping[str, Any]], cols: Sequence[str]) -> str:
+    """A table as TSV, figures to three decimals."""
+    return tsv.to_text(rows, cols, _fmt)
+
+
+def to_markdown(
+    rows: Sequence[Mapping[str, Any]], cols: Sequence[str], title: str, notes: Sequence[str]
+) -> str:
+    head = "| " + " | ".join(c.replace("_", " ") for c in cols) + " |"
+    sep = "| " + " | ".join("---" for _ in cols) + " |"
+    body = ["| " + " | ".join(_fmt(r[c], c) for c in cols) + " |" for r in rows]
+    return "\n".join([f"# {title}", "", head, sep, *body, "", *notes, PROVENANCE_NOTE]) + "\n"
+
+
+def to_latex(
+    rows: Sequence[Mapping[str, Any]], cols: Sequence[str], caption: str, label: str
+) -> str:
+    def esc(s: str) -> str:
+        return s.replace("_", r"\_").replace("%", r"\%")
+
+    lines = [
+        r"\begin{table}[ht]", r"\centering\footnotesize", rf"\caption{{{esc(caption)}}}",
+        rf"\label{{tab:{label}}}", r"\begin{tabular}{" + "l" * 2 + "r" * (len(cols) - 2) + "}",
+        r"\toprule", " & ".join(esc(c.replace("_", " ")) for c in cols) + r" \\", r"\midrule",
+    ]
+    lines += [" & ".join(esc(_fmt(r[c], c)) for c in cols) + r" \\" for r in rows]
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}", f"% {PROVENANCE_NOTE}"]
+    return "\n".join(lines) + "\n"
+
+
+def vs_lecture(
+    rows: Sequence[Mapping[str, Any]], cols: Sequence[str], specs: Sequence[TableSpec],
+    title: str,
+) -> str:
+    """Markdown with ``ours / lecture table a / b / …`` in every cell: one of our tables
+    beside one or several of the lecture's for the same rows (a headline setting beside the
+    lecture's four tables of its fault family). ``—`` where a table has no such row."""
+    known = [s for s in specs if lec.rows(s)]
+    theirs_by_table = [{(r["fault_case"], float(r["fault_time"])): r for r in lec.rows(s)}
+                       for s in known]
+    ids = " / ".join(s.id for s in known) or "—"
+    head = "| " + " | ".join(c.replace("_", " ") for c in cols) + " |"
+    out = [f"# {title}: ours / lecture table {ids}", "",
+           f"Each cell: our value / the lecture's table {ids} (— where a table has no such "
+           "row).", "", head, "| " + " | ".join("---" for _ in cols) + " |"]
+    for r in rows:
+        key = (r["fault_case"], float(r["fault_time"]))
+        cells = []
+        for c in cols:
+            ours = _fmt(r[c], c)
+            if c in ("fault_case", "fault_time"):
+                cells.append(ours)
+            else:
+                theirs = [t[key][c] if key in t and c in t[key] else "—"
+                          for t in theirs_by_table] or ["—"]
+                cells.append(" / ".join([ours, *theirs]))
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join([*out, "", PROVENANCE_NOTE]) + "\n"
+
+
+def wall_time_sentence(seconds: float) -> str:
+    """The lecture's words: 'The Monte Carlo simulation took: 0 day(s), 2 hour(s), …'."""
+    d, rem = divmod(max(seconds, 0.0), 86400.0)
+    h, rem = divmod(rem, 3600.0)
+    m, s = divmod(rem, 60.0)
+    return (f"The Monte Carlo simulation took: {int(d)} day(s), {int(h)} hour(s), {int(m)} "
+            f"minute(s) and {s:.2f} seconds.")
+
+
+def write_tables(cfg: Mapping[str, Any], outcomes: Sequence[str], timings: Sequence[str],
+                 thresholds_path: str, out: Path, timing_out: Path) -> None:
+    """The tables stage: every table of the lecture's manifest (unless ``tables.lecture`` is
+    false) and of ours, each detector's headline table and detection-time plot, and the
+    failure pattern, into ``out``; the CPU and wall times of the campaign's shards
+    (``timings``) beside the lecture's into ``timing_out`` (:func:`write_cpu_times`).
+
+    Raises
+    ------
+    ConfigError
+        A table of a detector the config does not define.
+    ThresholdsError, OutcomeError
+        A damaged thresholds file or campaign shard (the message names the file and field).
+    """
+    detectors = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
+    lecture = lec.manifest() if lecture_tables(cfg) else []
+    specs = lecture + lec.our_table_specs(detectors)
+    # The settings of the tables written here (a table of an unknown detector: ConfigError
+    # below); the detection-time plots read tuned_sigma.
+    need: dict[str, list[str]] = {d: ["tuned_sigma"] for d in detectors}
+    for spec in specs:
+        if spec.detector in need:
+            need[spec.detector].append(spec.setting)
+    thresholds = read_thresholds(thresholds_path, need)
+    rows = read_outcomes(outcomes, cfg, thresholds)
+    for spec in specs:
+        if spec.detector not in detectors:
+            raise ConfigError(f"config key 'design.detectors': table {spec.id} needs a detector "
+                              f"named {spec.detector!r}")
+        cells = _cells(cfg, detectors[spec.detector])
+        if spec.kind == "monte_carlo":
+            body = monte_carlo_rows(rows, spec.detector, spec.setting, cells, spec)
+            cols, lecture_cols = (*MC_COLUMNS, *MC_EXTRA), MC_COLUMNS
+        else:
+            body = single_run_rows(rows, spec.detector, spec.setting, cells, spec)
+            cols = lecture_cols = SINGLE_COLUMNS
+        notes = [thresholds[spec.detector]["settings"][spec.setting]["text"]]
+        if spec.kind == "monte_carlo":
+            notes.append(CPU_NOTE)
+        _write_table(out, spec.id, body, cols, lecture_cols,
+                     f"Table {spec.id}: {spec.detector} faults, {spec.setting}", notes,
+                     [spec] if spec.lecture else [])
+    for d in detectors:
+        family = [s for s in lecture if s.kind == "monte_carlo" and s.detector == d]
+        _write_headline(rows, cfg, thresholds, d, detectors[d], family, out)
+        plots.detection_times(rows, d, "tuned_sigma", out / f"{d}_detection_times.png")
+    _write_failures(rows, cfg, out)
+    write_cpu_times(read_timings(timings), cfg, lecture, timing_out)
+
+
+def _cells(cfg: Mapping[str, Any], faults: Sequence[str]) -> list[tuple[str, float]]:
+    """The campaign's (fault case, fault time) cells of a detector's faults, in campaign order."""
+    return [(f, float(t)) for f in cfg["campaign"]["faults"] if f in faults
+            for t in cfg["campaign"]["fault_times"]]
+
+
+def _write_headline(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any],
+                    thresholds: Mapping[str, Any], detector: str, faults: Sequence[str],
+                    family: Sequence[TableSpec], out: Path) -> None:
+    """``{detector}_headline.{tsv,md,tex}`` and ``_vs_lecture.md``: the detector's headline
+    setting (chosen on the tuning runs) beside ``family``, the lecture's Monte-Carlo tables
+    of its fault family."""
+    setting = thresholds[detector]["headline"]["setting"]  # checked by read_thresholds
+    spec = TableSpec(f"{detector}_headline", "monte_carlo", detector, "headline", math.nan, "",
+                     math.nan, setting_key=setting)
+    cells = _cells(cfg, faults)
+    body = monte_carlo_rows(rows, detector, setting, cells, spec)
+    cols = (*MC_COLUMNS, *MC_EXTRA)
+    notes = [thresholds[detector]["settings"][setting]["text"],
+             "Headline: the detector's best setting on the held-out tuning runs (false alarm, "
+             "then missed, then wrong isolation, then detection time).", CPU_NOTE]
+    _write_table(out, spec.id, body, cols, cols, f"{detector} detector, headline setting "
+                 f"{setting}", notes, family, MC_COLUMNS)
+
+
+def _wall_sentence(wall: Mapping[str, float], cases: Sequence[str]) -> str:
+    seconds = wall.get("None", 0.0) + sum(wall.get(f, 0.0) for f in cases)
+    return (wall_time_sentence(seconds) + " (serial sum of the detector's shards; every "
+            "threshold setting is judged in the same pass)")
+
+
+def cpu_time_rows(timings: Timings, detector: str,
+                  cells: Sequence[tuple[str, float]]) -> list[dict[str, Any]]:
+    """Per cell of ``detector``, the mean process time of a run and setting, s (columns
+    :data:`CPU_COLUMNS`): each batch's time is shared evenly by its runs and settings."""
+    mine = [r for r in timings.rows if r["detector"] == detector]
+    out = []
+    for case, t in cells:
+        cpu = [r[CPU_TIME] for r in mine if r["fault_case"] == case and r["fault_time"] == t]
+        runs = {r["run"] for r in mine if r["fault_case"] == case and r["fault_time"] == t}
+        out.append({"detector": detector, "fault_case": case, "fault_time": t,
+                    "monte_carlo_runs": len(runs),
+                    MEAN_CPU: sum(cpu) / len(cpu) if cpu else math.nan})
+    return out
+
+
+def write_cpu_times(timings: Timings, cfg: Mapping[str, Any], lecture: Sequence[TableSpec],
+                    out: Path) -> None:
+    """``cpu_time.{tsv,md}`` in ``out``: the lecture's CPU-time column and wall-time sentence
+    for our campaign, per detector and cell, beside the lecture's Monte-Carlo tables of the
+    detector's fault family (the Markdown). Measured: they differ from run to run."""
+    body, lines = [], []
+    for d, faults in ((d["name"], d["faults"]) for d in cfg["design"]["detectors"]):
+        rows = cpu_time_rows(timings, d, _cells(cfg, faults))
+        body += rows
+        family = [s for s in lecture if s.kind == "monte_carlo" and s.detector == d]
+        theirs = [{(r["fault_case"], float(r["fault_time"])): r for r in lec.rows(s)}
+                  for s in family]
+        ids = " / ".join(s.id for s in family)
+        cols = ["fault case", "fault time", "runs", "mean cpu time s"]
+        if family:
+            cols.append(f"lecture {ids}")
+        lines += [f"## {d} detector", "", "| " + " | ".join(cols) + " |",
+                  "| " + " | ".join("---" for _ in cols) + " |"]
+        for r in rows:
+            cells = [r["fault_case"], _fmt(r["fault_time"], "fault_time"),
+                     _fmt(r["monte_carlo_runs"], "monte_carlo_runs"), _fmt(r[MEAN_CPU], MEAN_CPU)]
+            if family:
+                key = (r["fault_case"], r["fault_time"])
+                cells.append(" / ".join(t[key][MEAN_CPU] if key in t else "—" for t in theirs))
+            lines.append("| " + " | ".join(cells) + " |")
+        lines += ["", _wall_sentence(timings.wall_s, faults)]
+        lines += [f"The lecture's table {s.id}: {wall_time_sentence(s.wall_time_s)}"
+                  for s in family if not math.isnan(s.wall_time_s)]
+        lines.append("")
+    write_text(out / "cpu_time.tsv", to_tsv(body, CPU_COLUMNS))
+    write_text(out / "cpu_time.md", "\n".join(["# CPU time of the Monte-Carlo campaign", "",
+                                               "Process time per run and setting, s, and the "
+                                               "wall time of the campaign's shards, measured on "
+                                               "this machine.", "", *lines]))
+
+
+def _write_table(out: Path, table_id: str, body: Sequence[Mapping[str, Any]],
+                 cols: Sequence[str], tex_cols: Sequence[str], title: str,
+                 notes: Sequence[str], lecture: Sequence[TableSpec],
+                 vs_cols: Sequence[str] | None = None) -> None:
+    """``{id}.{tsv,md,tex}`` and, when ``lecture`` names tables of the lecture,
+    ``{id}_vs_lecture.md`` beside them (on ``vs_cols``, by default ``tex_cols``)."""
+    write_text(out / f"{table_id}.tsv", to_tsv(body, cols))
+    write_text(out / f"{table_id}.md", to_markdown(body, cols, title, notes))
+    write_text(out / f"{table_id}.tex", to_latex(body, tex_cols, title, table_id))
+    if lecture:
+        write_text(out / f"{table_id}_vs_lecture.md",
+                   vs_lecture(body, vs_cols or tex_cols, lecture, title))
+
+
+def _write_failures(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any], out: Path) -> None:
+    """``failures.{tsv,md}``: time to failure per fault case and time, beside the lecture's."""
+    cells = {(c.fault_case, c.fault_time): c for c in failures.cells_from_outcomes(rows)}
+    order = [cells[(f, float(t))] for f in cfg["campaign"]["faults"]
+             for t in cfg["campaign"]["fault_times"] if (f, float(t)) in cells]
+    body = failures.failure_rows(order, failures.lecture_failures())
+    free = failures.fault_free_failures(rows)
+    notes = [
+        f"{failures.score(body)}.",
+        f"Fault-free campaign runs: {free.runs}, of which failed: {free.failed}.",
+        "A cell fails when most of its runs fail; criterion: the most frequent one (None when "
+        "most runs survive); times to failure over the runs that failed, s from the onset. "
+        "Lecture: its single-run tables 21a/22a (thrusters) and 23a/24a (gyro), both values "
+        "where they differ.",
+    ]
+    write_text(out / "failures.tsv", to_tsv(body, failures.FAILURE_COLUMNS))
+    write_text(out / "failures.md", to_markdown(body, failures.FAILURE_COLUMNS,
+                                                "Time to failure after the fault", notes))
+
+
+def calibration_report(cfg: Mapping[str, Any], runs: int, stream: str) -> str:
+    """The failure-pattern table of ``runs`` held-out plants per cell (seed stream ``stream``)
+    as TSV, and the count of the lecture's cells it reproduces; re-measure it whenever the
+    plant changes."""
+    c = cfg["campaign"]
+    cells = failures.simulate_cells(cfg, c["faults"], c["fault_times"], range(runs), stream)
+    body = failures.failure_rows(cells, failures.lecture_failures())
+    free = failures.simulate_fault_free(cfg, range(runs), stream)
+    return (to_tsv(body, failures.FAILURE_COLUMNS) + f"{failures.score(body)}; fault-free runs "
+            f"failed: {free.failed} of {free.runs}\n")
