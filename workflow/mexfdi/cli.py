@@ -167,9 +167,10 @@ def cmd_summary(args: argparse.Namespace) -> int:
 
     block = summary.render(summary.read(args.tables, args.thresholds))
     if args.write:
+        from mexfdi.fileio import write_text
+
         path = Path(args.write)
-        text = summary.replace_block(path.read_text(encoding="utf-8"), block, str(path))
-        path.write_text(text, encoding="utf-8")
+        write_text(path, summary.replace_block(path.read_text(encoding="utf-8"), block, str(path)))
         return 0
     if args.check:
         if summary.check(args.check, summary.read(args.tables, args.thresholds)):

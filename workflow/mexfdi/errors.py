@@ -18,6 +18,7 @@ __all__ = [
     "OutcomeError",
     "ResidualError",
     "ResidualFileError",
+    "ResultsWriteError",
     "ScheduleError",
     "SettingFieldError",
     "SummaryError",
@@ -25,6 +26,16 @@ __all__ = [
     "TelemetryError",
     "ThresholdsError",
 ]
+
+
+class ResultsWriteError(OSError):
+    """A result file that cannot be written: a read-only or full disk, no permission. The
+    message names the file and what the system said (its errno's name); nothing of the file
+    is left behind."""
+
+    def __str__(self) -> str:
+        # The message as given, not OSError's "[Errno n] strerror: filename".
+        return str(self.args[0]) if self.args else super().__str__()
 
 
 class ConfigError(ValueError):

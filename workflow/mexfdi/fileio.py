@@ -11,6 +11,7 @@ or foreign file fails with the reader's typed error naming the file, the same wa
 from __future__ import annotations
 
 import contextlib
+import errno
 import glob
 import os
 import re
@@ -21,6 +22,8 @@ from pathlib import Path
 from typing import IO
 
 import numpy as np
+
+from mexfdi.errors import ResultsWriteError
 
 #: Start of this process (seconds since the epoch, as file modification times): a temporary
 #: file older than this was left by an earlier process, which can no longer be writing it.
@@ -86,17 +89,32 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     the directory after it, so a crash leaves either the old or the new complete file.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temps(target)
     tmp = temp_name(target)
     try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temps(target)
         yield tmp
         fsync_path(tmp)
         os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+        fsync_path(target.parent, directory=True)
+    except BaseException as exc:
+        # On a read-only disk the unlink fails too: the first error is the one to report.
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, ResultsWriteError):
+            raise write_error(target, exc) from exc
         raise
-    fsync_path(target.parent, directory=True)
+
+
+def write_error(target: str | os.PathLike[str], exc: OSError) -> ResultsWriteError:
+    """``exc``, a failure to write ``target``, as the one-line error naming the file and the
+    system's reason (``No space left on device (ENOSPC)``)."""
+    name = errno.errorcode.get(exc.errno, "") if exc.errno is not None else ""
+    reason = exc.strerror or str(exc)
+    err = ResultsWriteError(f"{target}: cannot write it: {reason}" + (f" ({name})" if name
+                                                                         else ""))
+    err.errno, err.filename = exc.errno, str(target)
+    return err
 
 
 @contextlib.contextmanager
