@@ -482,3 +482,49 @@ def test_a_large_shard_is_accepted_in_batches_a_machine_can_hold() -> None:
 @pytest.mark.parametrize("value", [0, 2.5])
 def test_batch_runs_below_one_or_not_an_integer_is_rejected(value: Any) -> None:
     rejects(lambda c: set_key(c, "campaign.batch_runs", value), "campaign.batch_runs")
+
+
+@pytest.mark.parametrize("name", ["thruster\n", "gyro\n", "x" * 65])
+def test_a_name_is_the_whole_string(name: str) -> None:
+    # The schema's ^…$ let a trailing newline through (Python's $ matches before it), which
+    # then split a job's shell command.
+    rejects(lambda c: c["design"]["detectors"][0].__setitem__("name", name),
+            "'design.detectors.0.name'")
+    rejects(lambda c: c["ident"]["models"][0].__setitem__("name", name),
+            "'ident.models.0.name'")
+
+
+@pytest.mark.parametrize("k", [7.5, 1e-6])
+def test_a_cusum_whose_threshold_cannot_reach_its_arl_is_refused(k: float) -> None:
+    # k >= 7.5 passed the schema and crashed the thresholds stage in scipy's root finder.
+    rejects(lambda c: c["tuning"]["cusum"].__setitem__("k", k), "'tuning.cusum.k'", repr(k),
+            "arl_samples", "no threshold h")
+
+
+def test_a_model_whose_output_is_among_its_inputs_is_refused() -> None:
+    def feed_back(c: dict[str, Any]) -> None:
+        m = c["ident"]["models"][0]
+        m["inputs"] = [*m["inputs"], m["outputs"][0]]
+
+    msg = rejects(feed_back, "'ident.models.0.outputs'", "among its inputs")
+    assert repr(cfg_with(lambda c: None)["ident"]["models"][0]["name"]) in msg
+
+
+def test_a_dataset_that_cannot_fit_its_job_is_refused_with_its_estimate() -> None:
+    # scenarios.tune.runs: 100000 passed validation and asked for tens of GB when it ran.
+    msg = rejects(lambda c: c["scenarios"]["tune"].__setitem__("runs", 100000),
+                  "'scenarios.tune.runs'", "100000", "GB", f"{config.DATASETS_MEM_MB} MB")
+    fit = int(msg.rsplit("at most ", 1)[1].split()[0])
+    n = cfg_with(lambda c: None)["n_samples"]
+    assert config.dataset_memory_mb(fit, n) <= config.DATASETS_MEM_MB
+    assert config.dataset_memory_mb(fit + 1, n) > config.DATASETS_MEM_MB
+    config.validate(cfg_with(lambda c: c["scenarios"]["tune"].__setitem__("runs", fit)))
+
+
+def test_the_campaign_estimate_counts_every_cell() -> None:
+    cfg = cfg_with(lambda c: c["campaign"].__setitem__("runs", 100000))
+    c = cfg["campaign"]
+    runs = 100000 * (len(c["faults"]) * len(c["fault_times"]) + 1)
+    assert config.campaign_runs(cfg) == runs
+    assert config.campaign_cpu_hours(cfg) == pytest.approx(runs * 0.015 / 3600)
+    assert f"{runs} Monte-Carlo runs" in config.campaign_estimate(cfg)

@@ -17,6 +17,7 @@ import itertools
 import json
 import math
 import os
+import re
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -194,7 +195,10 @@ def validate(cfg: Mapping[str, Any]) -> None:
         _check_windows(cfg)
         for key in ("sigma_grid", "th_grid"):
             _check_grid(f"tuning.{key}", cfg["tuning"][key])
+        _check_names(cfg)
+        _check_dataset_memory(cfg)
         _check_ident(cfg["ident"])
+        _check_cusum(cfg["tuning"]["cusum"])
         _check_design(cfg)
         _check_coverage(cfg)
         _check_fixed(cfg)
@@ -585,6 +589,80 @@ def _check_batches(cfg: Mapping[str, Any]) -> None:
         )
 
 
+#: A name that becomes file names: the whole of it (the schema's ``^…$`` also lets a name
+#: end in a newline, since Python's ``$`` matches before one).
+_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+#: Memory of a datasets job (the rule's ``mem_mb``), MB, and what it takes: the interpreter
+#: and libraries, and per sample of a run its telemetry and the simulator's and the files'
+#: copies of it (measured on the tune scenario: 24 runs × 10 000 samples took 318 MB more
+#: than 8 runs).
+DATASETS_MEM_MB = 2000
+_DATASETS_BASE_MB, _BYTES_PER_SAMPLE = 260.0, 1400.0
+
+
+def dataset_memory_mb(runs: int, n_samples: int) -> float:
+    """Estimated peak memory of the datasets job of a scenario, MB."""
+    return _DATASETS_BASE_MB + runs * n_samples * _BYTES_PER_SAMPLE / 1e6
+
+
+def _check_dataset_memory(cfg: Mapping[str, Any]) -> None:
+    n = int(cfg["n_samples"])
+    for name, scen in cfg["scenarios"].items():
+        runs = int(scen.get("runs", 1))
+        need = dataset_memory_mb(runs, n)
+        if need > DATASETS_MEM_MB:
+            fit = int((DATASETS_MEM_MB - _DATASETS_BASE_MB) * 1e6 / (n * _BYTES_PER_SAMPLE))
+            raise ConfigError(
+                f"config key 'scenarios.{name}.runs': value {runs} needs about {need / 1e3:.1f} "
+                f"GB in one datasets job ({runs} runs × {n} samples), more than its "
+                f"{DATASETS_MEM_MB} MB: at most {fit} runs of {n} samples fit")
+
+
+#: CPU of one Monte-Carlo run, simulated and judged under every setting, ms
+#: (``benchmarks/bench_campaign.py --jobs`` on the default study).
+MS_PER_RUN = 15.0
+
+
+def campaign_runs(cfg: Mapping[str, Any]) -> int:
+    """Monte-Carlo runs of the campaign: every faulty cell's and the fault-free cell's."""
+    c = cfg["campaign"]
+    return int(c["runs"]) * (len(c["faults"]) * len(c["fault_times"]) + 1)
+
+
+def campaign_cpu_hours(cfg: Mapping[str, Any]) -> float:
+    """The campaign's CPU at :data:`MS_PER_RUN`, hours."""
+    return campaign_runs(cfg) * MS_PER_RUN / 3.6e6
+
+
+def campaign_estimate(cfg: Mapping[str, Any]) -> str:
+    """The campaign's size in a line: its runs and their CPU."""
+    return (f"campaign: {campaign_runs(cfg)} Monte-Carlo runs, about "
+            f"{campaign_cpu_hours(cfg):.3g} CPU-hours at {MS_PER_RUN:g} ms a run")
+
+
+def _check_names(cfg: Mapping[str, Any]) -> None:
+    for section, key in (("ident", "models"), ("design", "detectors")):
+        for i, m in enumerate(cfg[section][key]):
+            if not _NAME.fullmatch(m["name"]):
+                raise ConfigError(f"config key '{section}.{key}.{i}.name': value {m['name']!r} "
+                                  "is not 1 to 64 of the characters A-Z a-z 0-9 _ -")
+
+
+def _check_cusum(cusum: Mapping[str, Any]) -> None:
+    """A threshold must reach the CUSUM's in-control ARL: too large a ``k`` alarms more often
+    than that even at ``h = 0``."""
+    from mexfdi.detection.statistical import cusum_threshold
+    from mexfdi.errors import EvaluationError
+
+    try:
+        cusum_threshold(float(cusum["arl_samples"]), float(cusum["k"]))
+    except EvaluationError as exc:
+        raise ConfigError(f"config key 'tuning.cusum.k': value {cusum['k']!r} with "
+                          f"tuning.cusum.arl_samples {cusum['arl_samples']!r}: {exc}") from None
+
+
 def _check_ident(ident: Mapping[str, Any]) -> None:
     lo, hi = ident["orders"]
     if lo > hi:
@@ -600,6 +678,12 @@ def _check_ident(ident: Mapping[str, Any]) -> None:
                         f"config key 'ident.models.{i}.{key}': value {sig!r} is neither a "
                         f"telemetry group ({', '.join(signals.GROUPS)}) nor a column"
                     )
+        # An output fed back as an input is predicted from itself: a model of nothing.
+        both = set(signals.columns(m["outputs"])) & set(
+            signals.columns(m["inputs"], m.get("exclude", ())))
+        if both:
+            raise ConfigError(f"config key 'ident.models.{i}.outputs': model {m['name']!r} has "
+                              f"{sorted(both)[0]!r} among its inputs too")
 
 
 def _check_design(cfg: Mapping[str, Any]) -> None:

@@ -9,6 +9,9 @@ from mexfdi.campaign.shards import jobs as campaign_jobs
 
 mexfdi_config.validate(config)
 validate(config, str(Path(workflow.basedir) / "config" / "schema.yaml"))
+# A large study says what it will cost before it starts (a typo in campaign.runs shows here).
+if mexfdi_config.campaign_cpu_hours(config) > 1.0:
+    logger.warning(mexfdi_config.campaign_estimate(config))
 
 RESOLVED = "results/config.json"
 CAMPAIGN_JOBS = campaign_jobs(config)

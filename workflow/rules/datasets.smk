@@ -17,7 +17,7 @@ rule dataset:
     conda:
         CONDA_ENV
     resources:
-        mem_mb=2000,
+        mem_mb=mexfdi_config.DATASETS_MEM_MB,
         runtime=10,
     shell:
         "python -m mexfdi datasets --config {input} --scenario {wildcards.scenario}"

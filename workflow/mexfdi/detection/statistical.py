@@ -35,6 +35,10 @@ def siegmund_arl(h: float, k: float) -> float:
     return (np.exp(2 * k * b) - 2 * k * b - 1) / (2 * k * k)
 
 
+#: The largest CUSUM threshold searched, σ.
+_H_MAX = 200.0
+
+
 def cusum_threshold(arl: float, k: float = 0.5) -> float:
     """Threshold ``h`` of a two-sided CUSUM whose in-control ARL is ``arl`` samples.
 
@@ -44,9 +48,17 @@ def cusum_threshold(arl: float, k: float = 0.5) -> float:
         raise EvaluationError(f"arl: must be > 2 samples, got {arl!r}")
     if not k > 0.0:
         raise EvaluationError(f"k: must be > 0, got {k!r}")
+    with np.errstate(over="ignore"):
+        lo, hi = siegmund_arl(0.0, k), siegmund_arl(_H_MAX, k)
+    if not lo <= 2.0 * arl <= hi:
+        advice = "a smaller k or a longer ARL" if 2.0 * arl < lo else "a larger k or a shorter ARL"
+        raise EvaluationError(
+            f"no threshold h in [0, {_H_MAX:g}] σ gives an in-control ARL of {arl:g} samples with "
+            f"k = {k:g} (h = 0 gives {lo / 2:.4g}, h = {_H_MAX:g} gives {hi / 2:.4g}): take "
+            f"{advice}")
     from scipy import optimize  # here: only the tuning sets h (a 0.35 s import for every job)
 
-    return float(optimize.brentq(lambda h: siegmund_arl(h, k) - 2.0 * arl, 0.0, 200.0))
+    return float(optimize.brentq(lambda h: siegmund_arl(h, k) - 2.0 * arl, 0.0, _H_MAX))
 
 
 def cusum_alarms(
