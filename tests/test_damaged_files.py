@@ -613,3 +613,50 @@ def test_fuzz_damaged_json_npz_and_tsv(study: Path, tmp_path_factory, data) -> N
         assert got == [r for r in read(src) if r in got]
         return
     assert json.dumps(got, default=str) == json.dumps(read(src), default=str)
+
+
+# -- swapped and stale files: the metadata they carry, checked against the config -----------
+
+
+def _models_cli(capsys, res: Path, ident: Path, valid: Path) -> str:
+    return _cli(capsys, "models", "--config", res / "config.json", "--model", "ss_torque_gyro",
+                "--ident", ident, "--valid", valid, "--sweep", res / "s.tsv",
+                "--vaf-plot", res / "a.png", "--sv-plot", res / "b.png", "--out", res / "m.npz")
+
+
+def test_swapped_telemetry_stops_the_stage_that_reads_it(res: Path, capsys) -> None:
+    # ident and valid swapped, tune replaced by ident: each was read as the other.
+    data = res / "data"
+    line = _models_cli(capsys, res, data / "valid.parquet", data / "ident.parquet")
+    assert str(data / "valid.parquet") in line
+    assert "metadata 'scenario' is 'valid', expected 'ident'" in line
+    line = _cli(capsys, "thresholds", "--config", res / "config.json", "--tune",
+                data / "ident.parquet", "--detectors", res / "design" / "thruster.json",
+                "--out-dir", res / "tuning2")
+    assert "metadata 'scenario' is 'ident', expected 'tune'" in line
+    assert not (res / "tuning2").exists() or not list((res / "tuning2").iterdir())
+
+
+def test_telemetry_of_another_config_stops_the_stage(res: Path, capsys) -> None:
+    # A hand-edited config.json ran every later stage on the old telemetry.
+    cfg = config.load(res / "config.json")
+    cfg["tuning"]["persistence"] = int(cfg["tuning"]["persistence"]) + 1
+    (res / "config.json").write_text(json.dumps(cfg))
+    line = _models_cli(capsys, res, res / "data" / "ident.parquet", res / "data" / "valid.parquet")
+    assert "metadata 'config_hash' is" in line and config.config_hash(cfg) in line
+
+
+def test_swapped_model_files_stop_the_design(res: Path, capsys) -> None:
+    models = res / "models"
+    a, b = models / "ss_torque_gyro.npz", models / "ss_thruster_gyro.npz"
+    tmp = models / "x.tmp"
+    a.rename(tmp)
+    b.rename(a)
+    tmp.rename(b)
+    with pytest.raises(ModelFileError, match=r"field 'meta.name' is 'ss_thruster_gyro', "
+                       r"expected 'ss_torque_gyro'"):
+        load_model(a, TS, "ss_torque_gyro")
+    line = _cli(capsys, "design", "--config", res / "config.json", "--ident",
+                res / "data" / "ident.parquet", "--tune", res / "data" / "tune.parquet",
+                "--models", *sorted(models.glob("*.npz")), "--out-dir", res / "design2")
+    assert "field 'meta.name'" in line

@@ -76,13 +76,15 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     """Tune th and σ of every detector on held-out tuning runs; validate on a second set."""
     from pathlib import Path
 
+    from mexfdi import config
     from mexfdi.detection.detector import load_configured
     from mexfdi.files import telemetry as telemetry_files
     from mexfdi.files.thresholds import write_thresholds
     from mexfdi.stages.thresholds import thresholds_stage
 
     cfg = _config(args)
-    tune = telemetry_files.read(args.tune, ts=float(cfg["ts"]), n_samples=int(cfg["n_samples"]))
+    tune = telemetry_files.read(args.tune, ts=float(cfg["ts"]), n_samples=int(cfg["n_samples"]),
+                                expect=config.telemetry_metadata(cfg, "tune"))
     detectors = [load_configured(cfg, p) for p in args.detectors]
     doc = thresholds_stage(cfg, tune, detectors, Path(args.out_dir))
     write_thresholds(args.out or Path(args.out_dir) / "thresholds.json",

@@ -833,6 +833,12 @@ def config_hash(cfg: Mapping[str, Any]) -> str:
     return hashlib.sha256(canonical(cfg).encode()).hexdigest()[:16]
 
 
+def telemetry_metadata(cfg: Mapping[str, Any], scenario: str) -> dict[str, str]:
+    """What the telemetry of ``scenario`` under this config says of itself: the metadata a
+    stage checks the file it reads against (a swapped or stale file stops there)."""
+    return {"scenario": scenario, "config_hash": config_hash(cfg)}
+
+
 def canonical(cfg: Mapping[str, Any]) -> str:
     """Canonical JSON (sorted keys): equal configs give equal text."""
     return json.dumps(cfg, sort_keys=True, separators=(",", ":"))

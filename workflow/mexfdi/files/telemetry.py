@@ -473,7 +473,8 @@ def _suffix(path: str | os.PathLike[str]) -> str:
 
 
 def read(
-    path: str | os.PathLike[str], ts: float | None = None, n_samples: int | None = None
+    path: str | os.PathLike[str], ts: float | None = None, n_samples: int | None = None,
+    expect: Mapping[str, str] | None = None,
 ) -> Telemetry:
     """Read a ``.parquet`` or ``.mcap`` file (:func:`read_parquet`, :func:`read_mcap`).
 
@@ -486,10 +487,24 @@ def read(
         :func:`~mexfdi.files.telemetry_checks.check_pipeline`.
     n_samples : int, optional
         The config's samples per run, checked with ``ts``.
+    expect : mapping of str to str, optional
+        Metadata the file must carry, such as the ``scenario`` a stage reads and the
+        ``config_hash`` of the config it runs with: a swapped, copied or stale file stops here.
+
+    Raises
+    ------
+    TelemetryError
+        Naming the file, and the metadata field with its value and the one expected.
     """
     tel = _READERS[_suffix(path)](path)
     if ts is not None:
         check_pipeline(tel, float(ts), str(path), n_samples)
+    for key, want in (expect or {}).items():
+        got = tel.metadata.get(key)
+        if got != want:
+            raise TelemetryError(
+                f"{path}: metadata {key!r} is {got!r}, expected {want!r} (a file of another "
+                "scenario or config: rerun the datasets stage)")
     return tel
 
 

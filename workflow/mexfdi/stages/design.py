@@ -31,11 +31,12 @@ import numpy as np
 
 from mexfdi import signals, telemetry, tsv
 from mexfdi.campaign.cells import simulate_scenario
-from mexfdi.config import ConfigError
+from mexfdi.config import telemetry_metadata
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection import isolation as iso
 from mexfdi.detection import signatures as sig
 from mexfdi.detection.detector import Detector, directional_band, directional_labels
+from mexfdi.errors import ConfigError
 from mexfdi.fileio import write_text
 from mexfdi.files import telemetry as telemetry_files
 from mexfdi.ident import StateSpaceModel, arx, n4sid, pem
@@ -54,7 +55,8 @@ log = logging.getLogger(__name__)
 MODEL_METHODS = ("arx", "eiv", "n4sid", "pem")
 
 
-def load_model(path: str | os.PathLike[str], ts: float) -> StateSpaceModel:
+def load_model(path: str | os.PathLike[str], ts: float, name: str | None = None
+               ) -> StateSpaceModel:
     """A selected model file, checked as a design input.
 
     Beyond :meth:`StateSpaceModel.load` (arrays, shapes, finiteness): the ``meta`` fields the
@@ -70,6 +72,8 @@ def load_model(path: str | os.PathLike[str], ts: float) -> StateSpaceModel:
         ``results/models/<name>.npz``.
     ts : float
         The config's sample time, s.
+    name : str, optional
+        The model set the file must be of (``meta.name``): a swapped file stops here.
 
     Raises
     ------
@@ -109,6 +113,9 @@ def load_model(path: str | os.PathLike[str], ts: float) -> StateSpaceModel:
     if not rho < 1.0:
         raise ModelFileError(f"{path}: fields 'A', 'H', 'C': predictor spectral radius "
                              f"ρ(A − HC) = {rho:.6g} >= 1 (unstable observer)")
+    if name is not None and meta.get("name") != name:
+        raise ModelFileError(f"{path}: field 'meta.name' is {meta.get('name')!r}, expected "
+                             f"{name!r} (a file of another model set: rerun the models stage)")
     return m
 
 
@@ -340,15 +347,18 @@ def write_design(cfg: Mapping[str, Any], ident_path: str, tune_path: str,
         A detector's model is not among ``model_paths``.
     """
     ts, n = float(cfg["ts"]), int(cfg["n_samples"])
-    ident = telemetry_files.read(ident_path, ts=ts, n_samples=n)
-    tune = telemetry_files.read(tune_path, ts=ts, n_samples=n)
+    ident = telemetry_files.read(ident_path, ts=ts, n_samples=n,
+                                 expect=telemetry_metadata(cfg, "ident"))
+    tune = telemetry_files.read(tune_path, ts=ts, n_samples=n,
+                                expect=telemetry_metadata(cfg, "tune"))
     models = {Path(p).stem: p for p in model_paths}
     designs = []
     for spec in cfg["design"]["detectors"]:
         if spec["model"] not in models:
             raise ConfigError(f"config key 'design.detectors': model {spec['model']!r} not "
                               "among the inputs")
-        d = design_detector(cfg, spec, load_model(models[spec["model"]], ts), ident, tune)
+        d = design_detector(cfg, spec, load_model(models[spec["model"]], ts, spec["model"]),
+                            ident, tune)
         save_bank(d.detector.bank, out / f"{spec['name']}_bank.npz")
         d.detector.save(out / f"{spec['name']}.json", f"{spec['name']}_bank.npz")
         log.info("%s: residuals %s, isolable %s", spec["name"],

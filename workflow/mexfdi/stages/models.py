@@ -32,7 +32,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mexfdi import signals, telemetry, tsv
-from mexfdi.config import ConfigError
+from mexfdi.config import telemetry_metadata
+from mexfdi.errors import ConfigError
 from mexfdi.fileio import write_text
 from mexfdi.files import telemetry as telemetry_files
 from mexfdi.ident.equation_error import ArxModel, arx_sweep
@@ -391,8 +392,10 @@ def fit_model_set(cfg: Mapping[str, Any], name: str, ident_path: str, valid_path
         spec.method, range(ic["orders"][0], ic["orders"][1] + 1))
     ts, n = float(cfg["ts"]), int(cfg["n_samples"])
     t0 = time.perf_counter()
-    res = sweep(spec, telemetry_files.read(ident_path, ts=ts, n_samples=n),
-                telemetry_files.read(valid_path, ts=ts, n_samples=n), list(orders), ts=ts,
+    res = sweep(spec, telemetry_files.read(ident_path, ts=ts, n_samples=n,
+                                           expect=telemetry_metadata(cfg, "ident")),
+                telemetry_files.read(valid_path, ts=ts, n_samples=n,
+                                     expect=telemetry_metadata(cfg, "valid")), list(orders), ts=ts,
                 block_rows=int(ic["block_rows"]), select_by=ic["select_by"],
                 tolerance_pct=float(ic["tolerance_pct"]),
                 pem_iterations=int(ic["pem_iterations"]))
