@@ -7,6 +7,7 @@ from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from mexfdi import config
 from mexfdi.campaign.cells import cell_draws, dormant, first_action, scenario, simulate_cell
@@ -243,3 +244,61 @@ def test_tuning_cells_resumed_from_the_fault_free_cell_are_the_cells_from_sample
                 for f in fields(got[name]):
                     a, b = getattr(got[name], f.name), getattr(want[name], f.name)
                     assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), (name, c.fault)
+
+
+def test_an_interrupted_job_resumes_from_its_finished_batches(study, tmp_path,
+                                                               monkeypatch) -> None:
+    """A job killed after its first batch of runs keeps that batch (the rerun judges only the
+    others) and gives the same rows, process times of the kept batch included; a store of
+    other inputs is not read. Before, a rerun judged every batch again."""
+    from mexfdi import config as cfgmod
+    from mexfdi.campaign import shards as campaign
+    from mexfdi.campaign.resume import BatchStore, inputs_key
+    from mexfdi.detection.detector import load_configured
+    from mexfdi.files.thresholds import read_thresholds
+
+    res = study / "results"
+    cfg = cfgmod.load(res / "config.json")
+    cfg["campaign"]["batch_runs"] = 1  # two batches: runs 0 and 1
+    dets = [load_configured(cfg, res / "design" / f"{d['name']}.json")
+            for d in cfg["design"]["detectors"]]
+    doc = read_thresholds(res / "tuning" / "thresholds.json")
+    job = [campaign.Shard(s.case, s.fault_time, 0, (0, 1)) for s in campaign.shards(cfg)
+           if s.chunk == 0][:3]
+    ids = [s.id for s in job]
+
+    def rows(out):
+        return [[{k: repr(v) for k, v in r.items() if k != "cpu_time_s"} for r in part]
+                for part, _ in out]
+
+    whole = campaign.run_shards(cfg, dets, doc, job)
+    store = BatchStore(tmp_path / "resume", inputs_key([res / "tuning" / "thresholds.json"],
+                                                       ids))
+    batches = []
+    real = campaign.cell_draws
+
+    def draws(cfg_, scen, runs):
+        batches.append(tuple(runs))
+        if len(batches) == 2 and kill:
+            raise KeyboardInterrupt  # the job is killed in its second batch
+        return real(cfg_, scen, runs)
+
+    monkeypatch.setattr(campaign, "cell_draws", draws)
+    kill = True
+    with pytest.raises(KeyboardInterrupt):
+        campaign.run_shards(cfg, dets, doc, job, store)
+    assert store.load((0,), ids) is not None and store.load((1,), ids) is None
+    kept = store.load((0,), ids)
+    batches.clear()
+    kill = False
+    again = campaign.run_shards(cfg, dets, doc, job, store)
+    assert batches == [(1,)]  # the finished batch is not judged again
+    assert rows(again) == rows(whole)
+    cpu = {(r["detector"], r["setting"], r["run"]): r["cpu_time_s"] for r in kept[0][0]}
+    assert all(r["cpu_time_s"] == cpu[r["detector"], r["setting"], r["run"]]
+               for r in again[0][0] if r["run"] == 0)
+    # Another thresholds file, another key: nothing of this store is read.
+    other = BatchStore(tmp_path / "resume", inputs_key([res / "config.json"], ids))
+    assert other.load((0,), ids) is None
+    store.clear()
+    assert not (tmp_path / "resume").exists()

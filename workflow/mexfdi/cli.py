@@ -105,7 +105,7 @@ def cmd_campaign_shard(args: argparse.Namespace) -> None:
     from mexfdi.stages.campaign import shard_stage
 
     shard_stage(_config(args), args.shard, args.detectors, args.thresholds, args.out,
-                args.timing)
+                args.timing, args.resume_dir)
 
 
 def cmd_tables(args: argparse.Namespace) -> None:
@@ -253,6 +253,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--timing", nargs="+", required=True,
                     help="timing Parquet (process and wall times), one per shard in the same "
                     "order")
+    sp.add_argument("--resume-dir", help="keep finished batches here until the job ends, and "
+                    "take them from here on a rerun of an interrupted job")
     sp = add("tables", cmd_tables, "the lecture's tables from the campaign outcomes")
     sp.add_argument("--outcomes", nargs="+", required=True, help="campaign shard Parquet files")
     sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")

@@ -16,9 +16,8 @@ OUR_TABLE_IDS = [
 ]
 
 
-# After the critical path and before the jobs that fill (priorities: models.smk), costliest first
-# (mexfdi.campaign.shards.jobs deals them nearly even; where they are not, the last job to start
-# should not be the longest: one ran alone for 30 s).
+# Costliest first, after the critical path (models.smk), so the last to start is not the
+# longest.
 WEIGHT_RANK = {
     j.id: rank for rank, j in enumerate(sorted(CAMPAIGN_JOBS, key=lambda j: j.weight))
 }
@@ -51,10 +50,14 @@ for job in CAMPAIGN_JOBS:
             runtime=15 * len(job.shards),
         params:
             shards=[s.id for s in job.shards],
+            # Finished batches of runs, kept until the job ends: a rerun of an interrupted
+            # job judges only the rest (mexfdi.campaign.resume).
+            resume=f"results/campaign/.resume-{job.id}",
         shell:
             "python -m mexfdi campaign-shard --config {input.cfg} --shard {params.shards}"
             " --thresholds {input.thresholds} --detectors {input.detectors}"
-            " --out {output.outcomes} --timing {output.timing} 2> {log}"
+            " --out {output.outcomes} --timing {output.timing}"
+            " --resume-dir {params.resume} 2> {log}"
 
 
 rule tables:

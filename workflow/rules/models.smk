@@ -1,10 +1,7 @@
 # Stage 2: order sweeps of the configured model sets, selection, the lecture's VAF table.
 MODELS = [m["name"] for m in config["ident"]["models"]]
-# Scheduling on a small machine (priority): the PEM sweeps, the longest jobs of the study,
-# start first (3); then the critical path up to the campaign (the detectors' models, design,
-# thresholds: 2); then the campaign's few fat jobs, costliest first, as soon as they can
-# start, together (below 0: campaign.smk); the rest of the order sweep, the VAF table and
-# the recordings fill the cores around them (FILL_PRIORITY, below every campaign job).
+# Priorities: the longest jobs (PEM sweeps) first, then the path to the campaign, so the
+# campaign's jobs start together; the rest fills the cores around them.
 DETECTOR_MODELS = {d["model"] for d in config["design"]["detectors"]}
 PEM_MODELS = {m["name"] for m in config["ident"]["models"] if m["method"] == "pem"}
 SWEEP_PRIORITY = {

@@ -35,7 +35,8 @@ CAMPAIGN_COLUMNS = (*(c for c in OUTCOME_COLUMNS if c != CPU_TIME), "max_disturb
 TIMING_COLUMNS = ("detector", "setting", "fault_case", "fault_time", "run", CPU_TIME)
 
 
-def _schema(columns: Sequence[str] = CAMPAIGN_COLUMNS) -> pa.Schema:
+def schema(columns: Sequence[str] = CAMPAIGN_COLUMNS) -> pa.Schema:
+    """The Arrow schema of rows of ``columns``."""
     kinds = {
         "detector": pa.string(), "setting": pa.string(), "fault_case": pa.string(),
         "decided_fault": pa.string(), "failure_criterion": pa.string(), "run": pa.int64(),
@@ -47,8 +48,8 @@ def _schema(columns: Sequence[str] = CAMPAIGN_COLUMNS) -> pa.Schema:
 
 def _write(path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]],
            meta: Mapping[str, str], columns: Sequence[str]) -> None:
-    schema = _schema(columns).with_metadata({k: str(v) for k, v in meta.items()})
-    table = pa.Table.from_pylist([{c: r[c] for c in columns} for r in rows], schema=schema)
+    kinds = schema(columns).with_metadata({k: str(v) for k, v in meta.items()})
+    table = pa.Table.from_pylist([{c: r[c] for c in columns} for r in rows], schema=kinds)
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp, write_page_checksum=True)
 
@@ -96,7 +97,7 @@ def _read_shard(p: Path, columns: Sequence[str] = CAMPAIGN_COLUMNS,
                 what: str = "campaign outcome") -> pa.Table:
     with reading(p, OutcomeError, what):
         t = pq.read_table(p, page_checksum_verification=True)
-    want = _schema(columns)
+    want = schema(columns)
     for f in want:
         if f.name not in t.column_names:
             raise OutcomeError(f"{p}: outcome column {f.name!r} is missing")

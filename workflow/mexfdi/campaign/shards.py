@@ -39,6 +39,7 @@ from mexfdi.errors import ConfigError
 from mexfdi.files.thresholds import settings
 
 if TYPE_CHECKING:
+    from mexfdi.campaign.resume import BatchStore
     from mexfdi.spacecraft import Scenario
     from mexfdi.spacecraft.scenario import Draws
 
@@ -125,7 +126,7 @@ def find_shard(cfg: Mapping[str, Any], shard_id: str) -> Shard:
 
 def run_shards(
     cfg: Mapping[str, Any], detectors: Sequence[Detector], thresholds: Mapping[str, Any],
-    todo: Sequence[Shard],
+    todo: Sequence[Shard], store: BatchStore | None = None,
 ) -> list[tuple[list[dict[str, Any]], float]]:
     """Simulate and judge shards, ``campaign.batch_runs`` runs at a time.
 
@@ -138,7 +139,9 @@ def run_shards(
     fault cases and times of a job) share its draws, drawn once, and one batch's draws are
     held at a time. Nor does a run before its fault's onset: the batch's faulty shards
     resume at their onsets from its fault-free runs (:func:`_fault_free_base`), and so do
-    their residuals from the fault-free runs' (:func:`_residual_bases`).
+    their residuals from the fault-free runs' (:func:`_residual_bases`). With a ``store``,
+    each finished batch is saved there, and a batch it holds already is taken from it
+    instead of judged again (:mod:`mexfdi.campaign.resume`).
 
     Returns
     -------
@@ -160,6 +163,14 @@ def run_shards(
     rows: list[list[dict[str, Any]]] = [[] for _ in todo]
     wall = [0.0] * len(todo)
     for runs, ks in batches.items():
+        ids = [todo[k].id for k in ks]
+        saved = store.load(runs, ids) if store is not None else None
+        if saved is not None:
+            for k, (part, w) in zip(ks, saved, strict=True):
+                rows[k].extend(part)
+                wall[k] += w
+            continue
+        before = {k: (len(rows[k]), wall[k]) for k in ks}
         t0 = time.perf_counter()
         draws = cell_draws(cfg, scen, runs)
         batch = [todo[k] for k in ks]
@@ -175,6 +186,8 @@ def run_shards(
                     if sh.case != FAULT_FREE else base)
             rows[k].extend(_batch_rows(cfg, judged[k], cell, ts, bases))
             wall[k] += time.perf_counter() - t0
+        if store is not None:
+            store.save(runs, ids, [(rows[k][before[k][0]:], wall[k] - before[k][1]) for k in ks])
     out = []
     for part, judges, w in zip(rows, judged, wall, strict=True):
         # The rows of a shard judged at once: by detector, setting, run.

@@ -521,13 +521,9 @@ def _signature_pass(raw, valid, table, persistence, burn_in, window, onset,
 @njit(cache=True, inline="always")
 def _read_sample(t, alarmed, d, onset, truth, first, after, decided,
                  last_wrong):  # pragma: no cover - compiled
-    # A valid sample t of a run read into its outcome so far (the scalars that
-    # _signature_pass and _outcome_pass keep per run): whether any residual alarms there and
-    # its decision d; returns the outcome updated. Scalars, not the output arrays: numba
-    # counts a reference to each array passed to an inlined helper, per call, and per sample
-    # that made the pass 2.5 x slower (benchmarks/bench_judging.py).
-    # The onset sample holds pre-fault data (see ev.detect): no detection, no wrong
-    # decision there.
+    # Valid sample t read into a run's outcome so far (alarmed, decision d); scalars, since
+    # numba counts a reference per array passed to an inlined helper, per call. The onset
+    # sample holds pre-fault data (ev.detect): no detection, no wrong decision there.
     if alarmed:
         if first < 0:
             first = t

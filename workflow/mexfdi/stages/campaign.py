@@ -8,10 +8,13 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from mexfdi.campaign.outcomes import write_outcomes, write_timing
+from mexfdi.campaign.resume import BatchStore, inputs_key
 from mexfdi.campaign.shards import find_shard, run_shards
+from mexfdi.config import config_hash
 from mexfdi.detection.detector import load_configured
 from mexfdi.errors import ConfigError
 from mexfdi.files.thresholds import read_thresholds
@@ -22,13 +25,15 @@ log = logging.getLogger(__name__)
 def shard_stage(
     cfg: Mapping[str, Any], shard_ids: Sequence[str], detectors: Sequence[str | os.PathLike[str]],
     thresholds: str | os.PathLike[str], outs: Sequence[str | os.PathLike[str]],
-    timings: Sequence[str | os.PathLike[str]],
+    timings: Sequence[str | os.PathLike[str]], resume: str | os.PathLike[str] | None = None,
 ) -> None:
     """The campaign stage of one job: each of the shards ``shard_ids`` judged by the
     detectors of files ``detectors`` (checked against the config) with every setting of
     ``thresholds``; its per-run outcomes written to the file of ``outs`` at the same place
     (:func:`write_outcomes`) and its times to that of ``timings`` (:func:`write_timing`),
-    all of them once every shard has run.
+    all of them once every shard has run. With a ``resume`` folder, each finished batch of
+    runs is kept there until then, and a rerun of an interrupted job takes the batches it
+    finished from there (:mod:`mexfdi.campaign.resume`).
 
     Raises
     ------
@@ -43,8 +48,13 @@ def shard_stage(
     dets = [load_configured(cfg, p) for p in detectors]
     doc = read_thresholds(thresholds, {d.name: () for d in dets},
                           {d.name: d.bank.n_components for d in dets})
+    store = None
+    if resume is not None:
+        banks = sorted({p for d in detectors for p in Path(d).parent.glob("*_bank.npz")})
+        key = inputs_key([thresholds, *detectors, *banks], [config_hash(cfg), *shard_ids])
+        store = BatchStore(resume, key)
     done = []
-    for shard, (rows, wall) in zip(todo, run_shards(cfg, dets, doc, todo), strict=True):
+    for shard, (rows, wall) in zip(todo, run_shards(cfg, dets, doc, todo, store), strict=True):
         done.append((shard, rows, wall))
         log.info("shard %s: %d runs, %d outcome rows in %.2f s", shard.id, len(shard.runs),
                  len(rows), wall)
@@ -53,3 +63,5 @@ def shard_stage(
         meta = {"shard": shard.id, "case": shard.case}
         write_outcomes(out, rows, meta)
         write_timing(timing, rows, {**meta, "wall_s": f"{wall:.6f}"})
+    if store is not None:
+        store.clear()
