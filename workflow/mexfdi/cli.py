@@ -12,8 +12,9 @@ import argparse
 import logging
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from mexfdi import __version__, errors
 
@@ -184,6 +185,87 @@ def cmd_summary(args: argparse.Namespace) -> int:
     return 0
 
 
+def _a(*flags: str, **kw: Any) -> tuple[tuple[str, ...], dict[str, Any]]:
+    """One argument of a subcommand: ``add_argument``'s flags and keywords."""
+    return flags, kw
+
+
+_REQ = {"required": True}
+_MANY = {"nargs": "+", "required": True}
+_DETECTORS = _a("--detectors", **_MANY, help="design/*.json")
+_THRESHOLDS = _a("--thresholds", **_REQ, help="tuning/thresholds.json")
+
+#: Every subcommand: name, function, help, whether it takes ``--config FILE...``, its
+#: arguments, and a group of mutually exclusive ones.
+_COMMANDS: tuple[tuple[str, Callable[..., Any], str, bool, tuple, tuple], ...] = (
+    ("config", cmd_config, "validate and resolve the configuration", True,
+     (_a("--out", **_REQ, help="resolved config JSON"),), ()),
+    ("datasets", cmd_datasets, "simulate a scenario's telemetry dataset", True,
+     (_a("--scenario", **_REQ, help="scenario key, e.g. ident, valid, tune"),
+      _a("--out", **_MANY, help="output files (.parquet, .mcap)")), ()),
+    ("models", cmd_models, "order sweep and selection of one model set", True,
+     (_a("--model", **_REQ, help="name of the model set in ident.models"),
+      _a("--ident", **_REQ, help="identification telemetry"),
+      _a("--valid", **_REQ, help="validation telemetry"),
+      _a("--sweep", **_REQ, help="order-sweep TSV of this model set"),
+      _a("--vaf-plot", **_REQ, help="VAF against order, PNG"),
+      _a("--sv-plot", **_REQ, help="singular values, PNG"),
+      _a("--out", **_REQ, help="selected model, .npz")), ()),
+    ("vaf-table", cmd_vaf_table, "merge the sweeps into the lecture-style tables", False,
+     (_a("--sweeps", **_MANY, help="per-model sweep TSVs"),
+      _a("--order-sweep", **_REQ, help="all orders of all model sets, TSV"),
+      _a("--vaf-table", **_REQ, help="the selected models, lecture's columns")), ()),
+    ("design", cmd_design, "residual banks, signatures and isolability", True,
+     (_a("--ident", **_REQ, help="identification telemetry"),
+      _a("--tune", **_REQ, help="fault-free tuning telemetry"),
+      _a("--models", **_MANY, help="selected models (.npz)"),
+      _a("--lecture", help="folder of the lecture's tables (optional)"),
+      _a("--out-dir", **_REQ, help="results/design")), ()),
+    ("thresholds", cmd_thresholds, "tune th and σ on held-out tuning runs", True,
+     (_a("--tune", **_REQ, help="fault-free tuning telemetry (the bands)"), _DETECTORS,
+      _a("--out-dir", **_REQ, help="results/tuning (trade-off tables, plots)"),
+      _a("--out", help="thresholds JSON (default OUT_DIR/thresholds.json)")), ()),
+    ("merge-thresholds", cmd_merge_thresholds, "one thresholds.json from per-detector ones",
+     False, (_a("--parts", **_MANY, help="per-detector thresholds JSON"),
+             _a("--out", **_REQ, help="tuning/thresholds.json")), ()),
+    ("campaign-shard", cmd_campaign_shard, "Monte-Carlo shards, a file each", True,
+     (_a("--shard", **_MANY, help="shard ids, e.g. Thruster2Open_100_0"), _THRESHOLDS,
+      _DETECTORS, _a("--out", **_MANY, help="outcomes Parquet, one per shard in the same order"),
+      _a("--timing", **_MANY, help="timing Parquet (process and wall times), one per shard in "
+         "the same order"),
+      _a("--resume-dir", help="keep finished batches here until the job ends, and take them "
+         "from here on a rerun of an interrupted job")), ()),
+    ("tables", cmd_tables, "the lecture's tables from the campaign outcomes", True,
+     (_a("--outcomes", **_MANY, help="campaign shard Parquet files"), _THRESHOLDS,
+      _a("--timing", **_MANY, help="campaign timing Parquet files"),
+      _a("--out-dir", **_REQ, help="results/tables"),
+      _a("--timing-dir", **_REQ, help="results/timing (the CPU-time table: measured, not "
+         "reproduced)")), ()),
+    ("calibration", cmd_calibration, "failure pattern of the plant against the lecture", True,
+     (_a("--runs", type=int, default=20, help="runs per cell (20)"),
+      _a("--stream", default="calibration",
+         help="seed stream of the plants (calibration; not the campaign's)")), ()),
+    ("recordings", cmd_recordings, "Rerun recordings of residual traces per fault case", True,
+     (_THRESHOLDS, _DETECTORS,
+      _a("--setting", default="tuned_sigma", help="threshold setting (tuned_sigma)"),
+      _a("--out-dir", **_REQ, help="results/rerun")), ()),
+    ("provenance", cmd_provenance, "record what computed the study", False,
+     (_a("--config", **_REQ, help="the resolved config, results/config.json"),
+      _a("--out", **_REQ, help="results/provenance.json"),
+      _a("--root", default=".", help="the project's git checkout (.)")), ()),
+    ("checksums", cmd_checksums, "check the results against a checksum manifest", False,
+     (_a("--results", **_REQ, help="the results folder"),
+      _a("--manifest", **_REQ, help="sha256sum manifest, e.g. config/default.sha256"),
+      _a("--write", action="store_true",
+         help="write the manifest from the results instead of checking")), ()),
+    ("summary", cmd_summary, "the headline figures of a study (the README's)", False,
+     (_a("--tables", **_REQ, help="results/tables"),
+      _a("--thresholds", **_REQ, help="results/tuning/thresholds.json")),
+     (_a("--write", metavar="FILE", help="replace FILE's headline block"),
+      _a("--check", metavar="FILE", help="exit 1 unless FILE's block is current"))),
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="mexfdi",
@@ -192,107 +274,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"mexfdi {__version__}")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = p.add_subparsers(dest="command", required=True, metavar="STAGE")
-
-    def add(name: str, func, help_: str) -> argparse.ArgumentParser:
+    for name, func, help_, configs, args, exclusive in _COMMANDS:
         sp = sub.add_parser(name, help=help_, description=func.__doc__)
-        sp.add_argument(
-            "--config",
-            nargs="+",
-            required=True,
-            metavar="FILE",
-            help="config files (YAML or JSON), later ones override earlier ones",
-        )
         sp.set_defaults(func=func)
-        return sp
-
-    sp = add("config", cmd_config, "validate and resolve the configuration")
-    sp.add_argument("--out", required=True, help="resolved config JSON")
-    sp = add("datasets", cmd_datasets, "simulate a scenario's telemetry dataset")
-    sp.add_argument("--scenario", required=True, help="scenario key, e.g. ident, valid, tune")
-    sp.add_argument("--out", nargs="+", required=True, help="output files (.parquet, .mcap)")
-    sp = add("models", cmd_models, "order sweep and selection of one model set")
-    sp.add_argument("--model", required=True, help="name of the model set in ident.models")
-    sp.add_argument("--ident", required=True, help="identification telemetry")
-    sp.add_argument("--valid", required=True, help="validation telemetry")
-    sp.add_argument("--sweep", required=True, help="order-sweep TSV of this model set")
-    sp.add_argument("--vaf-plot", required=True, help="VAF against order, PNG")
-    sp.add_argument("--sv-plot", required=True, help="singular values, PNG")
-    sp.add_argument("--out", required=True, help="selected model, .npz")
-    sp = sub.add_parser(
-        "vaf-table",
-        help="merge the sweeps into the lecture-style tables",
-        description=cmd_vaf_table.__doc__,
-    )
-    sp.set_defaults(func=cmd_vaf_table)
-    sp.add_argument("--sweeps", nargs="+", required=True, help="per-model sweep TSVs")
-    sp.add_argument("--order-sweep", required=True, help="all orders of all model sets, TSV")
-    sp.add_argument("--vaf-table", required=True, help="the selected models, lecture's columns")
-    sp = add("design", cmd_design, "residual banks, signatures and isolability")
-    sp.add_argument("--ident", required=True, help="identification telemetry")
-    sp.add_argument("--tune", required=True, help="fault-free tuning telemetry")
-    sp.add_argument("--models", nargs="+", required=True, help="selected models (.npz)")
-    sp.add_argument("--lecture", help="folder of the lecture's tables (optional)")
-    sp.add_argument("--out-dir", required=True, help="results/design")
-    sp = add("thresholds", cmd_thresholds, "tune th and σ on held-out tuning runs")
-    sp.add_argument("--tune", required=True, help="fault-free tuning telemetry (the bands)")
-    sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
-    sp.add_argument("--out-dir", required=True, help="results/tuning (trade-off tables, plots)")
-    sp.add_argument("--out", help="thresholds JSON (default OUT_DIR/thresholds.json)")
-    sp = sub.add_parser("merge-thresholds", help="one thresholds.json from per-detector ones",
-                        description=cmd_merge_thresholds.__doc__)
-    sp.set_defaults(func=cmd_merge_thresholds)
-    sp.add_argument("--parts", nargs="+", required=True, help="per-detector thresholds JSON")
-    sp.add_argument("--out", required=True, help="tuning/thresholds.json")
-    sp = add("campaign-shard", cmd_campaign_shard, "Monte-Carlo shards, a file each")
-    sp.add_argument("--shard", nargs="+", required=True,
-                    help="shard ids, e.g. Thruster2Open_100_0")
-    sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
-    sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
-    sp.add_argument("--out", nargs="+", required=True,
-                    help="outcomes Parquet, one per shard in the same order")
-    sp.add_argument("--timing", nargs="+", required=True,
-                    help="timing Parquet (process and wall times), one per shard in the same "
-                    "order")
-    sp.add_argument("--resume-dir", help="keep finished batches here until the job ends, and "
-                    "take them from here on a rerun of an interrupted job")
-    sp = add("tables", cmd_tables, "the lecture's tables from the campaign outcomes")
-    sp.add_argument("--outcomes", nargs="+", required=True, help="campaign shard Parquet files")
-    sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
-    sp.add_argument("--timing", nargs="+", required=True, help="campaign timing Parquet files")
-    sp.add_argument("--out-dir", required=True, help="results/tables")
-    sp.add_argument("--timing-dir", required=True,
-                    help="results/timing (the CPU-time table: measured, not reproduced)")
-    sp = add("calibration", cmd_calibration, "failure pattern of the plant against the lecture")
-    sp.add_argument("--runs", type=int, default=20, help="runs per cell (20)")
-    sp.add_argument("--stream", default="calibration",
-                    help="seed stream of the plants (calibration; not the campaign's)")
-    sp = add("recordings", cmd_recordings, "Rerun recordings of residual traces per fault case")
-    sp.add_argument("--thresholds", required=True, help="tuning/thresholds.json")
-    sp.add_argument("--detectors", nargs="+", required=True, help="design/*.json")
-    sp.add_argument("--setting", default="tuned_sigma", help="threshold setting (tuned_sigma)")
-    sp.add_argument("--out-dir", required=True, help="results/rerun")
-    sp = sub.add_parser("provenance", help="record what computed the study",
-                        description=cmd_provenance.__doc__)
-    sp.set_defaults(func=cmd_provenance)
-    sp.add_argument("--config", required=True, help="the resolved config, results/config.json")
-    sp.add_argument("--out", required=True, help="results/provenance.json")
-    sp.add_argument("--root", default=".", help="the project's git checkout (.)")
-    sp = sub.add_parser("checksums", help="check the results against a checksum manifest",
-                        description=cmd_checksums.__doc__)
-    sp.set_defaults(func=cmd_checksums)
-    sp.add_argument("--results", required=True, help="the results folder")
-    sp.add_argument("--manifest", required=True, help="sha256sum manifest, e.g. "
-                    "config/default.sha256")
-    sp.add_argument("--write", action="store_true",
-                    help="write the manifest from the results instead of checking")
-    sp = sub.add_parser("summary", help="the headline figures of a study (the README's)",
-                        description=cmd_summary.__doc__)
-    sp.set_defaults(func=cmd_summary)
-    sp.add_argument("--tables", required=True, help="results/tables")
-    sp.add_argument("--thresholds", required=True, help="results/tuning/thresholds.json")
-    mode = sp.add_mutually_exclusive_group()
-    mode.add_argument("--write", metavar="FILE", help="replace FILE's headline block")
-    mode.add_argument("--check", metavar="FILE", help="exit 1 unless FILE's block is current")
+        if configs:
+            sp.add_argument("--config", nargs="+", required=True, metavar="FILE",
+                            help="config files (YAML or JSON), later ones override earlier ones")
+        for flags, kw in args:
+            sp.add_argument(*flags, **kw)
+        group = sp.add_mutually_exclusive_group() if exclusive else None
+        for flags, kw in exclusive:
+            group.add_argument(*flags, **kw)
     return p
 
 
