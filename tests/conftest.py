@@ -27,13 +27,14 @@ def _subprocess_env() -> dict[str, str]:
     return env
 
 
-def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess[str]:
+def _snakemake(workdir: Path, *args: str,
+               env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     cmd = [
         sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir),
         "-c2", *args,
     ]
-    return subprocess.run(cmd, capture_output=True, text=True, env=_subprocess_env(),
-                          timeout=600)
+    return subprocess.run(cmd, capture_output=True, text=True,
+                          env={**_subprocess_env(), **(env or {})}, timeout=600)
 
 
 @pytest.fixture(scope="session")
@@ -44,7 +45,8 @@ def subprocess_env() -> dict[str, str]:
 
 @pytest.fixture(scope="session")
 def run_snakemake() -> Callable[..., subprocess.CompletedProcess[str]]:
-    """``run_snakemake(workdir, *args)``: the workflow run in ``workdir`` with two cores."""
+    """``run_snakemake(workdir, *args, env=None)``: the workflow run in ``workdir`` with two
+    cores, ``env`` added to the environment."""
     return _snakemake
 
 

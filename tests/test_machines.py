@@ -10,9 +10,7 @@ change the bits: the same variable with the pinning switched off changes the mod
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -41,12 +39,10 @@ def _needs_avx2() -> None:
         pytest.skip("the pinned kernels need an x86-64 CPU with AVX2 and FMA")
 
 
-def _study(work: Path, env: dict[str, str], *targets: str) -> dict[str, str]:
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(work),
-           "-c2", *targets, "--configfile", str(ROOT / "config" / "test.yaml")]
-    path = f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900,
-                          env={**os.environ, **env, "PATH": path})
+def _study(run_snakemake: Callable, work: Path, env: dict[str, str],
+           *targets: str) -> dict[str, str]:
+    proc = run_snakemake(work, *targets, "--configfile", str(ROOT / "config" / "test.yaml"),
+                         env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return checksums.digest(work / "results")
 
@@ -57,22 +53,22 @@ def _differing(a: dict[str, str], b: dict[str, str]) -> list[str]:
 
 @pytest.mark.parametrize("variant", ["older", "other"])
 def test_the_study_is_the_same_bits_under_another_machines_choices(
-    study: Path, tmp_path: Path, variant: str
+    study: Path, tmp_path: Path, run_snakemake: Callable, variant: str
 ) -> None:
     _needs_avx2()
     env = OLDER if variant == "older" else _other_pick()
     ref = checksums.digest(study / "results")
     assert len(ref) > 100
-    assert _differing(ref, _study(tmp_path, env)) == []
+    assert _differing(ref, _study(run_snakemake, tmp_path, env)) == []
 
 
 def test_without_the_pinning_another_machines_choices_change_the_models(
-    study: Path, tmp_path: Path
+    study: Path, tmp_path: Path, run_snakemake: Callable
 ) -> None:
     # Shows the variants above would see a difference: unpinned, the identification's BLAS
     # products take the other kernel's summation order.
     _needs_avx2()
-    got = _study(tmp_path, {**OLDER, jobenv.SWITCH: "host"}, "models")
+    got = _study(run_snakemake, tmp_path, {**OLDER, jobenv.SWITCH: "host"}, "models")
     ref = checksums.digest(study / "results")
     assert any(k.startswith("models/") for k in _differing(ref, got))
     # The simulator needs no pinning: its telemetry is the same bits either way.

@@ -168,7 +168,8 @@ def cmd_summary(args: argparse.Namespace) -> int:
     (--write) or checked against it (--check: exit status 1 when it differs)."""
     from mexfdi.stages import summary
 
-    block = summary.render(summary.read(args.tables, args.thresholds))
+    found = summary.read(args.tables, args.thresholds)
+    block = summary.render(found)
     if args.write:
         from mexfdi.fileio import write_text
 
@@ -176,7 +177,7 @@ def cmd_summary(args: argparse.Namespace) -> int:
         write_text(path, summary.replace_block(path.read_text(encoding="utf-8"), block, str(path)))
         return 0
     if args.check:
-        if summary.check(args.check, summary.read(args.tables, args.thresholds)):
+        if summary.check(args.check, found):
             return 0
         log.error("%s: the headline figures differ from %s; rewrite them with --write",
                   args.check, args.tables)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import glob
+import hashlib
 import os
 import re
 import time
@@ -66,6 +67,15 @@ def remove_stale_temps(target: str | os.PathLike[str]) -> list[Path]:
         except FileNotFoundError:
             continue
     return removed
+
+
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file's bytes, hex, read in blocks of 1 MiB (size costs no memory)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def fsync_path(path: str | os.PathLike[str], directory: bool = False) -> None:

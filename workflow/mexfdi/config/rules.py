@@ -308,8 +308,7 @@ def _check_ident(ident: Mapping[str, Any]) -> None:
                         f"telemetry group ({', '.join(signals.GROUPS)}) nor a column"
                     )
         # An output fed back as an input is predicted from itself: a model of nothing.
-        both = set(signals.columns(m["outputs"])) & set(
-            signals.columns(m["inputs"], m.get("exclude", ())))
+        both = set(_columns(m["outputs"])) & set(_columns(m["inputs"], m.get("exclude", ())))
         if both:
             raise ConfigError(f"config key 'ident.models.{i}.outputs': model {m['name']!r} has "
                               f"{sorted(both)[0]!r} among its inputs too")

@@ -16,7 +16,6 @@ checks a study. :func:`check` also reports reproducible files the manifest does 
 
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 from dataclasses import dataclass
@@ -24,7 +23,7 @@ from pathlib import Path, PurePosixPath
 from typing import Literal
 
 from mexfdi.errors import ManifestError
-from mexfdi.fileio import write_text
+from mexfdi.fileio import sha256_file, write_text
 
 __all__ = [
     "REPRODUCIBLE",
@@ -74,7 +73,6 @@ STATUSES: tuple[Status, ...] = ("same", "differs", "missing", "unexpected")
 #: A line of the format: the digest, a space, a space (text) or ``*`` (binary), the path.
 _LINE = re.compile(r"([0-9a-fA-F]{64}) [ *](.+)")
 
-_BLOCK = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -112,14 +110,6 @@ class Report:
         return sum(e.status == status for e in self.entries)
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(_BLOCK), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _reproducible(results: Path) -> list[str]:
     found: set[str] = set()
     for pattern in REPRODUCIBLE:
@@ -145,7 +135,7 @@ def digest(results: str | os.PathLike[str]) -> dict[str, str]:
         are read in blocks of 1 MiB, so size costs no memory.
     """
     root = Path(results)
-    return {rel: _sha256(root / rel) for rel in _reproducible(root)}
+    return {rel: sha256_file(root / rel) for rel in _reproducible(root)}
 
 
 def render(digests: dict[str, str]) -> str:
@@ -243,7 +233,7 @@ def check(results: str | os.PathLike[str], manifest: str | os.PathLike[str]) -> 
     for rel in sorted(expected.keys() | present):
         want = expected.get(rel)
         p = root / rel
-        have = _sha256(p) if p.is_file() else None
+        have = sha256_file(p) if p.is_file() else None
         if want is None:
             status: Status = "unexpected"
         elif have is None:

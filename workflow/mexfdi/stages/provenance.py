@@ -18,7 +18,6 @@ field is null and a ``reason`` says why. The record holds no absolute path of th
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import importlib
 import importlib.metadata
 import json
@@ -31,7 +30,7 @@ from typing import Any
 
 from mexfdi import __version__, jobenv
 from mexfdi import config as cfgmod
-from mexfdi.fileio import write_text
+from mexfdi.fileio import sha256_file, write_text
 
 __all__ = [
     "IGNORED_UNTRACKED",
@@ -129,15 +128,12 @@ def _relative(path: Path, root: Path) -> str:
 def _config_record(config_path: Path, root: Path) -> dict[str, Any]:
     # load() first: it names the file in its error when the config is missing or invalid.
     content_hash = cfgmod.config_hash(cfgmod.load(config_path))
-    h = hashlib.sha256()
     try:
-        with open(config_path, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
+        digest = sha256_file(config_path)
     except OSError as exc:
         raise cfgmod.ConfigError(f"cannot read config file {os.fspath(config_path)!r}: "
                                  f"{exc.strerror}") from exc
-    return {"path": _relative(config_path, root), "sha256": h.hexdigest(),
+    return {"path": _relative(config_path, root), "sha256": digest,
             "config_hash": content_hash}
 
 

@@ -278,10 +278,10 @@ def cpu_time_rows(timings: Timings, detector: str,
     mine = [r for r in timings.rows if r["detector"] == detector]
     out = []
     for case, t in cells:
-        cpu = [r[CPU_TIME] for r in mine if r["fault_case"] == case and r["fault_time"] == t]
-        runs = {r["run"] for r in mine if r["fault_case"] == case and r["fault_time"] == t}
+        cell = [r for r in mine if r["fault_case"] == case and r["fault_time"] == t]
+        cpu = [r[CPU_TIME] for r in cell]
         out.append({"detector": detector, "fault_case": case, "fault_time": t,
-                    "monte_carlo_runs": len(runs),
+                    "monte_carlo_runs": len({r["run"] for r in cell}),
                     MEAN_CPU: sum(cpu) / len(cpu) if cpu else math.nan})
     return out
 
