@@ -22,13 +22,8 @@ import timeit
 
 import numpy as np
 
-from mexfdi.detection.fault_cusum import (
-    SignatureSystem,
-    _cusum,
-    cusum_reference,
-    rest_state,
-    state_size,
-)
+from mexfdi.detection.actuator_signature import SignatureSystem
+from mexfdi.detection.fault_cusum import _cusum, cusum_reference, rest_state, state_size
 
 
 def main() -> None:

@@ -32,14 +32,10 @@ import numpy as np
 
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection import isolation as iso
-from mexfdi.detection.detector import (
-    Detector,
-    Outcome,
-    _outcome,
-    directional,
-    directional_band,
-    judge,
-)
+from mexfdi.detection.detector import Detector
+from mexfdi.detection.directional import directional
+from mexfdi.detection.judging import Outcome, _outcome, judge
+from mexfdi.detection.setting import Inputs
 
 TS = 0.1
 SIGNATURE = np.array([[1, 1, 0], [0, 1, 1], [1, 0, 1], [1, 1, 1]], dtype=np.int8)
@@ -58,14 +54,14 @@ def case(runs: int, samples: int) -> tuple[Detector, np.ndarray, ev.Band, int]:
     r[: runs // 2, onset + 1 :] += np.array([4.0, 4.0, -4.0])
     for i in range(0, runs, 4):
         r[i, samples - samples // (5 + i % 3) :] = np.nan
-    band = ev.Band(np.full(3, -3.9), np.full(3, 3.9), "th", 0.0)
+    band = ev.Band(np.full(3, -3.9), np.full(3, 3.9), kind="th", parameter=0.0)
     return det, directional(r), band, onset
 
 
 def chain(det: Detector, ch: np.ndarray, band: ev.Band, onset: int, truth: int) -> Outcome:
     """The outcome array by array (what the compiled pass stands for)."""
     sel = list(det.selected)
-    db = directional_band(band)
+    db = band.directional()
     alarms = ev.persistent(ev.outside(ch[..., sel], db.lower[sel], db.upper[sel]), 1)
     alarms[:, : det.burn_in] = False
     memory = ev.trailing_count(alarms, det.window) > 0
@@ -92,8 +88,8 @@ def main() -> None:
     det, ch, band, onset = case(args.runs, args.samples)
     picked = ch[..., list(det.selected)]
     valid = ~np.isnan(ch[..., 0])
-    t_pass, got = best(lambda: judge(det, ch, band, onset, 1, TS, 1, picked=picked,
-                                     valid=valid), args.repeat)
+    t_pass, got = best(lambda: judge(det, ch, band, onset, 1, TS, 1,
+                                     Inputs(picked=picked, valid=valid)), args.repeat)
     t_chain, want = best(lambda: chain(det, ch, band, onset, 1), args.repeat)
     same = all(np.array_equal(getattr(got, f.name), getattr(want, f.name), equal_nan=True)
                for f in fields(Outcome))

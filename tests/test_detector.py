@@ -11,18 +11,12 @@ from scipy import signal, stats
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection import isolation as iso
 from mexfdi.detection.adaptive import AdaptiveThreshold
-from mexfdi.detection.detector import (
-    Detector,
-    DetectorError,
-    _best_alarming,
-    _outcome,
-    directional,
-    directional_band,
-    judge,
-    latch,
-)
+from mexfdi.detection.detector import Detector, DetectorError
+from mexfdi.detection.directional import directional
+from mexfdi.detection.judging import _best_alarming, _outcome, judge, latch
 from mexfdi.detection.matched import Matched, weighted_mean
 from mexfdi.detection.schedule import ModeSchedule
+from mexfdi.detection.setting import Inputs
 from mexfdi.detection.statistical import Chi2, Cusum, chi2_statistic, cusum_alarms
 
 
@@ -33,7 +27,7 @@ def _detector(signature: list[list[int]], selected: tuple[int, ...], window: int
 
 def test_directional_band_is_the_two_sided_band_split_by_sign() -> None:
     band = ev.Band(np.array([-1.0, -2.0]), np.array([3.0, 0.5]))
-    db = directional_band(band)
+    db = band.directional()
     r = np.random.default_rng(0).uniform(-4, 4, (2, 500, 2))
     two_sided = ev.outside(r, band.lower, band.upper)
     split = ev.outside(directional(r), db.lower, db.upper)
@@ -89,16 +83,16 @@ def test_judge_with_the_selected_channels_given_is_the_same_judge() -> None:
                 AdaptiveThreshold(np.array([0.1, -0.1]), np.array([1.5, 2.0]),
                                   np.array([0.5, 0.3]), 0.2, 10)]
     for s in settings:
-        a = judge(det, ch, s, 100, 1, 0.1, 2, activity=act)
-        b = judge(det, ch, s, 100, 1, 0.1, 2, activity=act, picked=ch[..., [0, 3, 1]],
-                  valid=~np.isnan(ch[..., 0]))
+        a = judge(det, ch, s, 100, 1, 0.1, 2, Inputs({10: act}))
+        b = judge(det, ch, s, 100, 1, 0.1, 2, Inputs({10: act}, picked=ch[..., [0, 3, 1]],
+                                                     valid=~np.isnan(ch[..., 0])))
         for f in fields(a):
             np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name))
         # the valid samples are the ones read: a run declared shorter is judged shorter
-        c = judge(det, ch[:, :120], s, 100, 1, 0.1, 2, activity=act[:, :120])
+        c = judge(det, ch[:, :120], s, 100, 1, 0.1, 2, Inputs({10: act[:, :120]}))
         cut = np.ones((4, 200), dtype=bool)
         cut[:, 120:] = False
-        d = judge(det, ch, s, 100, 1, 0.1, 2, activity=act, valid=cut)
+        d = judge(det, ch, s, 100, 1, 0.1, 2, Inputs({10: act}, valid=cut))
         for f in fields(a):
             np.testing.assert_array_equal(getattr(c, f.name), getattr(d, f.name))
 
@@ -151,13 +145,11 @@ def test_bad_detector_file(tmp_path) -> None:
 
 
 def test_cusum_and_adaptive_evaluators_give_directional_alarms() -> None:
-    from mexfdi.detection.detector import channel_alarms
-
     rng = np.random.default_rng(1)
     r = rng.standard_normal((2, 300, 2))
     r[0, 150:, 0] += 3.0  # an upward shift on component 0 of run 0
     cus = Cusum.fit(rng.standard_normal((1, 5000, 2)), arl=1e4)
-    a = channel_alarms(cus, directional(r))
+    a = cus.channel_alarms(directional(r), range(4), Inputs())
     np.testing.assert_array_equal(a, cusum_alarms((r - cus.mean) / cus.std, cus.h, cus.k,
                                                      directional=True))
     assert a[0, 150:, 0].any() and not a[0, 150:, 2].any()  # up, not down
@@ -165,17 +157,15 @@ def test_cusum_and_adaptive_evaluators_give_directional_alarms() -> None:
     act[1] = 1.0
     ad = AdaptiveThreshold(np.zeros(2), np.array([1.0, 1.0]), np.array([2.0, 2.0]), 0.0, 1)
     x = np.full((2, 300, 2), 2.0)  # outside c = 1 where inactive, inside c + α = 3 where active
-    al = channel_alarms(ad, directional(x), act)
+    al = ad.channel_alarms(directional(x), range(4), Inputs({1: act}))
     assert al[0, :, :2].all() and not al[1].any() and not al[0, :, 2:].any()
     with pytest.raises(DetectorError, match="activity"):
-        channel_alarms(ad, directional(x))
+        ad.channel_alarms(directional(x), range(4), Inputs())
 
 
 def test_alarms_of_the_selected_residuals_alone_are_those_of_all_selected() -> None:
     # judge evaluates a per-residual threshold on the selected directional residuals only;
     # every setting kind must give the same alarms as evaluating all and selecting after.
-    from mexfdi.detection.detector import channel_alarms
-
     rng = np.random.default_rng(3)
     r = rng.standard_normal((2, 400, 3)) * np.array([1.0, 2.0, 0.5])
     r[1, 200:, 2] += 2.0
@@ -186,19 +176,18 @@ def test_alarms_of_the_selected_residuals_alone_are_those_of_all_selected() -> N
                 AdaptiveThreshold(np.zeros(3), np.full(3, 1.0), np.full(3, 0.5), 0.1, 1)]
     for sel in ([5, 0, 2], [4], list(range(6))):
         for s in settings:
-            np.testing.assert_array_equal(channel_alarms(s, ch, act, sel),
-                                          channel_alarms(s, ch, act)[..., sel])
+            every = s.channel_alarms(ch, range(6), Inputs({1: act}))
+            np.testing.assert_array_equal(s.channel_alarms(ch, sel, Inputs({1: act})),
+                                          every[..., sel])
 
 
 def test_chi2_evaluator_detects_with_the_test_and_isolates_by_direction() -> None:
-    from mexfdi.detection.detector import channel_alarms
-
     rng = np.random.default_rng(2)
     chi = Chi2.fit(rng.standard_normal((1, 20000, 3)), arl=1e4)
     assert chi.threshold == pytest.approx(stats.chi2.isf(1e-4, 3))
     r = rng.standard_normal((1, 400, 3))
     r[0, 200:, 1] -= 6.0  # component 1 pushed down
-    a = channel_alarms(chi, directional(r))
+    a = chi.channel_alarms(directional(r), range(6), Inputs())
     test = chi2_statistic(r, chi.mean, chi.W)[..., 0] > chi.threshold
     # Symptoms only where the χ² test alarms, and the pushed component shows downwards.
     assert not a[~test].any()
@@ -456,9 +445,9 @@ def test_compiled_signature_judge_equals_the_array_chain(persistence, onset, tru
     picked = ch[..., list(det.selected)]
     assert not picked.flags.c_contiguous
     picked = np.ascontiguousarray(picked) if contiguous else picked
-    out = judge(det, ch, band, onset, truth, 0.1, persistence, picked=picked)
+    out = judge(det, ch, band, onset, truth, 0.1, persistence, Inputs(picked=picked))
     raw = ev.outside(ch[..., list(det.selected)], *(
-        getattr(directional_band(band), b)[list(det.selected)] for b in ("lower", "upper")))
+        getattr(band.directional(), b)[list(det.selected)] for b in ("lower", "upper")))
     want = _chain_reference(det, raw, ~np.isnan(ch[..., 0]), onset, truth, 0.1, persistence)
     for f, w in zip(fields(out), want, strict=True):
         np.testing.assert_array_equal(getattr(out, f.name), w, err_msg=f.name)

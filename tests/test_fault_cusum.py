@@ -12,19 +12,18 @@ import numpy as np
 import pytest
 
 from mexfdi import signals
+from mexfdi.detection.actuator_signature import SignatureSystem, input_change
 from mexfdi.detection.fault_cusum import (
     FaultCusum,
     FaultCusumError,
-    SignatureSystem,
+    FaultCusumSpec,
     _cusum,
-    bins,
     cusum_reference,
-    input_change,
     rest_state,
     state_size,
-    whiten_by_bin,
 )
 from mexfdi.detection.matched import weighted_mean
+from mexfdi.detection.phase_whitening import bins, whiten_by_bin
 from mexfdi.detection.schedule import ModeSchedule
 from mexfdi.detection.setting_fields import SettingFieldError
 from mexfdi.residuals.generation import residuals
@@ -353,9 +352,10 @@ def test_fit_whitens_each_flight_phase_and_floors_the_thresholds() -> None:
     r = scale * rng.standard_normal((runs, n, 3)) + np.where(mode == 1, 3.0, 0.0)[..., None]
     data = _telemetry(runs, n)
     _command(data, 2, np.where(rng.random((runs, n)) < 0.1, 0.01, 0.0))
+    spec = FaultCusumSpec(bias_window=20.0, edges=(0, 20), margin=1.25, arl=1e5, lag=2,
+                          start=10, isolation=5)
     test = FaultCusum.fit(("Thruster2Closed",), np.array([[2.0, -1.0, 0.5]]), bank, r, data,
-                          mode, TS, bias_window=20.0, edges=[0, 20], margin=1.25, arl=1e5,
-                          lag=2, start=10, isolation=5)
+                          mode, TS, spec)
     assert test.modes == (0, 1) and test.edges == (0, 20)
     b = bins(mode, test.edges, test.modes)
     Ws = test.whitenings()

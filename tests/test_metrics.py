@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mexfdi.campaign import metrics
-from mexfdi.detection.detector import Outcome
+from mexfdi.detection.judging import Outcome
 
 
 def _outcome(fa, det, dt, dec, it) -> Outcome:

@@ -15,7 +15,8 @@ import mexfdi.ident as mi
 from mexfdi import cli, config, signals
 from mexfdi.campaign.cells import scenario, simulate_cell, simulate_scenario
 from mexfdi.detection import evaluation as ev
-from mexfdi.detection.detector import Detector, judge
+from mexfdi.detection.detector import Detector
+from mexfdi.detection.judging import judge
 from mexfdi.residuals.bankfile import save_bank
 from mexfdi.residuals.structured import dedicated_output_bank
 from mexfdi.spacecraft import Spacecraft

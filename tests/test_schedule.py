@@ -5,9 +5,12 @@ other, with a transient at every mode change."""
 import numpy as np
 import pytest
 
-from mexfdi.detection.detector import Detector, directional, judge
+from mexfdi.detection.detector import Detector
+from mexfdi.detection.directional import directional
+from mexfdi.detection.judging import judge
 from mexfdi.detection.matched import Matched
 from mexfdi.detection.schedule import ModeSchedule, ScheduleError, mode_clock
+from mexfdi.detection.setting import Inputs
 
 
 def test_mode_clock_counts_samples_since_each_change() -> None:
@@ -89,11 +92,12 @@ def test_scheduled_matched_test_sees_a_fault_in_the_quiet_mode() -> None:
     flat = Matched.fit(("F",), free, {"F": [faulty[:, onset + 1 :]]}, **kw)
     det = Detector("t", None, ("F",), (0,), np.zeros((1, 1), np.int8), ("d0",), 1, 0)  # type: ignore[arg-type]
     m10 = mode[:10]
-    out = judge(det, directional(faulty), sched, onset, 0, 0.1, mode=m10)
+    out = judge(det, directional(faulty), sched, onset, 0, 0.1, inputs=Inputs(mode=m10))
     assert out.detected.all() and not out.false_alarm.any()
     assert np.all(out.detection_time < 2.0)
     assert not judge(det, directional(faulty), flat, onset, 0, 0.1).detected.any()
-    assert not judge(det, directional(free), sched, None, None, 0.1, mode=mode).false_alarm.any()
+    assert not judge(det, directional(free), sched, None, None, 0.1,
+                     inputs=Inputs(mode=mode)).false_alarm.any()
     with pytest.raises(ScheduleError, match=r"matched test: .*flight mode"):
         judge(det, directional(faulty), sched, onset, 0, 0.1)
 

@@ -137,9 +137,11 @@ def test_our_tables_read_their_setting_whatever_the_detector_name() -> None:
     ours = {s.id: s for s in lecture.our_table_specs(
         {"gyro_1": ["Gyro1Null"], "thruster_a": ["Thruster2Open", "Thruster4Closed"]})}
     # A detector of thruster faults has the actuator-fault CUSUM's table besides.
-    assert len(ours) == 2 * len(lecture.OUR_SETTINGS) + len(lecture.ACTUATOR_SETTINGS)
-    for det, settings in (("gyro_1", lecture.OUR_SETTINGS),
-                          ("thruster_a", {**lecture.OUR_SETTINGS, **lecture.ACTUATOR_SETTINGS})):
+    gyro = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "chi2": "chi2",
+            "adaptive": "adaptive", "matched": "matched"}
+    thruster = {**gyro, "fault_cusum": "fault_cusum"}
+    assert len(ours) == len(gyro) + len(thruster)
+    for det, settings in (("gyro_1", gyro), ("thruster_a", thruster)):
         for setting, kind in settings.items():
             spec = ours[f"{det}_{setting}"]
             assert (spec.setting, spec.detector, spec.evaluation) == (setting, det, kind)

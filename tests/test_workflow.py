@@ -214,7 +214,7 @@ def test_tables_without_the_lectures(
         ).read_text()
     # Without the lecture's tables, their fixed settings need not be in the thresholds file.
     doc = json.loads((study / "results" / "tuning" / "thresholds.json").read_text())
-    ours = {"tuned_sigma", "tuned_th", *lecture.OUR_SETTINGS, *lecture.ACTUATOR_SETTINGS,
+    ours = {*lecture.our_settings(["Thruster2Open"]),
             doc["thruster"]["headline"]["setting"], doc["gyro"]["headline"]["setting"]}
     for entry in doc.values():
         entry["settings"] = {k: v for k, v in entry["settings"].items() if k in ours}

@@ -19,10 +19,10 @@ import numpy as np
 from mexfdi import signals, telemetry
 from mexfdi.config import check_simulation, config_hash
 from mexfdi.detection import evaluation as ev
-from mexfdi.detection.adaptive import AdaptiveThreshold
-from mexfdi.detection.detector import Detector, Outcome, Setting, components, judge
-from mexfdi.detection.fault_cusum import Checkpoints as CusumCheckpoints
-from mexfdi.detection.fault_cusum import FaultCusum
+from mexfdi.detection.detector import Detector
+from mexfdi.detection.directional import components
+from mexfdi.detection.judging import Outcome, judge
+from mexfdi.detection.setting import Inputs, Resumable, SavedStatistics, SettingKind
 from mexfdi.residuals.generation import Checkpoints, resumed_residuals
 from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
 from mexfdi.spacecraft.scenario import Draws, draw
@@ -156,9 +156,9 @@ class CellResiduals:
     checkpoints : Checkpoints or None
         A fault-free cell's residuals with the observers' states saved at the onsets of the
         fault cases to come (:func:`cell_residuals`' ``save_for``).
-    statistics : mapping of str to fault_cusum.Checkpoints
-        A fault-free cell's actuator-fault CUSUM statistics per setting name, their
-        recursions' states saved at the same onsets (:func:`save_statistics`).
+    statistics : mapping of str to SavedStatistics
+        A fault-free cell's statistics of each resumable setting by name, their recursions'
+        states saved at the same onsets (:func:`save_statistics`).
     base : CellResiduals or None
         The fault-free cell's residuals these were resumed from (:func:`cell_residuals`'
         ``resume``), whose saved statistics the judging resumes too.
@@ -170,12 +170,16 @@ class CellResiduals:
     activity: Mapping[int, np.ndarray]
     data: np.ndarray
     checkpoints: Checkpoints | None = None
-    statistics: Mapping[str, CusumCheckpoints] = field(default_factory=dict)
+    statistics: Mapping[str, SavedStatistics] = field(default_factory=dict)
     base: CellResiduals | None = None
 
     @property
     def fault(self) -> str | None:
         return self.cell.fault
+
+    @property
+    def fault_time(self) -> float | None:
+        return self.cell.fault_time
 
 
 def cell_residuals(
@@ -226,10 +230,10 @@ def cell_residuals(
 
 
 def save_statistics(
-    det: Detector, res: CellResiduals, settings: Mapping[str, Setting],
+    det: Detector, res: CellResiduals, settings: Mapping[str, SettingKind],
     save_for: Sequence[tuple[str, float]], ts: float,
 ) -> CellResiduals:
-    """A fault-free cell's residuals with the actuator-fault CUSUM of every such setting of
+    """A fault-free cell's residuals with the statistics of every resumable setting of
     ``settings`` computed, each recursion's state saved at the onsets of the fault cases
     ``save_for`` to come (:attr:`CellResiduals.statistics`): :func:`judge_cell` reads the
     statistics of the cell itself from there, and resumes those of a fault case resumed
@@ -240,15 +244,15 @@ def save_statistics(
     r = components(res.channels)
     return replace(res, statistics={
         name: b.checkpoints(det.bank, r, res.data, res.mode, ts, at)
-        for name, b in settings.items() if isinstance(b, FaultCusum)
+        for name, b in settings.items() if isinstance(b, Resumable)
     })
 
 
-def _cusum_statistics(res: CellResiduals, name: str, test: FaultCusum, ts: float,
-                      onset: int | None) -> np.ndarray | None:
-    """The actuator-fault CUSUM statistics of setting ``name`` where a fault-free base has
-    them for this very setting: the base's own, or a fault case's resumed from the base's
-    at the onset; None where the judging computes them itself."""
+def _resumed_statistics(res: CellResiduals, name: str, test: Resumable, ts: float,
+                        onset: int | None) -> np.ndarray | None:
+    """The statistics of resumable setting ``name`` where a fault-free base has them for
+    this very setting: the base's own, or a fault case's resumed from the base's at the
+    onset; None where the judging computes them itself."""
     own = res.statistics.get(name)
     if own is not None and own.setting is test:
         return own.g
@@ -268,13 +272,13 @@ def _resume_base(det: Detector, resume: CellResiduals) -> Checkpoints:
     return ck
 
 
-def activity_windows(settings: Mapping[str, Setting]) -> list[int]:
-    """The input-activity windows (samples) the adaptive settings among ``settings`` read."""
-    return sorted({b.window for b in settings.values() if isinstance(b, AdaptiveThreshold)})
+def activity_windows(settings: Mapping[str, SettingKind]) -> list[int]:
+    """The input-activity windows (samples) the settings among ``settings`` read."""
+    return sorted({w for b in settings.values() for w in b.activity_windows()})
 
 
 def judge_cell(
-    det: Detector, cell: Cell | CellResiduals, settings: Mapping[str, Setting], ts: float,
+    det: Detector, cell: Cell | CellResiduals, settings: Mapping[str, SettingKind], ts: float,
     persistence: int = 1,
 ) -> tuple[dict[str, Outcome], np.ndarray, float]:
     """Residuals of a cell judged under every threshold setting.
@@ -302,12 +306,11 @@ def judge_cell(
     # C-ordered (runs, samples, k) array would run k-long inner loops.
     picked = res.channels[..., list(det.selected)]
     valid = ~np.isnan(res.channels[..., 0])
+    inputs = Inputs(res.activity, res.mode, res.data, picked, valid)
     out = {
         name: judge(det, res.channels, b, onset, truth, ts, persistence,
-                    res.activity.get(b.window) if isinstance(b, AdaptiveThreshold) else None,
-                    res.mode, res.data, picked, valid,
-                    _cusum_statistics(res, name, b, ts, onset)
-                    if isinstance(b, FaultCusum) else None)
+                    replace(inputs, statistic=_resumed_statistics(res, name, b, ts, onset))
+                    if isinstance(b, Resumable) else inputs)
         for name, b in settings.items()
     }
     cpu = (time.process_time() - t0) / (len(c.runs) * max(1, len(settings)))

@@ -2,7 +2,7 @@
 they are defined and computed, for the tuning's scores and for the tables alike.
 
 Per-run decisions (alarm, false alarm, detection and isolation times) come from
-:func:`mexfdi.detection.detector.judge`; ``docs/metrics.md`` explains them. From them, over a cell:
+:func:`mexfdi.detection.judging.judge`; ``docs/metrics.md`` explains them. From them, over a cell:
 
 - false alarm rate: share of the fault-free runs with any alarm (the lecture's tables: one
   figure per table); the tuning also counts the faulty runs' alarms before their onset
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mexfdi.detection.detector import Outcome
+from mexfdi.detection.judging import Outcome
 
 Arr = NDArray[np.float64]
 Mask = NDArray[np.bool_]

@@ -34,7 +34,8 @@ from mexfdi.campaign.cells import (
     scenario,
     simulate_cell,
 )
-from mexfdi.detection.detector import Detector, Setting
+from mexfdi.detection.detector import Detector
+from mexfdi.detection.setting import SettingKind
 from mexfdi.errors import ConfigError
 from mexfdi.files.thresholds import settings
 
@@ -231,7 +232,7 @@ class _ResidualBase:
 
 def _residual_bases(
     cfg: Mapping[str, Any], detectors: Sequence[Detector],
-    sets: Mapping[str, Mapping[str, Setting]], shards: Sequence[Shard], base: Cell | None,
+    sets: Mapping[str, Mapping[str, SettingKind]], shards: Sequence[Shard], base: Cell | None,
 ) -> dict[str, _ResidualBase]:
     """Per detector, the residuals of the batch's fault-free ``base`` with the observers'
     states saved at the onsets of the faulty ``shards`` it judges, and its actuator-fault
@@ -255,7 +256,7 @@ def _residual_bases(
 
 
 def _batch_rows(
-    cfg: Mapping[str, Any], judged: Sequence[tuple[Detector, Mapping[str, Setting]]],
+    cfg: Mapping[str, Any], judged: Sequence[tuple[Detector, Mapping[str, SettingKind]]],
     cell: Cell, ts: float, bases: Mapping[str, _ResidualBase],
 ) -> list[dict[str, Any]]:
     """The outcome rows of one batch of a shard's runs, simulated in ``cell``; each

@@ -9,15 +9,17 @@ References
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from mexfdi.detection.evaluation import Arr, EvaluationError
-from mexfdi.detection.setting_fields import JsonSetting
+from mexfdi.detection.evaluation import Arr, EvaluationError, outside
+from mexfdi.detection.setting import ChannelSetting, Inputs, Tuning
+from mexfdi.detection.setting_fields import json_field
+from mexfdi.errors import DetectorError
 
 
 def activity(u: ArrayLike, window: int) -> Arr:
@@ -41,7 +43,7 @@ def activity(u: ArrayLike, window: int) -> Arr:
 
 
 @dataclass(frozen=True)
-class AdaptiveThreshold(JsonSetting):
+class AdaptiveThreshold(ChannelSetting):
     """``Ψ(t) = centre ± (c + α·a(t))·(1 + th)`` per residual (Chen & Patton 1999, ch. 7).
 
     Attributes
@@ -53,16 +55,11 @@ class AdaptiveThreshold(JsonSetting):
     """
 
     kind: ClassVar[str] = "adaptive"
-    #: Its fields in ``thresholds.json`` (:mod:`mexfdi.detection.setting_fields`).
-    FIELDS: ClassVar[dict[str, str]] = {
-        "centre": "vec", "c": "vec", "alpha": "vec", "th": "num", "window": "int", "text": "str",
-    }
-
-    centre: Arr
-    c: Arr
-    alpha: Arr
-    th: float
-    window: int
+    centre: Arr = json_field("vec")
+    c: Arr = json_field("vec")
+    alpha: Arr = json_field("vec")
+    th: float = json_field("num")
+    window: int = json_field("int")
 
     def bounds(self, a: Arr, components: Sequence[int] | None = None) -> tuple[Arr, Arr]:
         """Lower and upper bounds, shape (runs, samples, k), for activity ``a`` (runs, samples),
@@ -70,6 +67,37 @@ class AdaptiveThreshold(JsonSetting):
         i = slice(None) if components is None else list(components)
         half = (self.c[i] + self.alpha[i] * a[..., None]) * (1.0 + self.th)
         return self.centre[i] - half, self.centre[i] + half
+
+    def activity_windows(self) -> tuple[int, ...]:
+        return (self.window,)
+
+    @classmethod
+    def tuning_windows(cls, spec: Mapping[str, Any], ts: float) -> tuple[int, ...]:
+        return (round(float(spec["adaptive"]["window_s"]) / ts),)
+
+    def channel_alarms(
+        self, channels: Arr, selected: Sequence[int], inputs: Inputs
+    ) -> NDArray[np.bool_]:
+        """The bounds of the selected directions only: ``r_i⁺`` above ``hi_i``, ``r_i⁻``
+        above ``−lo_i``."""
+        a = inputs.activity.get(self.window)
+        if a is None:
+            raise DetectorError("adaptive band: the input activity is needed")
+        k = channels.shape[-1] // 2
+        sel = list(selected)
+        lo, hi = self.bounds(a, [i % k for i in sel])
+        upper = np.where(np.array([i < k for i in sel]), hi, -lo)
+        return outside(channels[..., sel] if inputs.picked is None else inputs.picked,
+                       -np.inf, upper)
+
+    @classmethod
+    def tune(cls, tuning: Tuning) -> dict[str, AdaptiveThreshold]:
+        """From the fault-free tuning residuals and their input activity
+        (``tuning.adaptive``)."""
+        det, spec = tuning.detector, tuning.spec["adaptive"]
+        window = round(float(spec["window_s"]) / tuning.ts)
+        act = det.activity(tuning.telemetry, window)[:, det.burn_in :]
+        return {"adaptive": fit_adaptive(tuning.free, act, float(spec["th"]), window)}
 
     def describe(self) -> str:
         # The sentence of thresholds.json and of the tables' notes, worded as it always was.

@@ -40,14 +40,15 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from mexfdi.detection.setting_fields import JsonSetting
+from mexfdi.detection.setting import ChannelSetting, Inputs, Tuning
+from mexfdi.detection.setting_fields import json_field
 from mexfdi.errors import EvaluationError
 
 Arr = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class Band(JsonSetting):
+class Band(ChannelSetting):
     """A fixed band per residual channel.
 
     Attributes
@@ -59,15 +60,13 @@ class Band(JsonSetting):
         ``th`` or ``σ`` (NaN for a custom band).
     """
 
-    #: Its fields in ``thresholds.json`` (:mod:`mexfdi.detection.setting_fields`).
-    FIELDS: ClassVar[dict[str, str]] = {
-        "kind": "str", "parameter": "num", "lower": "vec", "upper": "vec", "text": "str",
-    }
-
-    lower: Arr
-    upper: Arr
-    kind: str = "custom"
-    parameter: float = float("nan")
+    #: Its tables are those of the bands the tuning chose (``tuned_sigma``, ``tuned_th``).
+    TABLE: ClassVar[bool] = False
+    # kind and parameter first in thresholds.json, last in the constructor
+    kind: str = json_field("str", default="custom", kw_only=True)
+    parameter: float = json_field("num", default=float("nan"), kw_only=True)
+    lower: Arr = json_field("vec")
+    upper: Arr = json_field("vec")
 
     def __post_init__(self) -> None:
         lo = np.atleast_1d(np.asarray(self.lower, dtype=np.float64))
@@ -81,6 +80,38 @@ class Band(JsonSetting):
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", hi)
 
+    def directional(self) -> Band:
+        """One-sided bands of the directional residuals: upper ``[upper, −lower]``, lower −∞."""
+        upper = np.concatenate((self.upper, -self.lower))
+        return Band(np.full(upper.size, -np.inf), upper, kind=self.kind,
+                    parameter=self.parameter)
+
+    def channel_alarms(
+        self, channels: Arr, selected: Sequence[int], inputs: Inputs
+    ) -> NDArray[np.bool_]:
+        sel = list(selected)
+        db = self.directional()
+        return outside(channels[..., sel] if inputs.picked is None else inputs.picked,
+                       db.lower[sel], db.upper[sel])
+
+    def vote_excess(self, r: Arr, alarms: NDArray[np.bool_], selected: Sequence[int]) -> Arr:
+        """The excursion beyond the threshold in threshold units, so residuals compare."""
+        up = self.directional().upper[list(selected)]
+        scale = np.where(np.isfinite(up) & (up != 0), np.abs(up), 1.0)
+        return np.maximum(r / scale - 1.0, 0.0)
+
+    @classmethod
+    def tune(cls, tuning: Tuning) -> dict[str, Band]:
+        """The fixed bands of ``tuning.fixed`` for the detector, named ``sigma2``, ``th0.5``
+        (the lecture's tables of a given ``σ`` or ``th``)."""
+        fixed = tuning.spec["fixed"].get(tuning.detector.name, {})
+        out: dict[str, Band] = {}
+        for kind in ("sigma", "th"):
+            values = [float(p) for p in fixed.get(kind, [])]
+            out.update({f"{kind}{p:g}": b for p, b in zip(
+                values, bands(kind, tuning.free, values), strict=True)})
+        return out
+
     def describe(self) -> str:
         """The lecture's sentence for this band."""
         if self.kind == "th":
@@ -92,6 +123,16 @@ class Band(JsonSetting):
             "Standard deviation parameter for false alarm rate optimisation is "
             f"{self.parameter:.3f}."
         )
+
+
+def bands(kind: str, r_h: ArrayLike, values: Sequence[float]) -> list[Band]:
+    """``th`` or ``σ`` bands of parameters ``values`` from fault-free residual components
+    ``r_h`` (runs, samples, k) (:func:`th_bands`, :func:`sigma_bands`)."""
+    if kind == "th":
+        return th_bands(r_h, values)
+    if kind == "sigma":
+        return sigma_bands(r_h, values)
+    raise EvaluationError(f"band kind: expected 'th' or 'sigma', got {kind!r}")
 
 
 def fault_free_samples(r_h: ArrayLike) -> Arr:
@@ -148,7 +189,8 @@ def th_bands(r_h: ArrayLike, ths: Sequence[float]) -> list[Band]:
         return []
     flat = fault_free_samples(r_h)
     lo, hi = flat.min(axis=0), flat.max(axis=0)
-    return [Band(lo - th * np.abs(lo), hi + th * np.abs(hi), "th", float(th)) for th in ths]
+    return [Band(lo - th * np.abs(lo), hi + th * np.abs(hi), kind="th", parameter=float(th))
+            for th in ths]
 
 
 def sigma_band(r_h: ArrayLike, sigma: float) -> Band:
@@ -173,7 +215,8 @@ def sigma_bands(r_h: ArrayLike, sigmas: Sequence[float]) -> list[Band]:
         return []
     flat = fault_free_samples(r_h)
     m, s = flat.mean(axis=0), flat.std(axis=0, ddof=1)
-    return [Band(m - sigma * s, m + sigma * s, "sigma", float(sigma)) for sigma in sigmas]
+    return [Band(m - sigma * s, m + sigma * s, kind="sigma", parameter=float(sigma))
+            for sigma in sigmas]
 
 
 def outside(r: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> NDArray[np.bool_]:

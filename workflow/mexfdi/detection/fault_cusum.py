@@ -41,7 +41,7 @@ bound:
 a CUSUM of log-likelihood ratios with threshold ``h`` has a mean time between false alarms of
 at least ``e^h`` samples on white residuals). The decision is the alarming fault of the
 largest statistic (the most likely fault), latched like the matched test's
-(:func:`mexfdi.detection.detector.judge`).
+(:func:`mexfdi.detection.judging.judge`).
 
 References
 ----------
@@ -55,225 +55,23 @@ E. S. Page, "Continuous inspection schemes", Biometrika 41, 1954.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from mexfdi import signals
+from mexfdi.detection.actuator_signature import SignatureSystem, input_change
 from mexfdi.detection.evaluation import Arr
-from mexfdi.detection.schedule import ModeSchedule, mode_clock
-from mexfdi.detection.setting_fields import JsonSetting
-from mexfdi.errors import FaultCusumError
+from mexfdi.detection.phase_whitening import bins, fit_bins, whiten_by_bin
+from mexfdi.detection.schedule import ModeSchedule
+from mexfdi.detection.setting import FaultTest, Inputs, Resumable, Tuning
+from mexfdi.detection.setting_fields import json_field
+from mexfdi.errors import DetectorError, FaultCusumError
 from mexfdi.residuals.observer import ResidualBank
-from mexfdi.residuals.whitening import whitening
 from mexfdi.spacecraft.faults import Fault, all_actuator
-
-
-def input_change(
-    fault: str, inputs: Sequence[str], data: ArrayLike, tau: ArrayLike, ts: float
-) -> Arr:
-    """``Δu_f``: each input column as the faulty valve makes it, minus as recorded.
-
-    Parameters
-    ----------
-    fault : str
-        ``Thruster<k>Open`` or ``Thruster<k>Closed``.
-    inputs : sequence of str
-        Input columns of a bank (``torque.applied_*``, ``thruster.t<k>``, ``cpse.flag<k>``,
-        ``cpse.duration<k>`` carry the fault; every other column is unchanged).
-    data : array_like, shape (runs, samples, signals)
-        Telemetry values in catalogue order (:data:`mexfdi.signals.COLUMNS`); NaN after a
-        run stops.
-    tau : array_like, shape (3,)
-        The thruster's nominal full-cycle torque, N·m (the flight computer's, from which it
-        computes ``torque.applied_*``).
-    ts : float
-        Sample time = control cycle, s.
-
-    Returns
-    -------
-    ndarray, shape (runs, samples, len(inputs))
-        Zero after a run stops.
-
-    Raises
-    ------
-    FaultCusumError
-        Not a thruster fault, or none of ``inputs`` carries it.
-    """
-    f = Fault(fault, 0.0)
-    if f.component != "thruster":
-        raise FaultCusumError(f"fault cusum: {fault} is not an actuator fault")
-    k = f.index + 1
-    x = np.asarray(data, dtype=np.float64)
-    carrying = [i for i, col in enumerate(inputs) if col in f.input_columns]
-    if not carrying:
-        raise FaultCusumError(f"fault cusum: no input of the bank carries {fault} (inputs "
-                              f"{list(inputs)}; one of {list(f.input_columns)} would)")
-    # Per carrying input: its column (-1: a torque, from the duty) and the factor or full
-    # value of its change (the torque's τ component, the full command of a drive column).
-    src = np.array([-1 if inputs[i].startswith("torque.applied_") else signals.index(inputs[i])
-                    for i in carrying], dtype=np.int64)
-    scale = np.array([
-        float(np.asarray(tau)["xyz".index(inputs[i][-1])]) if j < 0
-        else ts if inputs[i].startswith("cpse.duration") else 1.0
-        for i, j in zip(carrying, src, strict=True)])
-    out = np.zeros((*x.shape[:2], len(inputs)))
-    _input_change(x, signals.index(f"cpse.duration{k}"), np.array(carrying, dtype=np.int64),
-                  src, scale, f.mode == "Open", float(ts), out)
-    return out
-
-
-@njit(cache=True, inline="always")
-def _nan_to_num(v):  # pragma: no cover - compiled
-    # np.nan_to_num of one value: NaN → 0, ±inf → ± the largest finite float64.
-    if v != v:
-        return 0.0
-    if v == np.inf:
-        return np.finfo(np.float64).max
-    if v == -np.inf:
-        return -np.finfo(np.float64).max
-    return v
-
-
-@njit(cache=True)
-def _input_change(x, duration, carrying, src, scale, opened, ts, out):  # pragma: no cover
-    # One pass over the samples instead of numpy's column arrays; the same roundings:
-    # nan_to_num of the recorded values, then the change. `out` comes zeroed: a stopped
-    # run's samples (recorded duration NaN) stay 0.
-    runs, n = x.shape[0], x.shape[1]
-    for r in range(runs):
-        for t in range(n):
-            rec = x[r, t, duration]
-            if rec != rec:
-                continue  # the run has stopped: no command, no change
-            duty = _nan_to_num(rec) / ts
-            for c in range(carrying.size):
-                if src[c] < 0:
-                    # applied = Σ_j d_j/Ts τ_j: open adds (1 − d/Ts) τ, closed removes d/Ts τ
-                    out[r, t, carrying[c]] = scale[c] * (1.0 - duty if opened else -duty)
-                else:
-                    v = _nan_to_num(x[r, t, src[c]])
-                    # the drive as the faulty valve makes it (full on, or off) minus recorded
-                    out[r, t, carrying[c]] = scale[c] - v if opened else -v
-
-
-@dataclass(frozen=True)
-class SignatureSystem:
-    """The residual generator of a bank as a system from an input change to the residual
-    components: ``e(t+1) = Ao e + Bo Δu``, ``ψ = Co e + Do Δu`` (observers stacked, block
-    diagonal), ``Δu`` over the union of the observers' input columns.
-
-    Measured outputs that an observer reads as inputs are taken as unchanged by the fault
-    (a thruster fault changes the commands' effect, not what another sensor's column holds).
-    """
-
-    inputs: tuple[str, ...]
-    Ao: Arr
-    Bo: Arr
-    Co: Arr
-    Do: Arr
-
-    @classmethod
-    def of(cls, bank: ResidualBank) -> SignatureSystem:
-        inputs = tuple(dict.fromkeys(c for o in bank.observers for c in o.inputs))
-        col = {c: i for i, c in enumerate(inputs)}
-        n = sum(o.n_states for o in bank.observers)
-        k, m = bank.n_components, len(inputs)
-        Ao, Bo = np.zeros((n, n)), np.zeros((n, m))
-        Co, Do = np.zeros((k, n)), np.zeros((k, m))
-        s = 0
-        for o, sl in zip(bank.observers, bank.slices, strict=True):
-            x = slice(s, s + o.n_states)
-            u = [col[c] for c in o.inputs]
-            Ao[x, x] = o.A - o.H @ o.C
-            Bo[x, u] = o.B - o.H @ o.D
-            Co[sl, x] = o.W @ o.C
-            Do[sl, u] = o.W @ o.D
-            s += o.n_states
-        return cls(inputs, Ao, Bo, Co, Do)
-
-    def response(self, du: ArrayLike) -> Arr:
-        """``ψ`` of an input change ``du`` (runs, samples, m) from ``e = 0`` at sample 0,
-        (runs, samples, k): the residual the change causes if it starts there."""
-        du = np.asarray(du, dtype=np.float64)
-        e = np.zeros((du.shape[0], self.Ao.shape[0]))
-        out = np.empty((*du.shape[:2], self.Co.shape[0]))
-        for t in range(du.shape[1]):
-            out[:, t] = e @ self.Co.T + du[:, t] @ self.Do.T  # ψ = Co e + Do Δu
-            e = e @ self.Ao.T + du[:, t] @ self.Bo.T  # e ← Ao e + Bo Δu
-        return out
-
-
-def bins(mode: ArrayLike, edges: ArrayLike, modes: Sequence[int]) -> NDArray[np.int64]:
-    """Whitening bin of every sample: ``i·B + b`` for mode ``modes[i]`` and time in mode in
-    bin ``b`` of ``edges`` (bin starts, samples, ascending from 0); ``len(modes)·B`` for a
-    mode not in ``modes``. Shape (runs, samples)."""
-    mode = np.asarray(mode)
-    e = np.asarray(edges, dtype=np.int64)
-    b = np.searchsorted(e, mode_clock(mode), side="right") - 1
-    out = np.full(mode.shape, len(modes) * e.size, dtype=np.int64)
-    for i, m in enumerate(modes):
-        sel = mode == m
-        out[sel] = i * e.size + b[sel]
-    return out
-
-
-def whiten_by_bin(r: ArrayLike, binned: ArrayLike, mean: ArrayLike, Ws: ArrayLike) -> Arr:
-    """``z = W_b (r − μ_b)`` of every sample with its bin's whitening.
-
-    Parameters
-    ----------
-    r : array_like, shape (runs, samples, k)
-    binned : array_like of int, shape (runs, samples)
-        Each sample's bin (:func:`bins`), in ``0 .. len(Ws) − 1``.
-    mean : array_like, shape (bins, k)
-    Ws : array_like, shape (bins, k, k)
-
-    Returns
-    -------
-    ndarray, shape (runs, samples, k)
-        The numbers of the product of each bin's samples taken through a boolean mask: each
-        bin's samples are gathered in flat order, the rows such a mask takes, so every
-        bin's product has the same operands (one counting sort instead of a mask of every
-        sample per bin).
-    """
-    r = np.asarray(r, dtype=np.float64)
-    Ws = np.asarray(Ws, dtype=np.float64)
-    mean = np.asarray(mean, dtype=np.float64)
-    k = r.shape[-1]
-    b_flat = np.asarray(binned, dtype=np.int64).reshape(-1)
-    if b_flat.size and not (0 <= b_flat.min() and b_flat.max() < Ws.shape[0]):
-        raise FaultCusumError(f"fault cusum: bins in 0..{Ws.shape[0] - 1}, got "
-                              f"{b_flat.min()}..{b_flat.max()}")  # the sort writes unchecked
-    order, starts = _grouped(b_flat, Ws.shape[0])
-    rf, zf = r.reshape(-1, k), np.empty((b_flat.size, k))
-    for b in np.flatnonzero(np.diff(starts)):
-        at = order[starts[b] : starts[b + 1]]
-        zf[at] = (rf[at] - mean[b]) @ Ws[b].T  # z = W_b (r − μ_b)
-    return zf.reshape(r.shape)
-
-
-@njit(cache=True)
-def _grouped(binned, n_bins):  # pragma: no cover - compiled
-    # The indices of binned (values in 0..n_bins-1) grouped by value, ascending within each
-    # group, and the groups' starts (n_bins + 1): a counting sort, one pass to count and one
-    # to place, instead of a boolean mask of every sample per bin.
-    starts = np.zeros(n_bins + 1, dtype=np.int64)
-    for i in range(binned.size):
-        starts[binned[i] + 1] += 1
-    for b in range(n_bins):
-        starts[b + 1] += starts[b]
-    fill = starts[:-1].copy()
-    order = np.empty(binned.size, dtype=np.int64)
-    for i in range(binned.size):
-        b = binned[i]
-        order[fill[b]] = i
-        fill[b] += 1
-    return order, starts
 
 
 @njit(cache=True, inline="always")
@@ -457,7 +255,46 @@ class Checkpoints:
 
 
 @dataclass(frozen=True)
-class FaultCusum(JsonSetting):
+class FaultCusumSpec:
+    """How an actuator-fault CUSUM is fitted (:meth:`FaultCusum.fit`), in samples.
+
+    Attributes
+    ----------
+    bias_window : float
+        Time constant of the bias removal (> 0).
+    edges : tuple of int
+        Whitening bin starts in time in mode, ascending from 0.
+    margin : float
+        Thresholds are ``margin`` × the fault-free envelope (≥ 1) …
+    arl : float
+        … and at least ``ln arl`` (> 1).
+    lag : int
+        Timing tolerance of the threshold schedule.
+    start : int
+        First sample tested.
+    isolation : int
+        Samples of the decision at the start of an alarm episode.
+    """
+
+    bias_window: float
+    edges: tuple[int, ...]
+    margin: float
+    arl: float
+    lag: int
+    start: int
+    isolation: int
+
+    @classmethod
+    def from_config(cls, spec: Mapping[str, Any], ts: float, start: int) -> FaultCusumSpec:
+        """From the config's ``tuning.fault_cusum`` (seconds), tested from sample ``start``."""
+        return cls(float(spec["bias_window_s"]) / ts,
+                   (0, *(round(float(b) / ts) for b in spec["bins_s"])), float(spec["margin"]),
+                   float(spec["arl_samples"]), round(float(spec["lag_s"]) / ts), start,
+                   round(float(spec["isolation_s"]) / ts))
+
+
+@dataclass(frozen=True)
+class FaultCusum(FaultTest, Resumable):
     """The actuator-fault CUSUM of a detector (module notes).
 
     Attributes
@@ -487,28 +324,22 @@ class FaultCusum(JsonSetting):
         … and never below ``floor = ln ARL₀``.
     isolation : int
         Samples at the start of an alarm episode over which the decision is taken, then
-        latched for the episode (:func:`mexfdi.detection.detector.latch`).
+        latched for the episode (:func:`mexfdi.detection.judging.latch`).
     """
 
     kind: ClassVar[str] = "fault_cusum"
-    FIELDS: ClassVar[dict[str, str]] = {
-        "faults": "strs", "tau": "array", "modes": "ints", "edges": "ints", "mean": "array",
-        "W": "array", "bias_window": "num", "start": "count", "schedule": "schedule",
-        "margin": "num", "floor": "num", "isolation": "int", "text": "str",
-    }
-
-    faults: tuple[str, ...]
-    tau: Arr
-    modes: tuple[int, ...]
-    edges: tuple[int, ...]
-    mean: Arr
-    W: Arr
-    bias_window: float
-    start: int
-    schedule: ModeSchedule
-    margin: float
-    floor: float
-    isolation: int = 10
+    faults: tuple[str, ...] = json_field("strs")
+    tau: Arr = json_field("array")
+    modes: tuple[int, ...] = json_field("ints")
+    edges: tuple[int, ...] = json_field("ints")
+    mean: Arr = json_field("array")
+    W: Arr = json_field("array")
+    bias_window: float = json_field("num")
+    start: int = json_field("count")
+    schedule: ModeSchedule = json_field("schedule")
+    margin: float = json_field("num")
+    floor: float = json_field("num")
+    isolation: int = json_field("int", default=10)
 
     def __post_init__(self) -> None:
         nb = len(self.modes) * len(self.edges) + 1
@@ -642,11 +473,40 @@ class FaultCusum(JsonSetting):
         return out, states
 
     @classmethod
+    def applies(cls, faults: Sequence[str]) -> bool:
+        """A detector of thruster faults only: the test reads the commanded on-times a
+        thruster fault changes."""
+        return all_actuator(faults)
+
+    def fault_statistics(
+        self, bank: ResidualBank, r: Arr, inputs: Inputs, ts: float
+    ) -> tuple[Arr, Arr]:
+        """:meth:`statistics` (or ``inputs.statistic`` where the caller resumed them), which
+        are also the decision scores: the largest log-likelihood ratio names the fault."""
+        if inputs.statistic is not None:
+            return inputs.statistic, inputs.statistic
+        if inputs.data is None or inputs.mode is None:
+            raise DetectorError("fault cusum: the telemetry and the flight mode are needed "
+                                "(the commanded on-times drive the signatures)")
+        g = self.statistics(bank, r, inputs.data, inputs.mode, ts)
+        return g, g
+
+    @classmethod
+    def tune(cls, tuning: Tuning) -> dict[str, FaultCusum]:
+        """Fitted on the fault-free held-out tuning cell (``tuning.fault_cusum``), with the
+        nominal torques of the detector's thrusters."""
+        det, ts = tuning.detector, tuning.ts
+        free = next(c for c in tuning.held if c.fault is None)
+        tau = tuning.torques[[Fault(f, 0.0).index for f in det.faults]]
+        spec = FaultCusumSpec.from_config(tuning.spec["fault_cusum"], ts, det.burn_in)
+        k = det.bank.n_components
+        return {"fault_cusum": cls.fit(det.faults, tau, det.bank, free.channels[..., :k],
+                                       free.data, free.mode, ts, spec)}
+
+    @classmethod
     def fit(
         cls, faults: Sequence[str], tau: ArrayLike, bank: ResidualBank, r_free: ArrayLike,
-        data_free: ArrayLike, mode_free: ArrayLike, ts: float, *, bias_window: float,
-        edges: Sequence[int], margin: float, arl: float, lag: int, start: int,
-        isolation: int,
+        data_free: ArrayLike, mode_free: ArrayLike, ts: float, spec: FaultCusumSpec,
     ) -> FaultCusum:
         """Whitening bins and thresholds from fault-free tuning runs.
 
@@ -663,49 +523,25 @@ class FaultCusum(JsonSetting):
             Their telemetry (catalogue order).
         mode_free : array_like of int, shape (runs, samples)
         ts : float
-        bias_window : float
-            Time constant of the bias removal, samples (> 0).
-        edges : sequence of int
-            Whitening bin starts in time in mode, samples, ascending from 0.
-        margin : float
-            Thresholds are ``margin`` × the fault-free envelope (≥ 1) …
-        arl : float
-            … and at least ``ln arl`` (> 1).
-        lag : int
-            Timing tolerance of the threshold schedule, samples.
-        start : int
-            First sample tested.
-        isolation : int
-            Samples of the decision at the start of an alarm episode.
+        spec : FaultCusumSpec
         """
         r = np.asarray(r_free, dtype=np.float64)
         mode = np.asarray(mode_free)
-        k = r.shape[-1]
         use = np.isfinite(r).all(axis=2)
-        use[:, :start] = False
+        use[:, : spec.start] = False
         modes = tuple(int(m) for m in np.unique(mode[use]))
         if not modes:
             raise FaultCusumError("fault cusum: no valid fault-free sample to fit on")
-        binned = bins(mode, edges, modes)
-        pooled = r[use]
-        means, Ws = [], []
-        for b in range(len(modes) * len(edges)):
-            x = r[use & (binned == b)]
-            if x.shape[0] < _MIN_SAMPLES * k:
-                # Too few samples for a covariance: the mode's pooled one (or every mode's).
-                x = r[use & (mode == modes[b // len(edges)])]
-                x = x if x.shape[0] >= _MIN_SAMPLES * k else pooled
-            means.append(x.mean(axis=0))
-            Ws.append(whitening(x))
-        means.append(pooled.mean(axis=0))
-        Ws.append(whitening(pooled))
+        edges = spec.edges
+        means, Ws = fit_bins(r, mode, use, edges, modes)
         test = cls(tuple(faults), np.asarray(tau, dtype=np.float64), modes,
-                   tuple(int(e) for e in edges), np.array(means), np.concatenate(Ws),
-                   float(bias_window), int(start),
-                   ModeSchedule.constant(np.ones(len(faults))), float(margin),
-                   float(math.log(arl)), max(1, int(isolation)))
+                   tuple(int(e) for e in edges), means, Ws,
+                   float(spec.bias_window), int(spec.start),
+                   ModeSchedule.constant(np.ones(len(faults))), float(spec.margin),
+                   float(math.log(spec.arl)), max(1, int(spec.isolation)))
         g = test.statistics(bank, r, data_free, mode, ts)
-        sched = ModeSchedule.fit(g, mode, float(margin), lag=int(lag), start=int(start))
+        sched = ModeSchedule.fit(g, mode, float(spec.margin), lag=int(spec.lag),
+                                 start=int(spec.start))
         return replace(test, schedule=sched.floored(test.floor))
 
     def describe(self) -> str:
@@ -716,7 +552,3 @@ class FaultCusum(JsonSetting):
                 f"{self.bias_window:g} samples; thresholds {self.margin:g} × the fault-free "
                 f"envelope, at least ln ARL₀ = {self.floor:.1f} ({per_mode}); decision over "
                 f"the first {self.isolation} samples of each alarm episode.")
-
-
-#: Samples per residual component below which a bin's covariance is not estimated.
-_MIN_SAMPLES = 20

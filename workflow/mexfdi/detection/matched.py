@@ -17,8 +17,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from mexfdi.detection.evaluation import Arr, EvaluationError, fault_free_samples
 from mexfdi.detection.schedule import ModeSchedule
-from mexfdi.detection.setting_fields import JsonSetting
+from mexfdi.detection.setting import FaultTest, Inputs, Tuning
+from mexfdi.detection.setting_fields import json_field
+from mexfdi.residuals.observer import ResidualBank
 from mexfdi.residuals.whitening import whitening
+from mexfdi.spacecraft.faults import Fault
 
 
 def _project(m: Arr, directions: ArrayLike, two_sided: ArrayLike) -> Arr:
@@ -73,7 +76,7 @@ def _one_pole(z: Arr, lam: float, clip: float) -> Arr:
 
 
 @dataclass(frozen=True)
-class Matched(JsonSetting):
+class Matched(FaultTest):
     """Signature-matched test: one statistic per fault along the direction that fault gives
     the whitened residual vector (:meth:`test`). Any statistic beyond its
     threshold is an alarm; the decision is the alarming fault whose direction is nearest to
@@ -106,29 +109,22 @@ class Matched(JsonSetting):
     margin : float
     isolation : int
         Samples at the start of an alarm episode over which the decision is taken (the fault
-        named most often), then latched for the episode (:func:`mexfdi.detection.detector.latch`).
+        named most often), then latched for the episode (:func:`mexfdi.detection.judging.latch`).
     """
 
     kind: ClassVar[str] = "matched"
-    #: Its fields in ``thresholds.json`` (:mod:`mexfdi.detection.setting_fields`).
-    FIELDS: ClassVar[dict[str, str]] = {
-        "faults": "strs", "mean": "vec", "W": "mat", "directions": "fmat", "two_sided": "fbools",
-        "window": "num", "clip": "optnum", "iso_directions": "fmat", "iso_two_sided": "fbools",
-        "schedule": "schedule", "margin": "num", "isolation": "int", "text": "str",
-    }
-
-    faults: tuple[str, ...]
-    mean: Arr
-    W: Arr
-    directions: Arr
-    two_sided: NDArray[np.bool_]
-    window: float
-    clip: float
-    iso_directions: Arr
-    iso_two_sided: NDArray[np.bool_]
-    schedule: ModeSchedule
-    margin: float
-    isolation: int = 10
+    faults: tuple[str, ...] = json_field("strs")
+    mean: Arr = json_field("vec")
+    W: Arr = json_field("mat")
+    directions: Arr = json_field("fmat")
+    two_sided: NDArray[np.bool_] = json_field("fbools")
+    window: float = json_field("num")
+    clip: float = json_field("optnum")
+    iso_directions: Arr = json_field("fmat")
+    iso_two_sided: NDArray[np.bool_] = json_field("fbools")
+    schedule: ModeSchedule = json_field("schedule")
+    margin: float = json_field("num")
+    isolation: int = json_field("int", default=10)
 
     @property
     def lam(self) -> float:
@@ -172,6 +168,36 @@ class Matched(JsonSetting):
         gi = _project(m, self.iso_directions, self.iso_two_sided)
         norm = np.linalg.norm(m, axis=2, keepdims=True)
         return g, gi / np.where(norm > 0.0, norm, np.inf)
+
+    def fault_statistics(
+        self, bank: ResidualBank, r: Arr, inputs: Inputs, ts: float
+    ) -> tuple[Arr, Arr]:
+        """:meth:`test`: the statistics, and the cosines that name the fault."""
+        return self.test(r)
+
+    @classmethod
+    def tune(cls, tuning: Tuning) -> dict[str, Matched]:
+        """Directions from the faulty held-out tuning cells (the first ``symptom_s`` after
+        each onset), thresholds from the fault-free one (``tuning.matched`` with the
+        detector's overrides)."""
+        det, ts = tuning.detector, tuning.ts
+        spec = {**tuning.spec["matched"],
+                **tuning.spec["matched"].get("detectors", {}).get(det.name, {})}
+        k = det.bank.n_components
+        free = mode = None
+        faulty: dict[str, list[Arr]] = {f: [] for f in det.faults}
+        for cell in tuning.held:
+            r = cell.channels[..., :k]
+            if cell.fault is None:
+                free, mode = r, cell.mode
+            elif cell.fault in faulty:
+                k0 = Fault(cell.fault, float(cell.fault_time)).onset_sample(ts)
+                faulty[cell.fault].append(r[:, k0 + 1 :])
+        return {"matched": cls.fit(
+            det.faults, free, faulty, float(spec["window_s"]) / ts, float(spec["margin"]),
+            round(float(spec["symptom_s"]) / ts), burn_in=det.burn_in,
+            isolation=round(float(spec["isolation_s"]) / ts), mode_free=mode,
+            clip=float(spec.get("clip", "inf")))}
 
     @classmethod
     def fit(

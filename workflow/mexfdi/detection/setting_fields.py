@@ -10,13 +10,19 @@ non-empty list of strings / booleans, "fbools" booleans one per entry of the set
 ``faults`` (their number checked after every other field), "vec" numbers per residual
 component (k,), "mat" a (k, k) matrix, "fmat" a (faults, k) matrix. Numbers in lists may be
 infinite, never NaN. The field ``text`` is the setting's :meth:`describe`.
+
+A setting declares each field once, as a dataclass field with its type
+(``mean: Arr = json_field("vec")``); :attr:`JsonSetting.FIELDS` reads them off in declaration
+order, ``text`` last.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from collections.abc import Mapping
-from typing import Any, ClassVar, Self
+from typing import Any, Self
 
 import numpy as np
 
@@ -160,16 +166,35 @@ def _decode(v: Any, ftype: str) -> Any:
     return v
 
 
+def json_field(ftype: str, **kw: Any) -> Any:
+    """A dataclass field of a setting, stored in ``thresholds.json`` as type ``ftype`` (module
+    notes); ``kw`` go to :func:`dataclasses.field` (``default``, ``kw_only``)."""
+    return dataclasses.field(metadata={"json": ftype}, **kw)
+
+
+@functools.cache
+def _fields_of(cls: type) -> dict[str, str]:
+    spec = {f.name: f.metadata["json"] for f in dataclasses.fields(cls) if "json" in f.metadata}
+    return {**spec, "text": "str"}
+
+
+class _Fields:
+    """``FIELDS`` of a setting class, read off its :func:`json_field` declarations."""
+
+    def __get__(self, obj: object, cls: type) -> dict[str, str]:
+        return _fields_of(cls)
+
+
 class JsonSetting:
-    """The object in ``thresholds.json`` of a setting dataclass whose fields ``FIELDS`` names
-    (in the object's order, after ``kind``): arrays as lists, a tuple of names as a list, an
-    infinite "optnum" as null, ``text`` its :meth:`describe`.
+    """The object in ``thresholds.json`` of a setting dataclass: ``kind``, then the fields
+    declared by :func:`json_field` in their order (:attr:`FIELDS`), arrays as lists, a tuple
+    of names as a list, an infinite "optnum" as null, and ``text``, its :meth:`describe`.
 
     A subclass has ``kind`` (a class constant, or a field where one class serves several
-    kinds), ``FIELDS`` and ``describe()``.
+    kinds), its fields and ``describe()``.
     """
 
-    FIELDS: ClassVar[dict[str, str]]
+    FIELDS = _Fields()
     kind: str
 
     def to_dict(self) -> dict[str, Any]:

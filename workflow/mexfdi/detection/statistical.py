@@ -17,8 +17,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi.detection.directional import components
 from mexfdi.detection.evaluation import Arr, EvaluationError, fault_free_samples
-from mexfdi.detection.setting_fields import JsonSetting
+from mexfdi.detection.setting import ChannelSetting, Inputs, Tuning
+from mexfdi.detection.setting_fields import json_field
 from mexfdi.residuals.whitening import whitening
 
 # -- CUSUM ----------------------------------------------------------------------------------
@@ -69,7 +71,7 @@ def cusum_alarms(
     ``g⁺_t = max(0, g⁺_{t−1} + z_t − k)``, ``g⁻_t = max(0, g⁻_{t−1} − z_t − k)``; alarm where
     either exceeds ``h``, after which both restart from 0. With ``directional`` the two sides
     are returned separately, ``[g⁺ alarms, g⁻ alarms]`` along the last axis (the order of
-    :func:`mexfdi.detection.detector.directional`).
+    :func:`mexfdi.detection.directional.directional`).
 
     Parameters
     ----------
@@ -114,7 +116,7 @@ def _cusum_sides(z, h, k):  # pragma: no cover - compiled
 
 
 @dataclass(frozen=True)
-class Cusum(JsonSetting):
+class Cusum(ChannelSetting):
     """A two-sided CUSUM per residual component on ``z = (r − mean)/std``.
 
     Attributes
@@ -128,16 +130,11 @@ class Cusum(JsonSetting):
     """
 
     kind: ClassVar[str] = "cusum"
-    #: Its fields in ``thresholds.json`` (:mod:`mexfdi.detection.setting_fields`).
-    FIELDS: ClassVar[dict[str, str]] = {
-        "mean": "vec", "std": "vec", "h": "num", "k": "num", "arl": "num", "text": "str",
-    }
-
-    mean: Arr
-    std: Arr
-    h: float
-    k: float
-    arl: float
+    mean: Arr = json_field("vec")
+    std: Arr = json_field("vec")
+    h: float = json_field("num")
+    k: float = json_field("num")
+    arl: float = json_field("num")
 
     @classmethod
     def fit(cls, r_h: ArrayLike, arl: float, k: float = 0.5) -> Cusum:
@@ -155,6 +152,19 @@ class Cusum(JsonSetting):
         both = cusum_alarms(z, self.h, self.k, directional=True)
         at = {c: i for i, c in enumerate(comps)}
         return both[..., [at[i % k] + (0 if i < k else len(comps)) for i in sel]]
+
+    def channel_alarms(
+        self, channels: Arr, selected: Sequence[int], inputs: Inputs
+    ) -> NDArray[np.bool_]:
+        """:meth:`alarms` of the components of ``channels``: a component's two sides are its
+        two directions."""
+        return self.alarms(components(channels), selected)
+
+    @classmethod
+    def tune(cls, tuning: Tuning) -> dict[str, Cusum]:
+        """From the fault-free tuning residuals (``tuning.cusum``)."""
+        spec = tuning.spec["cusum"]
+        return {"cusum": cls.fit(tuning.free, float(spec["arl_samples"]), float(spec["k"]))}
 
     def describe(self) -> str:
         return (
@@ -226,7 +236,7 @@ def _centred(r, mean):  # pragma: no cover - compiled
 
 
 @dataclass(frozen=True)
-class Chi2(JsonSetting):
+class Chi2(ChannelSetting):
     """χ² test of the whitened residual vector, ``s_t = ‖W(r_t − mean)‖² > threshold``.
 
     Detection is the χ² test; for isolation the symptom of a directional residual is its
@@ -245,18 +255,12 @@ class Chi2(JsonSetting):
     """
 
     kind: ClassVar[str] = "chi2"
-    #: Its fields in ``thresholds.json`` (:mod:`mexfdi.detection.setting_fields`).
-    FIELDS: ClassVar[dict[str, str]] = {
-        "mean": "vec", "std": "vec", "W": "mat", "threshold": "num", "arl": "num",
-        "symptom_sigma": "num", "text": "str",
-    }
-
-    mean: Arr
-    std: Arr
-    W: Arr
-    threshold: float
-    arl: float
-    symptom_sigma: float = 1.0
+    mean: Arr = json_field("vec")
+    std: Arr = json_field("vec")
+    W: Arr = json_field("mat")
+    threshold: float = json_field("num")
+    arl: float = json_field("num")
+    symptom_sigma: float = json_field("num", default=1.0)
 
     @classmethod
     def fit(cls, r_h: ArrayLike, arl: float, symptom_sigma: float = 1.0) -> Chi2:
@@ -276,12 +280,25 @@ class Chi2(JsonSetting):
         test = _squared_norm(d, self.W) > self.threshold
         test &= ~stopped
         c = sel % k
-        # a directional residual's sign: + for r, − for −r (mexfdi.detection.detector.directional)
+        # a directional residual's sign: + for r, − for −r (directional.directional)
         sign = np.where(sel < k, 1.0, -1.0)
         z = sign * (r[..., c] - self.mean[c]) / self.std[c]
         with np.errstate(invalid="ignore"):
             sym = z > self.symptom_sigma
         return sym & test
+
+    def channel_alarms(
+        self, channels: Arr, selected: Sequence[int], inputs: Inputs
+    ) -> NDArray[np.bool_]:
+        """:meth:`alarms` of the components of ``channels``."""
+        return self.alarms(components(channels), selected)
+
+    @classmethod
+    def tune(cls, tuning: Tuning) -> dict[str, Chi2]:
+        """From the fault-free tuning residuals (``tuning.chi2``)."""
+        spec = tuning.spec["chi2"]
+        return {"chi2": cls.fit(tuning.free, float(spec["arl_samples"]),
+                                float(spec["symptom_sigma"]))}
 
     def describe(self) -> str:
         return (

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mexfdi import tsv
-from mexfdi.spacecraft.faults import all_actuator
+from mexfdi.detection import kinds
 
 #: Folder of the lecture's tables as TSV (its manifest, Monte-Carlo and single-run tables).
 LECTURE_DIR = Path(__file__).resolve().parents[2] / "lecture"
@@ -71,19 +71,14 @@ def rows(spec: TableSpec, lecture_dir: Path = LECTURE_DIR) -> list[dict[str, str
     return tsv.read(path) if spec.file and path.is_file() else []
 
 
-#: Our own settings (keys of ``thresholds.json``) that get tables shaped like the lecture's
-#: Monte-Carlo ones, with the evaluation each one uses.
-OUR_SETTINGS = {"tuned_sigma": "sigma", "tuned_th": "th", "cusum": "cusum", "chi2": "chi2",
-                "adaptive": "adaptive", "matched": "matched"}
-#: Further settings of a detector whose every fault is a thruster fault (the actuator-fault
-#: CUSUM reads the commanded on-times a thruster fault changes:
-#: :mod:`mexfdi.detection.fault_cusum`).
-ACTUATOR_SETTINGS = {"fault_cusum": "fault_cusum"}
+#: The lecture's own settings, as the tuning chose them (keys of ``thresholds.json``) →
+#: their kinds; every other table is a registered kind's (:func:`mexfdi.detection.kinds.tabled`).
+TUNED_SETTINGS = {"tuned_sigma": "sigma", "tuned_th": "th"}
 
 
 def our_settings(faults: Sequence[str]) -> dict[str, str]:
     """Setting → kind of every table ``{detector}_{setting}`` of a detector of ``faults``."""
-    return {**OUR_SETTINGS, **(ACTUATOR_SETTINGS if all_actuator(faults) else {})}
+    return {**TUNED_SETTINGS, **kinds.tabled(faults)}
 
 
 def our_table_specs(detectors: Mapping[str, Sequence[str]]) -> list[TableSpec]:

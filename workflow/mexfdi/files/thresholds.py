@@ -1,7 +1,8 @@
 """``thresholds.json``: its one writer and its validating reader. Each detector's entry holds
 its tuned bands, every setting the campaign judges (each by its kind's ``to_dict``) and its
 headline choice; the reader builds every setting by its kind's ``from_dict``
-(:data:`SETTING_KINDS`), so a file that reads is a file the campaign can judge with.
+(:data:`mexfdi.detection.kinds.KINDS`), so a file that reads is a file the campaign can
+judge with.
 """
 
 from __future__ import annotations
@@ -12,28 +13,18 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mexfdi.detection import evaluation as ev
-from mexfdi.detection.adaptive import AdaptiveThreshold
-from mexfdi.detection.detector import Setting
-from mexfdi.detection.fault_cusum import FaultCusum
-from mexfdi.detection.matched import Matched
+from mexfdi.detection.kinds import KINDS
+from mexfdi.detection.setting import SettingKind
 from mexfdi.detection.setting_fields import SettingFieldError, check_fields
-from mexfdi.detection.statistical import Chi2, Cusum
 from mexfdi.errors import ThresholdsError
 from mexfdi.fileio import write_text
-
-#: The setting kinds of ``thresholds.json`` (its field ``kind``) and the class that reads each.
-SETTING_KINDS: dict[str, type[Setting]] = {
-    "sigma": ev.Band, "th": ev.Band, "custom": ev.Band, "cusum": Cusum, "chi2": Chi2,
-    "adaptive": AdaptiveThreshold, "matched": Matched, "fault_cusum": FaultCusum,
-}
 
 
 def settings(
     entry: Mapping[str, Any], where: str = "thresholds.json", k: int | None = None
-) -> dict[str, Setting]:
+) -> dict[str, SettingKind]:
     """The settings of one detector's entry of ``thresholds.json``, each read by the
-    ``from_dict`` of its kind (:data:`SETTING_KINDS`), which checks its fields first.
+    ``from_dict`` of its kind (:data:`KINDS`), which checks its fields first.
 
     Parameters
     ----------
@@ -60,14 +51,14 @@ def settings(
         if not isinstance(s, dict):
             raise ThresholdsError(f"{at}: is {type(s).__name__} {str(s)[:60]!r}, expected object")
         kind = s.get("kind")
-        if not isinstance(kind, str) or kind not in SETTING_KINDS:
+        if not isinstance(kind, str) or kind not in KINDS:
             raise ThresholdsError(f"{at}: field 'kind' is {kind!r}, expected one of "
-                                  f"{list(SETTING_KINDS)}")
+                                  f"{list(KINDS)}")
         try:
-            k = check_fields(s, SETTING_KINDS[kind].FIELDS, k)
+            k = check_fields(s, KINDS[kind].FIELDS, k)
         except SettingFieldError as exc:
             raise ThresholdsError(f"{at}: {exc}") from exc
-    return {name: SETTING_KINDS[s["kind"]].from_dict(s, k) for name, s in sets.items()}
+    return {name: KINDS[s["kind"]].from_dict(s, k) for name, s in sets.items()}
 
 
 def write_thresholds(path: str | os.PathLike[str], doc: Mapping[str, Mapping[str, Any]]) -> None:

@@ -35,7 +35,8 @@ from mexfdi.config import telemetry_metadata
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection import isolation as iso
 from mexfdi.detection import signatures as sig
-from mexfdi.detection.detector import Detector, directional_band, directional_labels
+from mexfdi.detection.detector import Detector
+from mexfdi.detection.directional import directional_labels
 from mexfdi.errors import ConfigError
 from mexfdi.fileio import write_text
 from mexfdi.files import telemetry as telemetry_files
@@ -256,7 +257,7 @@ def design_detector(
     runs_of = {f: simulate_scenario(cfg, "tune", Fault(f, dc["onset_s"]), runs) for f in faults}
     faulty = {f: residuals(bank, tel, directional=True) for f, tel in runs_of.items()}
     simulated = sig.simulated_signature(
-        faulty, directional_band(band), onset,
+        faulty, band.directional(), onset,
         residual_names=directional_labels(bank.component_labels),
         min_fraction=float(dc["min_fraction"]),
     )

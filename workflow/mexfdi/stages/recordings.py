@@ -41,7 +41,9 @@ from numpy.typing import NDArray
 from mexfdi import signals
 from mexfdi.campaign.cells import scenario, simulate_cell
 from mexfdi.config import config_hash
-from mexfdi.detection.detector import Detector, judge
+from mexfdi.detection.detector import Detector
+from mexfdi.detection.judging import judge
+from mexfdi.detection.setting import Inputs
 from mexfdi.fileio import atomic_path
 from mexfdi.files import plots
 from mexfdi.files.thresholds import read_thresholds, settings
@@ -327,7 +329,7 @@ def fdi_events(
     ts: float,
 ) -> tuple[Event, ...]:
     """Timeline events of one detector's outcome on one run (one row of a
-    :class:`mexfdi.detection.detector.Outcome`).
+    :class:`mexfdi.detection.judging.Outcome`).
 
     Parameters
     ----------
@@ -547,7 +549,7 @@ def _case_recording(cfg: Mapping[str, Any], detectors: Sequence[Detector],
         ch = det.channels(tel)
         truth = det.faults.index(fault) if fault in det.faults else None
         o = judge(det, ch, band, onset, truth, ts, int(cfg["tuning"]["persistence"]),
-                  mode=tel.flight_mode())
+                  Inputs(mode=tel.flight_mode()))
         panel = residual_panel(det.name, ch[0, :n], det.selected, det.residual_names,
                                det.bank.component_labels, band.lower, band.upper,
                                band.describe())

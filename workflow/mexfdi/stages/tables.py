@@ -5,7 +5,7 @@ is a table of its own under ``timing/`` (:func:`write_cpu_times`), so that every
 the same bits wherever the study runs.
 
 Which tables there are comes from the lecture's manifest (:mod:`mexfdi.files.lecture`) and our
-settings (:data:`mexfdi.files.lecture.OUR_SETTINGS`); what a figure means and how it is computed is
+settings (:func:`mexfdi.files.lecture.our_settings`); what a figure means and how it is computed is
 :mod:`mexfdi.campaign.metrics`; this module picks each table's rows and lays them out.
 """
 

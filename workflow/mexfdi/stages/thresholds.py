@@ -38,16 +38,13 @@ from mexfdi.campaign.cells import (
 )
 from mexfdi.campaign.metrics import Rates, rates
 from mexfdi.detection import evaluation as ev
-from mexfdi.detection.adaptive import fit_adaptive
-from mexfdi.detection.detector import Detector, Setting
-from mexfdi.detection.fault_cusum import FaultCusum
-from mexfdi.detection.matched import Matched
-from mexfdi.detection.statistical import Chi2, Cusum
+from mexfdi.detection import kinds
+from mexfdi.detection.detector import Detector
+from mexfdi.detection.setting import SettingKind, Tuning
 from mexfdi.fileio import write_text
 from mexfdi.files import plots
 from mexfdi.residuals.generation import residuals
-from mexfdi.spacecraft import Fault, Scenario, Spacecraft, nominal_torques
-from mexfdi.spacecraft.faults import all_actuator
+from mexfdi.spacecraft import Scenario, Spacecraft, nominal_torques
 from mexfdi.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
@@ -59,17 +56,6 @@ TRADEOFF_COLUMNS = (
 )
 
 
-def bands(kind: str, r_ff: np.ndarray, values: Sequence[float]) -> list[ev.Band]:
-    """``th`` or ``σ`` bands of parameters ``values`` from fault-free residual components
-    (:func:`mexfdi.detection.evaluation.th_bands`,
-    :func:`~mexfdi.detection.evaluation.sigma_bands`)."""
-    if kind == "th":
-        return ev.th_bands(r_ff, values)
-    if kind == "sigma":
-        return ev.sigma_bands(r_ff, values)
-    raise ev.EvaluationError(f"band kind: expected 'th' or 'sigma', got {kind!r}")
-
-
 def grid(spec: Sequence[float]) -> np.ndarray:
     """``[start, stop, step]`` → the candidate values, stop included."""
     start, stop, step = (float(x) for x in spec)
@@ -77,7 +63,7 @@ def grid(spec: Sequence[float]) -> np.ndarray:
 
 
 def score_settings(
-    det: Detector, cells: Sequence[Cell | CellResiduals], settings: Mapping[str, Setting],
+    det: Detector, cells: Sequence[Cell | CellResiduals], settings: Mapping[str, SettingKind],
     ts: float,
     persistence: int = 1, pre_onset: bool = True,
 ) -> dict[str, Rates]:
@@ -139,7 +125,7 @@ def tune(
     fa_target: float, persistence: int = 1,
 ) -> Tuned:
     """Score every candidate on ``cells``, choose, and validate the choice on ``check``."""
-    candidates = {f"{p:g}": b for p, b in zip(values, bands(kind, r_ff, values), strict=True)}
+    candidates = {f"{p:g}": b for p, b in zip(values, ev.bands(kind, r_ff, values), strict=True)}
     scores = score_settings(det, cells, candidates, ts, persistence)
     rows = tuple({"parameter": float(p), **_rates_row(scores[f"{p:g}"])} for p in values)
     best = choose(rows, fa_target)
@@ -185,14 +171,14 @@ class DetectorThresholds:
     ----------
     tuned : mapping of str to Tuned
         ``"sigma"`` and ``"th"``: the tuned bands.
-    settings : mapping of str to Setting
+    settings : mapping of str to SettingKind
         Every setting the campaign judges, by name (``tuned_sigma``, ``tuned_th``, the fixed
         bands ``sigma3`` …, ``cusum``, ``chi2``, ``adaptive``, ``matched``).
     headline : Headline
     """
 
     tuned: Mapping[str, Tuned]
-    settings: Mapping[str, Setting]
+    settings: Mapping[str, SettingKind]
     headline: Headline
 
     def entry(self) -> dict[str, Any]:
@@ -241,7 +227,7 @@ def thresholds_stage(
                          save_for=cases)
     free_val = simulate_cell(cfg, val_scen, None, None, val_runs, save_for=cases)
     ts = float(cfg["ts"])
-    windows = [round(float(tc["adaptive"]["window_s"]) / ts)]
+    windows = kinds.tuning_windows(tc, ts)
     out = {}
     for det in detectors:
         t0 = time.perf_counter()
@@ -285,7 +271,7 @@ def _residuals(det: Detector, cells: Sequence[Cell], windows: Sequence[int],
 
 
 def _with_statistics(det: Detector, cells: Sequence[CellResiduals],
-                     settings: Mapping[str, Setting], ts: float) -> list[CellResiduals]:
+                     settings: Mapping[str, SettingKind], ts: float) -> list[CellResiduals]:
     """``cells`` (:func:`_residuals`) with the fault-free cell's actuator-fault CUSUMs of
     ``settings`` saved for the fault cases resumed from it, which then resume them too
     (:func:`mexfdi.campaign.cells.save_statistics`)."""
@@ -318,7 +304,7 @@ def tune_detector(
                        f"{det.name} detector: {kind} band on held-out tuning runs",
                        out_dir / f"{det.name}_{kind}.png")
         tuned[kind] = res
-    sets: dict[str, Setting] = {f"tuned_{kind}": res.band for kind, res in tuned.items()}
+    sets: dict[str, SettingKind] = {f"tuned_{kind}": res.band for kind, res in tuned.items()}
     sets.update(fitted_settings(cfg, det, tune_tel, r_ff, held))
     # The headline setting, chosen on the held-out tuning runs like the bands, and its rates
     # on the second held-out set.
@@ -334,67 +320,10 @@ def tune_detector(
 def fitted_settings(
     cfg: Mapping[str, Any], det: Detector, tune_tel: Telemetry, r_ff: np.ndarray,
     held: Sequence[CellResiduals],
-) -> dict[str, Setting]:
-    """The settings not tuned on a grid: the fixed bands of ``tuning.fixed``, CUSUM, χ² and
-    the adaptive threshold from the fault-free tuning residuals ``r_ff`` (runs, samples, k),
-    the matched test from the held-out cells, and for a detector of thruster faults the
-    actuator-fault CUSUM from the fault-free held-out cell."""
-    tc, ts = cfg["tuning"], float(cfg["ts"])
-    out: dict[str, Setting] = {}
-    for kind in ("sigma", "th"):
-        fixed = [float(p) for p in tc["fixed"].get(det.name, {}).get(kind, [])]
-        out.update({f"{kind}{p:g}": b for p, b in zip(fixed, bands(kind, r_ff, fixed),
-                                                       strict=True)})
-    out["cusum"] = Cusum.fit(r_ff, float(tc["cusum"]["arl_samples"]), float(tc["cusum"]["k"]))
-    out["chi2"] = Chi2.fit(r_ff, float(tc["chi2"]["arl_samples"]),
-                           float(tc["chi2"]["symptom_sigma"]))
-    window = round(float(tc["adaptive"]["window_s"]) / ts)
-    act = det.activity(tune_tel, window)[:, det.burn_in :]
-    out["adaptive"] = fit_adaptive(r_ff, act, float(tc["adaptive"]["th"]), window)
-    mc = {**tc["matched"], **tc["matched"].get("detectors", {}).get(det.name, {})}
-    out["matched"] = fit_matched(det, held, mc, ts)
-    if all_actuator(det.faults):
-        out["fault_cusum"] = fit_fault_cusum(cfg, det, held)
-    return out
-
-
-def fit_fault_cusum(
-    cfg: Mapping[str, Any], det: Detector, cells: Sequence[CellResiduals]
-) -> FaultCusum:
-    """The actuator-fault CUSUM of a detector of thruster faults from the fault-free held-out
-    tuning cell (``tuning.fault_cusum``; the flight computer's nominal thruster torques from
-    the config's geometry)."""
-    spec, ts = cfg["tuning"]["fault_cusum"], float(cfg["ts"])
-    free = next(c for c in cells if c.fault is None)
-    k = det.bank.n_components
-    tau = nominal_torques(Spacecraft.from_config(dict(cfg)))
-    edges = [0, *(round(float(b) / ts) for b in spec["bins_s"])]
-    return FaultCusum.fit(
-        det.faults, tau[[Fault(f, 0.0).index for f in det.faults]], det.bank,
-        free.channels[..., :k], free.data, free.mode, ts,
-        bias_window=float(spec["bias_window_s"]) / ts, edges=edges,
-        margin=float(spec["margin"]), arl=float(spec["arl_samples"]),
-        lag=round(float(spec["lag_s"]) / ts), start=det.burn_in,
-        isolation=round(float(spec["isolation_s"]) / ts))
-
-
-def fit_matched(
-    det: Detector, cells: Sequence[CellResiduals], spec: Mapping[str, Any], ts: float
-) -> Matched:
-    """The signature-matched test of a detector from held-out tuning cells: directions from
-    the faulty ones (the first ``symptom_s`` after each onset), thresholds from the
-    fault-free one (``spec``: ``tuning.matched`` with the detector's overrides)."""
-    k = det.bank.n_components
-    free = mode = None
-    faulty: dict[str, list[np.ndarray]] = {f: [] for f in det.faults}
-    for res in cells:
-        r, cell = res.channels[..., :k], res.cell
-        if cell.fault is None:
-            free, mode = r, res.mode
-        elif cell.fault in faulty:
-            k0 = Fault(cell.fault, float(cell.fault_time)).onset_sample(ts)
-            faulty[cell.fault].append(r[:, k0 + 1 :])
-    return Matched.fit(det.faults, free, faulty, float(spec["window_s"]) / ts,
-                       float(spec["margin"]), round(float(spec["symptom_s"]) / ts),
-                       burn_in=det.burn_in, isolation=round(float(spec["isolation_s"]) / ts),
-                       mode_free=mode, clip=float(spec.get("clip", "inf")))
+) -> dict[str, SettingKind]:
+    """The settings not tuned on a grid: every registered kind that applies to the detector
+    (:func:`mexfdi.detection.kinds.tune_all`), fitted on the fault-free tuning residuals
+    ``r_ff`` (runs, samples, k), the tuning telemetry and the held-out cells."""
+    torques = nominal_torques(Spacecraft.from_config(dict(cfg)))
+    return kinds.tune_all(Tuning(det, cfg["tuning"], float(cfg["ts"]), r_ff, tune_tel, held,
+                                 torques))
