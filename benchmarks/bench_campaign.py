@@ -53,10 +53,10 @@ def one_batch(results: Path, case: str, runs: int, times: int = 1) -> dict[str, 
     # What a campaign job does with a shard of the case (at the first campaign fault time),
     # without the files: simulate and judge campaign.batch_runs runs at a time, with the
     # detectors that have the fault and every setting of thresholds.json.
-    cfg, detectors, doc = _study(
+    study, detectors, doc = _study(
         results, lambda d: case == FAULT_FREE or case in d["faults"])
-    t_faults = [0.0] if case == FAULT_FREE else cfg["campaign"]["fault_times"][:times]
-    return _timed(cfg, detectors, doc,
+    t_faults = [0.0] if case == FAULT_FREE else study.cfg["campaign"]["fault_times"][:times]
+    return _timed(study, detectors, doc,
                   [Shard(case, float(t), 0, tuple(range(runs))) for t in t_faults])
 
 
@@ -65,35 +65,35 @@ def one_job(results: Path, index: int) -> dict[str, float]:
     process, without its files."""
     from mexfdi.campaign.shards import jobs
 
-    cfg, detectors, doc = _study(results, lambda d: True)
-    job = jobs(cfg)[index]
-    return {**_timed(cfg, detectors, doc, list(job.shards)),
+    study, detectors, doc = _study(results, lambda d: True)
+    job = jobs(study.cfg)[index]
+    return {**_timed(study, detectors, doc, list(job.shards)),
             "runs": sum(len(s.runs) for s in job.shards)}
 
 
 def _study(results: Path, wanted: Callable[[Mapping[str, Any]], bool]
-           ) -> tuple[dict[str, Any], list[Any], dict[str, Any]]:
-    """A finished study's config, the detectors of its config entries that ``wanted``
-    accepts, and their thresholds document."""
+           ) -> tuple[Any, list[Any], dict[str, Any]]:
+    """A finished study (:class:`mexfdi.config.Study`), the detectors of its config entries
+    that ``wanted`` accepts, and their thresholds document."""
     from mexfdi import config
     from mexfdi.detection.detector import Detector
     from mexfdi.files.thresholds import read_thresholds
 
-    cfg = config.load(results / "config.json")
+    study = config.study(results / "config.json")
     detectors = [Detector.load(results / "design" / f"{d['name']}.json")
-                 for d in cfg["design"]["detectors"] if wanted(d)]
+                 for d in study.cfg["design"]["detectors"] if wanted(d)]
     doc = read_thresholds(results / "tuning" / "thresholds.json",
                           {d.name: [] for d in detectors})
-    return cfg, detectors, doc
+    return study, detectors, doc
 
 
-def _timed(cfg: Mapping[str, Any], detectors: Sequence[Any], doc: Mapping[str, Any],
+def _timed(study: Any, detectors: Sequence[Any], doc: Mapping[str, Any],
            todo: Sequence[Any]) -> dict[str, float]:
     """CPU seconds and peak RSS (MB) of ``campaign.run_shards`` of ``todo``."""
     from mexfdi.campaign.shards import run_shards
 
     t0 = time.process_time()
-    run_shards(cfg, detectors, doc, todo)
+    run_shards(study, detectors, doc, todo)
     cpu = time.process_time() - t0
     return {"cpu_s": cpu, "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 

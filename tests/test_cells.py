@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from mexfdi import config
-from mexfdi.campaign.cells import cell_draws, dormant, first_action, scenario, simulate_cell
+from mexfdi.campaign.cells import cell_draws, dormant, first_action, simulate_cell
+from mexfdi.config import Study
 
 
 def test_dormant_runs_are_exactly_the_runs_the_fault_never_touched() -> None:
@@ -19,13 +20,14 @@ def test_dormant_runs_are_exactly_the_runs_the_fault_never_touched() -> None:
     be exactly those runs (thruster 3 fires rarely after the burn: a fault 5 s before the
     end of the run is often never commanded)."""
     cfg = copy.deepcopy(config.load("config/config.yaml"))
-    scen = scenario(cfg, "campaign")
+    st = Study.of(cfg)
+    scen = st.scenario("campaign")
     runs = range(6)
-    free = simulate_cell(cfg, scen, None, None, runs)
+    free = simulate_cell(st, scen, None, None, runs)
     ts = float(cfg["ts"])
     seen = set()
     for fault in ("Thruster3Closed", "Thruster2Closed", "Thruster2Open"):
-        cell = simulate_cell(cfg, scen, fault, 995.0, runs)
+        cell = simulate_cell(st, scen, fault, 995.0, runs)
         asleep = dormant(cell, ts)
         same = np.array([np.array_equal(cell.sim.data[i], free.sim.data[i], equal_nan=True)
                          for i in range(len(runs))])
@@ -41,14 +43,15 @@ def test_fault_cases_sharing_one_draw_of_their_runs_simulate_as_if_drawn_alone()
     # bit, and the draws must come out as they went in (the simulator only reads them).
     cfg = copy.deepcopy(config.load("config/config.yaml"))
     cfg["n_samples"] = 3000
-    scen = scenario(cfg, "campaign")
+    st = Study.of(cfg)
+    scen = st.scenario("campaign")
     runs = (3, 4, 7)
-    shared = cell_draws(cfg, scen, runs)
+    shared = cell_draws(st, scen, runs)
     before = {f.name: getattr(shared, f.name).copy() for f in fields(shared)}
     for fault, t in ((None, None), ("Thruster2Open", 100.0), ("Gyro1Drift", 50.0),
                      ("Thruster4Closed", 200.0)):
-        alone = simulate_cell(cfg, scen, fault, t, runs)
-        together = simulate_cell(cfg, scen, fault, t, runs, shared)
+        alone = simulate_cell(st, scen, fault, t, runs)
+        together = simulate_cell(st, scen, fault, t, runs, shared)
         for f in fields(alone.sim):
             a, b = getattr(alone.sim, f.name), getattr(together.sim, f.name)
             assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), (fault, f.name)
@@ -61,11 +64,12 @@ def test_a_closed_valve_first_acts_when_first_commanded() -> None:
     where the stuck-closed valve is first commanded after the onset (the plant differs from
     the next sample on), and a stuck-open valve acts at its onset."""
     cfg = copy.deepcopy(config.load("config/config.yaml"))
-    scen = scenario(cfg, "campaign")
+    st = Study.of(cfg)
+    scen = st.scenario("campaign")
     runs = range(4)
     ts = float(cfg["ts"])
-    free = simulate_cell(cfg, scen, None, None, runs)
-    cell = simulate_cell(cfg, scen, "Thruster4Closed", 750.0, runs)
+    free = simulate_cell(st, scen, None, None, runs)
+    cell = simulate_cell(st, scen, "Thruster4Closed", 750.0, runs)
     first = first_action(cell, ts)
     k0 = round(750.0 / ts)
     acted = first >= 0
@@ -77,7 +81,7 @@ def test_a_closed_valve_first_acts_when_first_commanded() -> None:
         assert not np.array_equal(cell.sim.data[i, : j + 2], free.sim.data[i, : j + 2],
                                   equal_nan=True)
     np.testing.assert_array_equal(~acted, dormant(cell, ts))
-    opened = simulate_cell(cfg, scen, "Thruster4Open", 750.0, runs)
+    opened = simulate_cell(st, scen, "Thruster4Open", 750.0, runs)
     np.testing.assert_array_equal(first_action(opened, ts), np.full(4, k0))
     assert (first_action(free, ts) == -1).all()
 
@@ -165,16 +169,17 @@ def test_a_jobs_faulty_shards_resumed_from_one_fault_free_base_judge_as_alone(
 
     res = study / "results"
     cfg = cfgmod.load(res / "config.json")
+    st = Study.of(cfg)
     dets = [load_configured(cfg, res / "design" / f"{d['name']}.json")
             for d in cfg["design"]["detectors"]]
     doc = read_thresholds(res / "tuning" / "thresholds.json")
     every = [s for s in campaign_shards(cfg) if s.chunk == 0]
     faulty = [s for s in every if s.case != FAULT_FREE]
-    scen = scenario(cfg, "campaign")
-    draws = cell_draws(cfg, scen, every[0].runs)
+    scen = st.scenario("campaign")
+    draws = cell_draws(st, scen, every[0].runs)
     # The paths exercised: a base for the faulty shards alone, none for a thin job.
-    assert _fault_free_base(cfg, scen, faulty, every[0].runs, draws) is not None
-    assert _fault_free_base(cfg, scen, faulty[-1:], every[0].runs, draws) is None
+    assert _fault_free_base(st, scen, faulty, every[0].runs, draws) is not None
+    assert _fault_free_base(st, scen, faulty[-1:], every[0].runs, draws) is None
 
     def rows(part):
         # repr: NaN (an undetected run's times) equals NaN, and -0.0 is not 0.0.
@@ -182,13 +187,13 @@ def test_a_jobs_faulty_shards_resumed_from_one_fault_free_base_judge_as_alone(
 
     for job in (faulty, every):
         resumed.clear()
-        together = run_shards(cfg, dets, doc, job)
+        together = run_shards(st, dets, doc, job)
         if job is every:
             # with the fault-free shard as the base, every thruster shard's CUSUM resumed
             # (the thin jobs below resume none)
             assert len(resumed) == sum(s.case.startswith("Thruster") for s in job) > 0
         for sh, (part, _) in zip(job, together, strict=True):
-            (alone, _), = run_shards(cfg, dets, doc, [sh])
+            (alone, _), = run_shards(st, dets, doc, [sh])
             assert rows(part) == rows(alone), sh.id
 
 
@@ -207,19 +212,20 @@ def test_tuning_cells_resumed_from_the_fault_free_cell_are_the_cells_from_sample
 
     res = study / "results"
     cfg = cfgmod.load(res / "config.json")
+    st = Study.of(cfg)
     tc, ts = cfg["tuning"], float(cfg["ts"])
     first, n, n_free = int(tc["first_run"]), int(tc["runs"]), int(tc["fault_free_runs"])
-    scen = scenario(cfg, "tune")
+    scen = st.scenario("tune")
     windows = [round(float(tc["adaptive"]["window_s"]) / ts)]
     for d in cfg["design"]["detectors"]:
         det = load_configured(cfg, res / "design" / f"{d['name']}.json")
         cases = [(f, t) for f in det.faults for t in cfg["campaign"]["fault_times"]]
-        free = simulate_cell(cfg, scen, None, None, range(first, first + n_free),
+        free = simulate_cell(st, scen, None, None, range(first, first + n_free),
                              save_for=cases)
-        cells = tuning._cells(cfg, scen, free, range(first, first + n), det.faults)
+        cells = tuning._cells(st, scen, free, range(first, first + n), det.faults)
         assert len(cells) == 1 + len(cases)
         for c in cells[1:]:
-            whole = simulate_cell(cfg, scen, c.fault, c.fault_time, c.runs)
+            whole = simulate_cell(st, scen, c.fault, c.fault_time, c.runs)
             for f in fields(whole.sim):
                 if f.name != "checkpoints":
                     a, b = getattr(whole.sim, f.name), getattr(c.sim, f.name)
@@ -260,6 +266,7 @@ def test_an_interrupted_job_resumes_from_its_finished_batches(study, tmp_path,
     res = study / "results"
     cfg = cfgmod.load(res / "config.json")
     cfg["campaign"]["batch_runs"] = 1  # two batches: runs 0 and 1
+    st = Study.of(cfg)
     dets = [load_configured(cfg, res / "design" / f"{d['name']}.json")
             for d in cfg["design"]["detectors"]]
     doc = read_thresholds(res / "tuning" / "thresholds.json")
@@ -271,7 +278,7 @@ def test_an_interrupted_job_resumes_from_its_finished_batches(study, tmp_path,
         return [[{k: repr(v) for k, v in r.items() if k != "cpu_time_s"} for r in part]
                 for part, _ in out]
 
-    whole = campaign.run_shards(cfg, dets, doc, job)
+    whole = campaign.run_shards(st, dets, doc, job)
     store = BatchStore(tmp_path / "resume", inputs_key([res / "tuning" / "thresholds.json"],
                                                        ids))
     batches = []
@@ -286,12 +293,12 @@ def test_an_interrupted_job_resumes_from_its_finished_batches(study, tmp_path,
     monkeypatch.setattr(campaign, "cell_draws", draws)
     kill = True
     with pytest.raises(KeyboardInterrupt):
-        campaign.run_shards(cfg, dets, doc, job, store)
+        campaign.run_shards(st, dets, doc, job, store)
     assert store.load((0,), ids) is not None and store.load((1,), ids) is None
     kept = store.load((0,), ids)
     batches.clear()
     kill = False
-    again = campaign.run_shards(cfg, dets, doc, job, store)
+    again = campaign.run_shards(st, dets, doc, job, store)
     assert batches == [(1,)]  # the finished batch is not judged again
     assert rows(again) == rows(whole)
     cpu = {(r["detector"], r["setting"], r["run"]): r["cpu_time_s"] for r in kept[0][0]}

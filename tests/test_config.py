@@ -18,7 +18,7 @@ import yaml
 from mexfdi import cli, config
 from mexfdi.campaign.cells import simulate_scenario
 from mexfdi.campaign.shards import shards
-from mexfdi.config import ConfigError
+from mexfdi.config import ConfigError, Study
 from mexfdi.stages.datasets import write_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -397,8 +397,9 @@ def test_a_diverging_simulation_names_the_keys() -> None:
     # Defence behind the load-time bound: a simulation that diverges anyway says which
     # keys drive it. validate() is bypassed here on purpose.
     cfg = cfg_with(lambda c: c.update(ts=5.0, n_samples=40))
+    st = Study.of(cfg)
     with pytest.raises(ConfigError) as info:
-        simulate_scenario(cfg, "ident")
+        simulate_scenario(st, "ident")
     assert "'ts'" in str(info.value) and "diverged" in str(info.value)
 
 
@@ -406,8 +407,9 @@ def test_the_bound_matches_the_simulator() -> None:
     # Just inside the bound: the fault-free runs are finite and meet no failure criterion.
     ts = 0.2
     cfg = cfg_with(lambda c: c.update(ts=ts, n_samples=round(150 / ts)))
+    st = Study.of(cfg)
     config.validate(cfg)
-    tel = simulate_scenario(cfg, "tune")
+    tel = simulate_scenario(st, "tune")
     assert np.isfinite(tel.data).all()
     assert tel.metadata["criterion"] == "None,None"
 
@@ -458,10 +460,11 @@ def test_a_scenario_the_plant_cannot_fly_names_the_failure_limits(tmp_path: Path
     # which names neither the cause nor its key.
     cfg = copy.deepcopy(_base())
     cfg["failure"]["torque_duty"] = 0.08
+    st = Study.of(cfg)
     out = tmp_path / "ident.parquet"
     with pytest.raises(ConfigError, match=r"scenario 'ident': every run met a failure "
                                           r"criterion .*'failure\.torque_duty' \(0\.08\)"):
-        write_scenario(cfg, "ident", [out])
+        write_scenario(st, "ident", [out])
     assert not out.exists()
 
 

@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 
 from mexfdi import config, signals
 from mexfdi.campaign.cells import simulate_scenario
+from mexfdi.config import Study
 from mexfdi.detection.evaluation import Band, th_band
 from mexfdi.detection.isolation import (
     AMBIGUOUS,
@@ -450,8 +451,9 @@ def test_a_sensor_frozen_at_zero_is_reported_as_the_null_fault_it_reads_as() -> 
     # and wherever it is exactly 0 the faulty telemetry is the null gyro's bit for bit.
     root = Path(__file__).resolve().parents[1]
     cfg = config.load(root / "config" / "config.yaml", root / "config" / "test.yaml")
+    st = Study.of(cfg)
     onset_s, runs = 60.0, range(6)
-    tel = {f: simulate_scenario(cfg, "tune", Fault(f, onset_s), runs)
+    tel = {f: simulate_scenario(st, "tune", Fault(f, onset_s), runs)
            for f in ("Gyro1Null", "Gyro1Const")}
     k0 = Fault("Gyro1Const", onset_s).onset_sample(float(cfg["ts"]))
     g1 = signals.index("gyro.g1")

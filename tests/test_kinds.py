@@ -14,7 +14,8 @@ import pytest
 from numpy.typing import NDArray
 
 from mexfdi import cli
-from mexfdi.campaign.cells import judge_cell, scenario, simulate_cell
+from mexfdi.campaign.cells import judge_cell, simulate_cell
+from mexfdi.config import Study
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection import kinds
 from mexfdi.detection.detector import load_configured
@@ -84,8 +85,9 @@ def test_a_toy_kind_runs_through_the_thresholds_stage_and_the_judging(toy_kind, 
     assert isinstance(peak, toy_kind)
     # Judged in a campaign cell, it decides as the band it is.
     cfg = json.loads(cfg_path.read_text())
+    st = Study.of(cfg)
     det = load_configured(cfg, res / "design" / "gyro.json")
-    cell = simulate_cell(cfg, scenario(cfg, "campaign"), det.faults[0],
+    cell = simulate_cell(st, st.scenario("campaign"), det.faults[0],
                          float(cfg["campaign"]["fault_times"][0]), range(4))
     band = ev.Band(-peak.upper, peak.upper)
     got, _, _ = judge_cell(det, cell, {"peak": peak, "band": band}, float(cfg["ts"]))

@@ -13,7 +13,8 @@ from rerun.chunk import RrdReader
 
 import mexfdi.ident as mi
 from mexfdi import cli, config, signals
-from mexfdi.campaign.cells import scenario, simulate_cell, simulate_scenario
+from mexfdi.campaign.cells import simulate_cell, simulate_scenario
+from mexfdi.config import Study
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection.detector import Detector
 from mexfdi.detection.judging import judge
@@ -71,8 +72,9 @@ def _scalars(series: dict, entity: str) -> tuple[np.ndarray, np.ndarray]:
 def study(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """A small thruster detector (DOS bank on an N4SID model), its σ band, and the CLI run."""
     cfg = _cfg()
+    st = Study.of(cfg)
     work = tmp_path_factory.mktemp("rerun")
-    ident = simulate_scenario(cfg, "ident")
+    ident = simulate_scenario(st, "ident")
     ident_fn = lambda u, y, order: mi.n4sid(u, y, order, block_rows=10)  # noqa: E731
     bank = dedicated_output_bank(ident_fn, ident, None, signals.GROUPS["thruster"],
                                  signals.GROUPS["gyro"][:3], 4)
@@ -81,7 +83,7 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> dict:
                    ("r1+", "r1−"), 50, 100)
     save_bank(bank, work / "thruster_bank.npz")
     det.save(work / "thruster.json", "thruster_bank.npz")
-    free = simulate_scenario(cfg, "tune")
+    free = simulate_scenario(st, "tune")
     band = ev.sigma_band(det.channels(free)[:, det.burn_in :, :k], 3.0)
     (work / "thresholds.json").write_text(
         json.dumps({"thruster": {"settings": {"tuned_sigma": band.to_dict()}}})
@@ -102,8 +104,9 @@ def test_files_written(study: dict) -> None:
 
 def test_series_equal_the_arrays_that_made_them(study: dict) -> None:
     cfg, det, band = study["cfg"], study["det"], study["band"]
+    st = Study.of(cfg)
     t_fault = float(cfg["campaign"]["fault_times"][0])
-    cell = simulate_cell(cfg, scenario(cfg, "campaign"), "Thruster2Open", t_fault, [0])
+    cell = simulate_cell(st, st.scenario("campaign"), "Thruster2Open", t_fault, [0])
     n = int(cell.sim.n_valid[0])
     data = cell.sim.data[0, :n]
     ch = det.channels(cell.sim.to_telemetry({}))[0, :n]

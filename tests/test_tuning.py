@@ -7,7 +7,7 @@ import zlib
 import numpy as np
 
 from mexfdi import config
-from mexfdi.campaign.cells import scenario
+from mexfdi.config import Study
 from mexfdi.spacecraft import Spacecraft, draw
 from mexfdi.spacecraft.scenario import run_seed
 from mexfdi.stages.thresholds import choose, grid
@@ -42,14 +42,15 @@ def test_grid_includes_both_ends() -> None:
 def test_tuning_seed_sets_are_disjoint_from_every_other() -> None:
     cfg = config.load(config.SCHEMA_PATH.parent / "config.yaml")
     cfg["n_samples"] = 50
+    st = Study.of(cfg)
     names = ["ident", "valid", "tune", "campaign"]
-    streams = {n: scenario(cfg, n).name for n in names}
-    streams["tune-validation"] = scenario(cfg, "tune", "tune-validation").name
+    streams = {n: st.scenario(n).name for n in names}
+    streams["tune-validation"] = st.scenario("tune", "tune-validation").name
     keys = {n: zlib.crc32(s.encode()) for n, s in streams.items()}
     assert len(set(keys.values())) == len(keys)  # one SeedSequence key per set
     # Different keys give different numbers: no two sets share a run's noise.
     sc = Spacecraft.from_config(cfg)
-    first = {n: draw(sc, scenario(cfg, *((n,) if n != "tune-validation" else ("tune", n))),
+    first = {n: draw(sc, st.scenario(*((n,) if n != "tune-validation" else ("tune", n))),
                      cfg["seed"], [0]).noise[0, 0, 0] for n in streams}
     assert len(set(first.values())) == len(first)
     # And the tuning runs (first_run on) never coincide with the tune dataset's runs.

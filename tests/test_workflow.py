@@ -23,6 +23,7 @@ from packaging.specifiers import SpecifierSet
 
 from mexfdi import cli, config, signals, tsv
 from mexfdi.campaign.cells import simulate_scenario
+from mexfdi.config import Study
 from mexfdi.detection.detector import Detector
 from mexfdi.files import checksums, lecture
 from mexfdi.files import telemetry as telemetry_files
@@ -36,6 +37,7 @@ pytestmark = pytest.mark.workflow
 
 def test_datasets_written_and_equal_to_direct_simulation(study: Path) -> None:
     cfg = config.load(ROOT / "config" / "config.yaml", ROOT / "config" / "test.yaml")
+    st = Study.of(cfg)
     for scenario in ("ident", "valid", "tune"):
         pq = telemetry_files.read(study / "results" / "data" / f"{scenario}.parquet")
         mc = telemetry_files.read(study / "results" / "data" / f"{scenario}.mcap")
@@ -43,7 +45,7 @@ def test_datasets_written_and_equal_to_direct_simulation(study: Path) -> None:
         assert pq.metadata["config_hash"] == config.config_hash(cfg)
         assert pq.metadata["scenario"] == scenario
         # The workflow's files hold exactly what the library computes from the same config.
-        direct = simulate_scenario(cfg, scenario)
+        direct = simulate_scenario(st, scenario)
         assert np.array_equal(pq.data, direct.data, equal_nan=True)
         assert pq.runs == cfg["scenarios"][scenario]["runs"]
     for log in ("ident", "valid", "tune"):

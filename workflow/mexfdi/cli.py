@@ -14,9 +14,12 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mexfdi import __version__, errors
+
+if TYPE_CHECKING:
+    from mexfdi.config import Study
 
 log = logging.getLogger("mexfdi")
 
@@ -25,17 +28,18 @@ log = logging.getLogger("mexfdi")
 _INPUT_ERRORS: tuple[type[Exception], ...] = tuple(getattr(errors, n) for n in errors.__all__)
 
 
-def _config(args: argparse.Namespace) -> dict:
+def _study(args: argparse.Namespace) -> Study:
+    """The job's study, built once from its ``--config`` files."""
     from mexfdi import config
 
-    return config.load(*args.config)
+    return config.study(*args.config)
 
 
 def cmd_config(args: argparse.Namespace) -> None:
     """Validate and merge config files; write the resolved config as JSON."""
     from mexfdi import config
 
-    cfg = _config(args)
+    cfg = config.load(*args.config)
     config.write_resolved(cfg, args.out)
     log.info("config %s valid, written to %s", config.config_hash(cfg), args.out)
 
@@ -45,7 +49,7 @@ def cmd_datasets(args: argparse.Namespace) -> None:
     from mexfdi.stages.datasets import write_scenario
 
     t0 = time.perf_counter()
-    tel = write_scenario(_config(args), args.scenario, args.out)
+    tel = write_scenario(_study(args), args.scenario, args.out)
     log.info("%s: %d run(s) × %d samples in %.2f s; criteria %s → %s", args.scenario, tel.runs,
              tel.samples, time.perf_counter() - t0, tel.metadata["criterion"], ", ".join(args.out))
 
@@ -54,7 +58,7 @@ def cmd_models(args: argparse.Namespace) -> None:
     """Order sweep of one model set: fit, score, select; write the sweep, plots and model."""
     from mexfdi.stages.models import fit_model_set
 
-    fit_model_set(_config(args), args.model, args.ident, args.valid, args.sweep, args.vaf_plot,
+    fit_model_set(_study(args), args.model, args.ident, args.valid, args.sweep, args.vaf_plot,
                   args.sv_plot, args.out)
 
 
@@ -69,7 +73,7 @@ def cmd_design(args: argparse.Namespace) -> None:
     """Residual banks, fault signatures and residual-set choice of every detector."""
     from mexfdi.stages.design import write_design
 
-    write_design(_config(args), args.ident, args.tune, args.models, args.lecture,
+    write_design(_study(args), args.ident, args.tune, args.models, args.lecture,
                  Path(args.out_dir))
 
 
@@ -77,17 +81,16 @@ def cmd_thresholds(args: argparse.Namespace) -> None:
     """Tune th and σ of every detector on held-out tuning runs; validate on a second set."""
     from pathlib import Path
 
-    from mexfdi import config
     from mexfdi.detection.detector import load_configured
     from mexfdi.files import telemetry as telemetry_files
     from mexfdi.files.thresholds import write_thresholds
     from mexfdi.stages.thresholds import thresholds_stage
 
-    cfg = _config(args)
-    tune = telemetry_files.read(args.tune, ts=float(cfg["ts"]), n_samples=int(cfg["n_samples"]),
-                                expect=config.telemetry_metadata(cfg, "tune"))
-    detectors = [load_configured(cfg, p) for p in args.detectors]
-    doc = thresholds_stage(cfg, tune, detectors, Path(args.out_dir))
+    study = _study(args)
+    tune = telemetry_files.read(args.tune, ts=study.ts, n_samples=study.n_samples,
+                                expect=study.telemetry_metadata("tune"))
+    detectors = [load_configured(study.cfg, p) for p in args.detectors]
+    doc = thresholds_stage(study, tune, detectors, Path(args.out_dir))
     write_thresholds(args.out or Path(args.out_dir) / "thresholds.json",
                      {d: t.entry() for d, t in doc.items()})
 
@@ -105,7 +108,7 @@ def cmd_campaign_shard(args: argparse.Namespace) -> None:
     per shard."""
     from mexfdi.stages.campaign import shard_stage
 
-    shard_stage(_config(args), args.shard, args.detectors, args.thresholds, args.out,
+    shard_stage(_study(args), args.shard, args.detectors, args.thresholds, args.out,
                 args.timing, args.resume_dir)
 
 
@@ -113,7 +116,7 @@ def cmd_tables(args: argparse.Namespace) -> None:
     """The lecture's tables (TSV, Markdown, LaTeX) and ours beside the lecture's."""
     from mexfdi.stages.tables import write_tables
 
-    write_tables(_config(args), args.outcomes, args.timing, args.thresholds,
+    write_tables(_study(args), args.outcomes, args.timing, args.thresholds,
                  Path(args.out_dir), Path(args.timing_dir))
 
 
@@ -122,7 +125,7 @@ def cmd_calibration(args: argparse.Namespace) -> None:
     lecture's cells the plant reproduces (re-measure it whenever the plant changes)."""
     from mexfdi.stages.tables import calibration_report
 
-    sys.stdout.write(calibration_report(_config(args), args.runs, args.stream))
+    sys.stdout.write(calibration_report(_study(args), args.runs, args.stream))
 
 
 def cmd_recordings(args: argparse.Namespace) -> None:
@@ -130,7 +133,7 @@ def cmd_recordings(args: argparse.Namespace) -> None:
     each detector's residuals with their bands."""
     from mexfdi.stages.recordings import write_recordings
 
-    write_recordings(_config(args), args.detectors, args.thresholds, args.setting,
+    write_recordings(_study(args), args.detectors, args.thresholds, args.setting,
                      Path(args.out_dir))
 
 

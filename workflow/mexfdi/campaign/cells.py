@@ -17,14 +17,14 @@ from typing import Any
 import numpy as np
 
 from mexfdi import signals, telemetry
-from mexfdi.config import check_simulation, config_hash
+from mexfdi.config import Study, check_simulation
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection.detector import Detector
 from mexfdi.detection.directional import components
 from mexfdi.detection.judging import Outcome, judge
 from mexfdi.detection.setting import Inputs, Resumable, SavedStatistics, SettingKind
 from mexfdi.residuals.generation import Checkpoints, resumed_residuals
-from mexfdi.spacecraft import Fault, Scenario, SimulationResult, Spacecraft, simulate
+from mexfdi.spacecraft import Fault, Scenario, SimulationResult, simulate
 from mexfdi.spacecraft.scenario import Draws, draw
 from mexfdi.spacecraft.simulate import batch_rows
 
@@ -34,16 +34,6 @@ OUTCOME_COLUMNS = (
     "detection_time", "decided_fault", "correct_isolation", "isolation_time", "cpu_time_s",
     "failure_criterion", "failure_time", "max_depointing", "max_rate", "n_valid", "dormant",
 )
-
-
-def scenario(cfg: Mapping[str, Any], name: str, stream: str | None = None) -> Scenario:
-    """Scenario ``name`` of the config, drawing its seeds from ``stream`` (default its name).
-
-    A second held-out set reuses a scenario's settings under another stream key, so its runs
-    share no random number with the first.
-    """
-    s = Scenario.from_config(name, dict(cfg))
-    return replace(s, name=stream) if stream else s
 
 
 @dataclass(frozen=True)
@@ -57,7 +47,7 @@ class Cell:
 
 
 def simulate_cell(
-    cfg: Mapping[str, Any], scen: Scenario, fault: str | None, fault_time: float | None,
+    study: Study, scen: Scenario, fault: str | None, fault_time: float | None,
     runs: Sequence[int], draws: Draws | None = None, *,
     save_for: Sequence[tuple[str, float]] = (), resume: Cell | None = None,
 ) -> Cell:
@@ -65,9 +55,9 @@ def simulate_cell(
 
     Parameters
     ----------
-    cfg : mapping
-        The resolved config.
+    study : Study
     scen : Scenario
+        One of ``study``'s (:meth:`~mexfdi.config.Study.scenario`).
     fault : str or None
         Fault case, None for fault-free.
     fault_time : float or None
@@ -84,12 +74,11 @@ def simulate_cell(
         faulty runs start at the onset from its state and take their samples before it from
         there (:func:`mexfdi.spacecraft.simulate`), the same numbers as from sample 0.
     """
-    sc = Spacecraft.from_config(dict(cfg))
     f = Fault(fault, float(fault_time)) if fault is not None else None
-    sim = simulate(sc, scen, int(cfg["seed"]), list(runs), f, draws,
-                   save_at=onsets(save_for, sc.ts),
+    sim = simulate(study.spacecraft, scen, study.seed, list(runs), f, draws,
+                   save_at=onsets(save_for, study.ts),
                    resume=None if resume is None else resume.sim)
-    check_simulation(cfg, sim.data, sim.n_valid,
+    check_simulation(study.cfg, sim.data, sim.n_valid,
                      f"scenario {scen.name!r}, fault {fault} at {fault_time} s")
     return Cell(fault, fault_time, tuple(int(r) for r in runs), sim)
 
@@ -99,11 +88,11 @@ def onsets(cases: Sequence[tuple[str, float]], ts: float) -> list[int]:
     return [Fault(c, float(t)).onset_sample(ts) for c, t in cases]
 
 
-def cell_draws(cfg: Mapping[str, Any], scen: Scenario, runs: Sequence[int]) -> Draws:
+def cell_draws(study: Study, scen: Scenario, runs: Sequence[int]) -> Draws:
     """The random draws of ``runs`` of ``scen``, which every fault case of those runs shares:
     a run's draws depend on the root seed, the scenario's stream and the run index alone
     (:func:`mexfdi.spacecraft.scenario.draw`), and the simulator only reads them."""
-    return draw(Spacecraft.from_config(dict(cfg)), scen, int(cfg["seed"]), list(runs))
+    return draw(study.spacecraft, scen, study.seed, list(runs))
 
 
 def first_action(cell: Cell, ts: float) -> np.ndarray:
@@ -346,7 +335,7 @@ def outcome_rows(
 
 
 def simulate_scenario(
-    cfg: Mapping[str, Any],
+    study: Study,
     scenario: str,
     fault: Fault | None = None,
     runs: Sequence[int] | None = None,
@@ -355,13 +344,12 @@ def simulate_scenario(
 
     Parameters
     ----------
-    cfg : mapping
-        Validated configuration.
+    study : Study
     scenario : str
-        Key of ``cfg["scenarios"]``.
+        Key of the config's ``scenarios``.
     fault : Fault, optional
     runs : sequence of int, optional
-        Global run indices; default ``range(cfg["scenarios"][scenario]["runs"])``.
+        Global run indices; default ``range(runs)`` of the scenario.
 
     Returns
     -------
@@ -369,16 +357,14 @@ def simulate_scenario(
         With metadata ``config_hash``, ``seed``, ``scenario``, ``fault``, ``fault_time``,
         ``runs`` (first:stop of the global run indices).
     """
-    sc = Spacecraft.from_config(dict(cfg))
-    scen = Scenario.from_config(scenario, dict(cfg))
     if runs is None:
-        runs = range(int(cfg["scenarios"][scenario].get("runs", 1)))
+        runs = range(int(study.cfg["scenarios"][scenario].get("runs", 1)))
     runs = list(runs)
-    result = simulate(sc, scen, int(cfg["seed"]), runs, fault)
-    check_simulation(cfg, result.data, result.n_valid, f"scenario {scenario!r}")
+    result = simulate(study.spacecraft, study.scenario(scenario), study.seed, runs, fault)
+    check_simulation(study.cfg, result.data, result.n_valid, f"scenario {scenario!r}")
     meta = {
-        "config_hash": config_hash(cfg),
-        "seed": str(cfg["seed"]),
+        "config_hash": study.config_hash,
+        "seed": str(study.seed),
         "scenario": scenario,
         "fault": fault.name if fault else "None",
         "fault_time": f"{fault.onset_s:g}" if fault else "",

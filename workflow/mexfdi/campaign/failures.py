@@ -19,12 +19,15 @@ from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from mexfdi import tsv
 from mexfdi.files.lecture import LECTURE_DIR, manifest
+
+if TYPE_CHECKING:
+    from mexfdi.config import Study
 
 #: Columns of ``results/tables/failures.tsv``.
 FAILURE_COLUMNS = (
@@ -221,7 +224,7 @@ def score(rows: Sequence[Mapping[str, Any]]) -> CalibrationScore:
 
 
 def simulate_cells(
-    cfg: Mapping[str, Any], faults: Sequence[str], fault_times: Sequence[float],
+    study: Study, faults: Sequence[str], fault_times: Sequence[float],
     runs: Sequence[int], stream: str = "calibration",
 ) -> list[CellFailures]:
     """Simulate every (fault, fault time) cell on the campaign scenario's settings, drawing
@@ -229,16 +232,14 @@ def simulate_cells(
     looks at the runs the tables are measured on).
     """
     # Imported here: the tables stage reads outcomes and has no use for the simulator.
-    from mexfdi.campaign.cells import scenario
-    from mexfdi.spacecraft import Fault, Spacecraft, draw, simulate
+    from mexfdi.spacecraft import Fault, draw, simulate
 
-    sc = Spacecraft.from_config(dict(cfg))
-    scen = scenario(cfg, "campaign", stream)
-    draws = draw(sc, scen, int(cfg["seed"]), list(runs))
+    sc, scen = study.spacecraft, study.scenario("campaign", stream)
+    draws = draw(sc, scen, study.seed, list(runs))
     out = []
     for f in faults:
         for t in fault_times:
-            res = simulate(sc, scen, int(cfg["seed"]), list(runs), Fault(f, float(t)), draws)
+            res = simulate(sc, scen, study.seed, list(runs), Fault(f, float(t)), draws)
             out.append(CellFailures(f, float(t), res.criterion, tuple(res.failure_time)))
     return out
 
@@ -252,12 +253,11 @@ def fault_free_failures(outcomes: Iterable[Mapping[str, Any]]) -> CellFailures:
 
 
 def simulate_fault_free(
-    cfg: Mapping[str, Any], runs: Sequence[int], stream: str = "calibration"
+    study: Study, runs: Sequence[int], stream: str = "calibration"
 ) -> CellFailures:
     """Fault-free runs of the campaign scenario's settings on ``stream``."""
-    from mexfdi.campaign.cells import scenario
-    from mexfdi.spacecraft import Spacecraft, simulate
+    from mexfdi.spacecraft import simulate
 
-    res = simulate(Spacecraft.from_config(dict(cfg)), scenario(cfg, "campaign", stream),
-                   int(cfg["seed"]), list(runs))
+    res = simulate(study.spacecraft, study.scenario("campaign", stream), study.seed,
+                   list(runs))
     return CellFailures("None", math.nan, res.criterion, tuple(res.failure_time))

@@ -3,7 +3,7 @@ judges only the batches it had not finished.
 
 A job takes its shards' runs a batch at a time, every shard of the batch at once
 (:func:`mexfdi.campaign.shards.run_shards`), and writes its outcome files only at the end,
-so a job killed after most of its batches used to lose them all. :class:`BatchStore` saves
+and a job killed after most of its batches would lose them all. :class:`BatchStore` saves
 each batch's rows (outcome and process time, the shards' wall-time shares) as it finishes, in
 a folder keyed by everything the rows depend on: the config, the detector and thresholds
 files and the library's own source. A rerun with the same key takes the saved batches as

@@ -31,7 +31,6 @@ from mexfdi.campaign.cells import (
     onsets,
     outcome_rows,
     save_statistics,
-    scenario,
     simulate_cell,
 )
 from mexfdi.detection.detector import Detector
@@ -41,6 +40,7 @@ from mexfdi.files.thresholds import settings
 
 if TYPE_CHECKING:
     from mexfdi.campaign.resume import BatchStore
+    from mexfdi.config import Study
     from mexfdi.spacecraft import Scenario
     from mexfdi.spacecraft.scenario import Draws
 
@@ -126,7 +126,7 @@ def find_shard(cfg: Mapping[str, Any], shard_id: str) -> Shard:
 
 
 def run_shards(
-    cfg: Mapping[str, Any], detectors: Sequence[Detector], thresholds: Mapping[str, Any],
+    study: Study, detectors: Sequence[Detector], thresholds: Mapping[str, Any],
     todo: Sequence[Shard], store: BatchStore | None = None,
 ) -> list[tuple[list[dict[str, Any]], float]]:
     """Simulate and judge shards, ``campaign.batch_runs`` runs at a time.
@@ -151,9 +151,8 @@ def run_shards(
         :data:`CAMPAIGN_COLUMNS`; and its wall time, s (its share of the shared draws
         included).
     """
-    ts = float(cfg["ts"])
-    size = int(cfg["campaign"]["batch_runs"])
-    scen = scenario(cfg, "campaign")
+    size = int(study.cfg["campaign"]["batch_runs"])
+    scen = study.scenario("campaign")
     sets = {det.name: settings(thresholds[det.name]) for det in detectors}
     judged = [[(det, sets[det.name]) for det in detectors
                if sh.case == FAULT_FREE or sh.case in det.faults] for sh in todo]
@@ -173,19 +172,19 @@ def run_shards(
             continue
         before = {k: (len(rows[k]), wall[k]) for k in ks}
         t0 = time.perf_counter()
-        draws = cell_draws(cfg, scen, runs)
+        draws = cell_draws(study, scen, runs)
         batch = [todo[k] for k in ks]
-        base = _fault_free_base(cfg, scen, batch, runs, draws)
-        bases = _residual_bases(cfg, detectors, sets, batch, base)
+        base = _fault_free_base(study, scen, batch, runs, draws)
+        bases = _residual_bases(study, detectors, sets, batch, base)
         share = (time.perf_counter() - t0) / len(ks)
         for k in ks:
             wall[k] += share
         for k in ks:
             t0 = time.perf_counter()
             sh = todo[k]
-            cell = (simulate_cell(cfg, scen, sh.case, sh.fault_time, runs, draws, resume=base)
+            cell = (simulate_cell(study, scen, sh.case, sh.fault_time, runs, draws, resume=base)
                     if sh.case != FAULT_FREE else base)
-            rows[k].extend(_batch_rows(cfg, judged[k], cell, ts, bases))
+            rows[k].extend(_batch_rows(study, judged[k], cell, bases))
             wall[k] += time.perf_counter() - t0
         if store is not None:
             store.save(runs, ids, [(rows[k][before[k][0]:], wall[k] - before[k][1]) for k in ks])
@@ -200,7 +199,7 @@ def run_shards(
 
 
 def _fault_free_base(
-    cfg: Mapping[str, Any], scen: Scenario, shards: Sequence[Shard], runs: tuple[int, ...],
+    study: Study, scen: Scenario, shards: Sequence[Shard], runs: tuple[int, ...],
     draws: Draws,
 ) -> Cell | None:
     """The fault-free cell of a batch of runs, its runs' state saved at the onsets of the
@@ -209,16 +208,16 @@ def _fault_free_base(
     faulty shard those before its onset, so it pays where their onsets sum past a run (the
     many shards of a fat job, not the one shard of a thin one); None where it does not."""
     cases = [(sh.case, sh.fault_time) for sh in shards if sh.case != FAULT_FREE]
-    if not _pays(cfg, cases, len(cases) < len(shards)):
+    if not _pays(study, cases, len(cases) < len(shards)):
         return None
-    return simulate_cell(cfg, scen, None, None, runs, draws, save_for=cases)
+    return simulate_cell(study, scen, None, None, runs, draws, save_for=cases)
 
 
-def _pays(cfg: Mapping[str, Any], cases: Sequence[tuple[str, float]], own: bool) -> bool:
+def _pays(study: Study, cases: Sequence[tuple[str, float]], own: bool) -> bool:
     """Whether a fault-free base for the fault ``cases`` spares work: a whole run's worth
     against the samples before every onset, unless the batch's fault-free shard is the
     base (``own``) and costs nothing more."""
-    return own or sum(onsets(cases, float(cfg["ts"]))) > int(cfg["n_samples"])
+    return own or sum(onsets(cases, study.ts)) > study.n_samples
 
 
 @dataclass(frozen=True)
@@ -231,7 +230,7 @@ class _ResidualBase:
 
 
 def _residual_bases(
-    cfg: Mapping[str, Any], detectors: Sequence[Detector],
+    study: Study, detectors: Sequence[Detector],
     sets: Mapping[str, Mapping[str, SettingKind]], shards: Sequence[Shard], base: Cell | None,
 ) -> dict[str, _ResidualBase]:
     """Per detector, the residuals of the batch's fault-free ``base`` with the observers'
@@ -246,23 +245,23 @@ def _residual_bases(
     out = {}
     for det in detectors:
         cases = [(sh.case, sh.fault_time) for sh in shards if sh.case in det.faults]
-        if _pays(cfg, cases, own):
+        if _pays(study, cases, own):
             t0 = time.process_time()
             res = cell_residuals(det, base, activity_windows(sets[det.name]), save_for=cases,
-                                 ts=float(cfg["ts"]))
-            res = save_statistics(det, res, sets[det.name], cases, float(cfg["ts"]))
+                                 ts=study.ts)
+            res = save_statistics(det, res, sets[det.name], cases, study.ts)
             out[det.name] = _ResidualBase(res, time.process_time() - t0)
     return out
 
 
 def _batch_rows(
-    cfg: Mapping[str, Any], judged: Sequence[tuple[Detector, Mapping[str, SettingKind]]],
-    cell: Cell, ts: float, bases: Mapping[str, _ResidualBase],
+    study: Study, judged: Sequence[tuple[Detector, Mapping[str, SettingKind]]],
+    cell: Cell, bases: Mapping[str, _ResidualBase],
 ) -> list[dict[str, Any]]:
     """The outcome rows of one batch of a shard's runs, simulated in ``cell``; each
     detector's residuals resumed from its base in ``bases`` where it has one (the base's own
     for the fault-free shard)."""
-    sim = cell.sim
+    sim, ts = cell.sim, study.ts
     dist = sim.data[..., list(signals.indices("disturbance"))]
     mag = np.where(np.isnan(dist).any(axis=2), -np.inf,
                    np.linalg.norm(np.nan_to_num(dist), axis=2))
@@ -280,7 +279,7 @@ def _batch_rows(
             res = cell_residuals(det, cell, activity_windows(sets),
                                  resume=None if base is None else base.residuals, ts=ts)
             res_cpu = time.process_time() - t0
-        out, _, cpu = judge_cell(det, res, sets, ts, int(cfg["tuning"]["persistence"]))
+        out, _, cpu = judge_cell(det, res, sets, ts, int(study.cfg["tuning"]["persistence"]))
         # judge_cell times the judging alone when given the residuals.
         cpu += res_cpu / (len(cell.runs) * max(1, len(sets)))
         for row in outcome_rows(det, cell, out, cpu, ts):

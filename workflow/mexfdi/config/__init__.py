@@ -34,6 +34,7 @@ from mexfdi.config.rules import (
     dataset_memory_mb,
     lecture_tables,
 )
+from mexfdi.config.study import Study, canonical, config_hash
 from mexfdi.errors import ConfigError
 from mexfdi.fileio import write_text
 
@@ -42,6 +43,7 @@ __all__ = [
     "MS_PER_RUN",
     "SCHEMA_PATH",
     "ConfigError",
+    "Study",
     "campaign_cpu_hours",
     "campaign_estimate",
     "campaign_runs",
@@ -57,7 +59,7 @@ __all__ = [
     "merge",
     "read",
     "stamp_path",
-    "telemetry_metadata",
+    "study",
     "validate",
     "validation_digest",
     "write_resolved",
@@ -152,6 +154,11 @@ def load(*paths: str | os.PathLike[str]) -> dict[str, Any]:
     return cfg
 
 
+def study(*paths: str | os.PathLike[str]) -> Study:
+    """The study of the config files ``paths`` (:func:`load`), built once for a job."""
+    return Study.of(load(*paths))
+
+
 def stamp_path(path: str | os.PathLike[str]) -> Path:
     """The validation stamp beside a resolved config: ``<path>.validated``."""
     p = Path(path)
@@ -213,22 +220,6 @@ def _is_number(text: str) -> bool:
     return True
 
 
-
-
-def config_hash(cfg: Mapping[str, Any]) -> str:
-    """SHA-256 of the canonical JSON form of a config (first 16 hex digits)."""
-    return hashlib.sha256(canonical(cfg).encode()).hexdigest()[:16]
-
-
-def telemetry_metadata(cfg: Mapping[str, Any], scenario: str) -> dict[str, str]:
-    """What the telemetry of ``scenario`` under this config says of itself: the metadata a
-    stage checks the file it reads against (a swapped or stale file stops there)."""
-    return {"scenario": scenario, "config_hash": config_hash(cfg)}
-
-
-def canonical(cfg: Mapping[str, Any]) -> str:
-    """Canonical JSON (sorted keys): equal configs give equal text."""
-    return json.dumps(cfg, sort_keys=True, separators=(",", ":"))
 
 
 def write_resolved(cfg: Mapping[str, Any], path: str | os.PathLike[str]) -> None:

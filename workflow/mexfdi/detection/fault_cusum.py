@@ -112,14 +112,14 @@ def _save_state(out, e, mz, mp, s, rest):  # pragma: no cover - compiled
 @njit(cache=True)
 def _cusum(z, du, valid, binned, Ws, Ao, Bo, Co, Do, lam, start, t_first, state_in, t_save,
            state_out):  # pragma: no cover - compiled
-    # Per run, the recursion of the module notes with explicit loops (no temporaries: the
-    # campaign runs it for every fault on every run). z (R, N, k) whitened residuals; du
-    # (R, N, m) the fault's input change; binned (R, N) the whitening bin; Ws (bins, k, k).
-    # Every product is summed over its terms in order (_add_product): the outputs' sums run
-    # side by side instead of one chain after another, and each output keeps the bits of its
-    # own sum. Run r starts at sample t_first[r] from the state state_in[r] (state_size
-    # layout; the rest state at sample 0) and saves its state before each sample of t_save
-    # (ascending) in state_out[r]; g stays NaN before t_first[r].
+    """Per run, the recursion of the module notes with explicit loops (no temporaries: the
+    campaign runs it for every fault on every run). z (R, N, k) whitened residuals; du (R, N,
+    m) the fault's input change; binned (R, N) the whitening bin; Ws (bins, k, k). Every
+    product is summed over its terms in order (_add_product): the outputs' sums run side by
+    side instead of one chain after another, and each output keeps the bits of its own sum. Run
+    r starts at sample t_first[r] from the state state_in[r] (state_size layout; the rest state
+    at sample 0) and saves its state before each sample of t_save (ascending) in state_out[r];
+    g stays NaN before t_first[r]."""
     runs, n, k = z.shape
     ns, m = Ao.shape[0], du.shape[2]
     AoT, BoT = np.ascontiguousarray(Ao.T), np.ascontiguousarray(Bo.T)

@@ -152,10 +152,10 @@ def _test_decisions(
 
 @njit(cache=True)
 def _best_alarming(alarms, score):  # pragma: no cover - compiled
-    # Per sample: np.argmax over the faults of the scores with the quiet faults' at −inf,
-    # −1 where no fault alarms; numpy's argmax rule (a value not <= the maximum so far takes
-    # over, and the first NaN ends the scan). One pass instead of the masked scores, argmax
-    # and any over a short last axis, array by array.
+    """Per sample: np.argmax over the faults of the scores with the quiet faults' at −inf, −1
+    where no fault alarms; numpy's argmax rule (a value not <= the maximum so far takes over,
+    and the first NaN ends the scan). One pass instead of the masked scores, argmax and any
+    over a short last axis, array by array."""
     runs, n, f = alarms.shape
     out = np.full((runs, n), -1, dtype=np.int64)
     for r in range(runs):
@@ -204,14 +204,13 @@ def _signature_outcome(
 @njit(cache=True)
 def _signature_pass(raw, valid, table, persistence, burn_in, window, onset,
                     truth):  # pragma: no cover - compiled
-    # Per run, sample by sample: a residual alarms once it has been outside for
-    # `persistence` samples (and not in the burn-in); its symptom is an alarm within the
-    # last `window` samples; the decision is the table's for the symptom pattern, read on
-    # valid samples only. Running counts and a ring buffer of the window instead of the
-    # (runs, samples, k) arrays of the numpy chain. Returns per run: the first alarm, the
-    # first after the onset sample (-1: none), the fault decided at the last sample that
-    # names one, and the last sample after the onset whose decision is not `truth` (onset
-    # where none).
+    """Per run, sample by sample: a residual alarms once it has been outside for `persistence`
+    samples (and not in the burn-in); its symptom is an alarm within the last `window` samples;
+    the decision is the table's for the symptom pattern, read on valid samples only. Running
+    counts and a ring buffer of the window instead of the (runs, samples, k) arrays of the
+    numpy chain. Returns per run: the first alarm, the first after the onset sample (-1: none),
+    the fault decided at the last sample that names one, and the last sample after the onset
+    whose decision is not `truth` (onset where none)."""
     runs, n, k = raw.shape
     first, after = np.empty(runs, dtype=np.int64), np.empty(runs, dtype=np.int64)
     decided, last_wrong = np.empty(runs, dtype=np.int64), np.empty(runs, dtype=np.int64)
@@ -312,11 +311,11 @@ def _read_outcome(
 
 @njit(cache=True)
 def _outcome_pass(alarms, decisions, valid, onset, truth):  # pragma: no cover - compiled
-    # Per run, on its valid samples only (_read_sample): the first sample where any residual
-    # alarms and the first after the onset sample (−1: none), the decision at the last
-    # sample that names a fault (−1: none), and the last sample after the onset whose
-    # decision is not `truth` (the onset where none; −1 for truth or onset: not judged).
-    # One pass instead of the masked arrays and numpy's any and argmax over them.
+    """Per run, on its valid samples only (_read_sample): the first sample where any residual
+    alarms and the first after the onset sample (−1: none), the decision at the last sample
+    that names a fault (−1: none), and the last sample after the onset whose decision is not
+    `truth` (the onset where none; −1 for truth or onset: not judged). One pass instead of the
+    masked arrays and numpy's any and argmax over them."""
     runs, n, k = alarms.shape
     first, after = np.empty(runs, dtype=np.int64), np.empty(runs, dtype=np.int64)
     decided, last_wrong = np.empty(runs, dtype=np.int64), np.empty(runs, dtype=np.int64)

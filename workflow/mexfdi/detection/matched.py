@@ -52,12 +52,12 @@ def weighted_mean(z: ArrayLike, lam: float, clip: float = np.inf) -> Arr:
 
 @njit(cache=True)
 def _one_pole(z: Arr, lam: float, clip: float) -> Arr:
-    # The one-pole filter b = [1 − λ], a = [1, −λ] run along time. Compiled rather than
-    # scipy.signal.lfilter: the campaign's jobs would import scipy.signal (≈ 1 s each) for
-    # this alone. The same two products summed in the same order as lfilter's transposed
-    # direct form, so the same bits (tested against it). min/max are exact, so the bound
-    # gives the bits of np.clip. The k components run side by side (component innermost):
-    # k independent recursions instead of one long chain at a time, in the arrays' order.
+    """The one-pole filter b = [1 − λ], a = [1, −λ] run along time. Compiled rather than
+    scipy.signal.lfilter: the campaign's jobs would import scipy.signal (≈ 1 s each) for this
+    alone. The same two products summed in the same order as lfilter's transposed direct form,
+    so the same bits (tested against it). min/max are exact, so the bound gives the bits of
+    np.clip. The k components run side by side (component innermost): k independent recursions
+    instead of one long chain at a time, in the arrays' order."""
     runs, n, k = z.shape
     out = np.empty_like(z)
     m = np.zeros(k)

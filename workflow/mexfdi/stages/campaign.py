@@ -7,14 +7,13 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from mexfdi.campaign.outcomes import write_outcomes, write_timing
 from mexfdi.campaign.resume import BatchStore, inputs_key
 from mexfdi.campaign.shards import find_shard, run_shards
-from mexfdi.config import config_hash
+from mexfdi.config import Study
 from mexfdi.detection.detector import load_configured
 from mexfdi.errors import ConfigError
 from mexfdi.files.thresholds import read_thresholds
@@ -23,7 +22,7 @@ log = logging.getLogger(__name__)
 
 
 def shard_stage(
-    cfg: Mapping[str, Any], shard_ids: Sequence[str], detectors: Sequence[str | os.PathLike[str]],
+    study: Study, shard_ids: Sequence[str], detectors: Sequence[str | os.PathLike[str]],
     thresholds: str | os.PathLike[str], outs: Sequence[str | os.PathLike[str]],
     timings: Sequence[str | os.PathLike[str]], resume: str | os.PathLike[str] | None = None,
 ) -> None:
@@ -44,17 +43,17 @@ def shard_stage(
     if not len(shard_ids) == len(outs) == len(timings):
         raise ConfigError(f"campaign-shard: {len(shard_ids)} shards for {len(outs)} outcome "
                           f"and {len(timings)} timing files (one of each per shard)")
-    todo = [find_shard(cfg, s) for s in shard_ids]
-    dets = [load_configured(cfg, p) for p in detectors]
+    todo = [find_shard(study.cfg, s) for s in shard_ids]
+    dets = [load_configured(study.cfg, p) for p in detectors]
     doc = read_thresholds(thresholds, {d.name: () for d in dets},
                           {d.name: d.bank.n_components for d in dets})
     store = None
     if resume is not None:
         banks = sorted({p for d in detectors for p in Path(d).parent.glob("*_bank.npz")})
-        key = inputs_key([thresholds, *detectors, *banks], [config_hash(cfg), *shard_ids])
+        key = inputs_key([thresholds, *detectors, *banks], [study.config_hash, *shard_ids])
         store = BatchStore(resume, key)
     done = []
-    for shard, (rows, wall) in zip(todo, run_shards(cfg, dets, doc, todo, store), strict=True):
+    for shard, (rows, wall) in zip(todo, run_shards(study, dets, doc, todo, store), strict=True):
         done.append((shard, rows, wall))
         log.info("shard %s: %d runs, %d outcome rows in %.2f s", shard.id, len(shard.runs),
                  len(rows), wall)

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from mexfdi import telemetry
 from mexfdi.campaign.cells import simulate_scenario
-from mexfdi.config import ConfigError
+from mexfdi.config import ConfigError, Study
 from mexfdi.files import telemetry as telemetry_files
 
 
@@ -28,7 +27,7 @@ def write_all(t: telemetry.Telemetry, paths: Sequence[str | os.PathLike[str]]) -
         raise
 
 
-def write_scenario(cfg: Mapping[str, Any], scenario: str,
+def write_scenario(study: Study, scenario: str,
                    paths: Sequence[str | os.PathLike[str]]) -> telemetry.Telemetry:
     """The datasets stage: simulate scenario ``scenario`` and write its telemetry to every
     path (Parquet and/or MCAP, by suffix); returns the telemetry written.
@@ -40,10 +39,11 @@ def write_scenario(cfg: Mapping[str, Any], scenario: str,
         criterion (the telemetry would be cut short of ``n_samples``: the message names the
         criterion and the ``failure`` keys, which no reader of the cut file could).
     """
+    cfg = study.cfg
     if scenario not in cfg["scenarios"]:
         raise ConfigError(f"config key 'scenarios.{scenario}' is missing "
                           f"(known: {', '.join(cfg['scenarios'])})")
-    tel = simulate_scenario(cfg, scenario)
+    tel = simulate_scenario(study, scenario)
     if tel.samples < int(cfg["n_samples"]):
         crit = tel.metadata["criterion"].split(",")
         r = int(np.argmax(tel.n_valid))

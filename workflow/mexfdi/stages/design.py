@@ -31,7 +31,7 @@ import numpy as np
 
 from mexfdi import signals, telemetry, tsv
 from mexfdi.campaign.cells import simulate_scenario
-from mexfdi.config import telemetry_metadata
+from mexfdi.config import Study
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection import isolation as iso
 from mexfdi.detection import signatures as sig
@@ -225,7 +225,7 @@ def identical_readings(
 
 
 def design_detector(
-    cfg: Mapping[str, Any],
+    study: Study,
     spec: Mapping[str, Any],
     model: StateSpaceModel,
     ident: telemetry.Telemetry,
@@ -235,8 +235,8 @@ def design_detector(
 
     Parameters
     ----------
-    cfg : mapping
-        Validated config (``design`` section and the simulator).
+    study : Study
+        The ``design`` section and the simulator.
     spec : mapping
         One entry of ``design.detectors``.
     model : StateSpaceModel
@@ -245,8 +245,7 @@ def design_detector(
         Identification data (structured banks are identified on it) and fault-free tuning
         data (bands and whitening).
     """
-    dc = cfg["design"]
-    ts = float(cfg["ts"])
+    dc, ts = study.cfg["design"], study.ts
     burn_in = round(float(dc["burn_in_s"]) / ts)
     bank = build_bank(spec, model, ident, tune, ts, burn_in, dc["weighting"])
     r_ff = residuals(bank, tune)
@@ -254,7 +253,7 @@ def design_detector(
     faults = list(spec["faults"])
     onset = Fault(faults[0], float(dc["onset_s"])).onset_sample(ts)
     runs = range(int(dc["runs"]))
-    runs_of = {f: simulate_scenario(cfg, "tune", Fault(f, dc["onset_s"]), runs) for f in faults}
+    runs_of = {f: simulate_scenario(study, "tune", Fault(f, dc["onset_s"]), runs) for f in faults}
     faulty = {f: residuals(bank, tel, directional=True) for f, tel in runs_of.items()}
     simulated = sig.simulated_signature(
         faulty, band.directional(), onset,
@@ -335,7 +334,7 @@ def isolability_md(designs: Sequence[Design]) -> str:
     return "\n".join(parts)
 
 
-def write_design(cfg: Mapping[str, Any], ident_path: str, tune_path: str,
+def write_design(study: Study, ident_path: str, tune_path: str,
                  model_paths: Sequence[str], lecture_dir: str | None, out: Path) -> None:
     """The design stage: ``{detector}_bank.npz`` and ``{detector}.json`` of every configured
     detector from its selected model (one of ``model_paths``, named by its file stem),
@@ -347,18 +346,18 @@ def write_design(cfg: Mapping[str, Any], ident_path: str, tune_path: str,
     ConfigError
         A detector's model is not among ``model_paths``.
     """
-    ts, n = float(cfg["ts"]), int(cfg["n_samples"])
+    ts, n = study.ts, study.n_samples
     ident = telemetry_files.read(ident_path, ts=ts, n_samples=n,
-                                 expect=telemetry_metadata(cfg, "ident"))
+                                 expect=study.telemetry_metadata("ident"))
     tune = telemetry_files.read(tune_path, ts=ts, n_samples=n,
-                                expect=telemetry_metadata(cfg, "tune"))
+                                expect=study.telemetry_metadata("tune"))
     models = {Path(p).stem: p for p in model_paths}
     designs = []
-    for spec in cfg["design"]["detectors"]:
+    for spec in study.cfg["design"]["detectors"]:
         if spec["model"] not in models:
             raise ConfigError(f"config key 'design.detectors': model {spec['model']!r} not "
                               "among the inputs")
-        d = design_detector(cfg, spec, load_model(models[spec["model"]], ts, spec["model"]),
+        d = design_detector(study, spec, load_model(models[spec["model"]], ts, spec["model"]),
                             ident, tune)
         save_bank(d.detector.bank, out / f"{spec['name']}_bank.npz")
         d.detector.save(out / f"{spec['name']}.json", f"{spec['name']}_bank.npz")

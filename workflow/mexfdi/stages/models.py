@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mexfdi import signals, telemetry, tsv
-from mexfdi.config import telemetry_metadata
+from mexfdi.config import Study
 from mexfdi.errors import ConfigError
 from mexfdi.fileio import write_text
 from mexfdi.files import telemetry as telemetry_files
@@ -368,7 +368,7 @@ def vaf_table(sweep_rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def fit_model_set(cfg: Mapping[str, Any], name: str, ident_path: str, valid_path: str,
+def fit_model_set(study: Study, name: str, ident_path: str, valid_path: str,
                   sweep_path: str, vaf_plot: str, sv_plot: str, out: str) -> SweepResult:
     """The models stage for the model set ``name`` of ``ident.models``: its order sweep on
     the identification and validation telemetry, written as the sweep TSV, the VAF-against-
@@ -382,7 +382,7 @@ def fit_model_set(cfg: Mapping[str, Any], name: str, ident_path: str, valid_path
     # Imported here: matplotlib is for this stage only, not for every user of the sweep.
     from mexfdi.files import plots
 
-    ic = cfg["ident"]
+    ic = study.cfg["ident"]
     entries = {m["name"]: m for m in ic["models"]}
     if name not in entries:
         raise ConfigError(f"config key 'ident.models': no model set named {name!r} "
@@ -390,13 +390,13 @@ def fit_model_set(cfg: Mapping[str, Any], name: str, ident_path: str, valid_path
     spec = ModelSpec.from_config(entries[name])
     orders = {"pem": ic["pem_orders"], "eiv": ic["eiv_orders"]}.get(
         spec.method, range(ic["orders"][0], ic["orders"][1] + 1))
-    ts, n = float(cfg["ts"]), int(cfg["n_samples"])
+    ts, n = study.ts, study.n_samples
     t0 = time.perf_counter()
     res = sweep(spec, telemetry_files.read(ident_path, ts=ts, n_samples=n,
-                                           expect=telemetry_metadata(cfg, "ident")),
+                                           expect=study.telemetry_metadata("ident")),
                 telemetry_files.read(valid_path, ts=ts, n_samples=n,
-                                     expect=telemetry_metadata(cfg, "valid")), list(orders), ts=ts,
-                block_rows=int(ic["block_rows"]), select_by=ic["select_by"],
+                                     expect=study.telemetry_metadata("valid")), list(orders),
+                ts=ts, block_rows=int(ic["block_rows"]), select_by=ic["select_by"],
                 tolerance_pct=float(ic["tolerance_pct"]),
                 pem_iterations=int(ic["pem_iterations"]))
     log.info("%s: %d orders in %.1f s, selected order %d", spec.name, len(res.rows),

@@ -39,15 +39,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mexfdi import signals
-from mexfdi.campaign.cells import scenario, simulate_cell
-from mexfdi.config import config_hash
+from mexfdi.campaign.cells import simulate_cell
+from mexfdi.config import Study
 from mexfdi.detection.detector import Detector
 from mexfdi.detection.judging import judge
 from mexfdi.detection.setting import Inputs
 from mexfdi.fileio import atomic_path
 from mexfdi.files import plots
 from mexfdi.files.thresholds import read_thresholds, settings
-from mexfdi.spacecraft import Fault, Spacecraft
+from mexfdi.spacecraft import Fault
 
 Arr = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -494,7 +494,7 @@ def write(path: str | os.PathLike[str], rec: Recording, rec_id: str,
 RUN = 0
 
 
-def write_recordings(cfg: Mapping[str, Any], detector_paths: Sequence[str],
+def write_recordings(study: Study, detector_paths: Sequence[str],
                      thresholds_path: str, setting: str, out: Path) -> None:
     """The recordings stage: ``{case}.rrd`` for the fault-free run and run :data:`RUN` of
     every campaign fault case (onset at the first campaign fault time), judged by every
@@ -505,18 +505,18 @@ def write_recordings(cfg: Mapping[str, Any], detector_paths: Sequence[str],
                                  {d.name: d.bank.n_components for d in detectors},
                                  headline=False)
     bands = {d.name: settings(thresholds[d.name])[setting] for d in detectors}
-    geometry = Geometry.from_spacecraft(Spacecraft.from_config(dict(cfg)))
+    cfg = study.cfg
+    geometry = Geometry.from_spacecraft(study.spacecraft)
     times = cfg["campaign"].get("fault_times") or [cfg["design"]["onset_s"]]
     traces: dict[str, dict[str, tuple]] = {d.name: {} for d in detectors}
-    ts = float(cfg["ts"])
-    h = config_hash(cfg)
+    ts = study.ts
     for case in ["FaultFree", *cfg["campaign"]["faults"]]:
         fault = None if case == "FaultFree" else case
-        rec = _case_recording(cfg, detectors, bands, setting, fault, float(times[0]), geometry)
+        rec = _case_recording(study, detectors, bands, setting, fault, float(times[0]), geometry)
         t_onset = Fault(fault, float(times[0])).onset_sample(ts) * ts if fault else None
         for det, panel in zip(detectors, rec.residuals, strict=True):
             traces[det.name][case] = (rec.time, panel.selected.values, panel.threshold, t_onset)
-        write(out / f"{case}.rrd", rec, recording_id(h, case, RUN))
+        write(out / f"{case}.rrd", rec, recording_id(study.config_hash, case, RUN))
         log.info("%s: %d samples, %d events → %s", case, rec.time.size, len(rec.events),
                  out / f"{case}.rrd")
     for det in detectors:
@@ -525,15 +525,15 @@ def write_recordings(cfg: Mapping[str, Any], detector_paths: Sequence[str],
                               out / f"{det.name}_residuals.png")
 
 
-def _case_recording(cfg: Mapping[str, Any], detectors: Sequence[Detector],
+def _case_recording(study: Study, detectors: Sequence[Detector],
                     bands: Mapping[str, Any], setting: str, fault: str | None, t_fault: float,
                     geometry: Geometry) -> Recording:
     """Simulate and judge run :data:`RUN` of one case (``fault`` None: fault-free); the
     recording's residual panels are the detectors', in their order."""
-    ts = float(cfg["ts"])
+    ts = study.ts
     case = fault or "FaultFree"
-    cell = simulate_cell(cfg, scenario(cfg, "campaign"), fault, t_fault if fault else None,
-                         [RUN])
+    cell = simulate_cell(study, study.scenario("campaign"), fault,
+                         t_fault if fault else None, [RUN])
     sim, n = cell.sim, int(cell.sim.n_valid[0])
     tel = sim.to_telemetry({})
     onset = Fault(fault, t_fault).onset_sample(ts) if fault else None
@@ -548,7 +548,7 @@ def _case_recording(cfg: Mapping[str, Any], detectors: Sequence[Detector],
         band = bands[det.name]
         ch = det.channels(tel)
         truth = det.faults.index(fault) if fault in det.faults else None
-        o = judge(det, ch, band, onset, truth, ts, int(cfg["tuning"]["persistence"]),
+        o = judge(det, ch, band, onset, truth, ts, int(study.cfg["tuning"]["persistence"]),
                   Inputs(mode=tel.flight_mode()))
         panel = residual_panel(det.name, ch[0, :n], det.selected, det.residual_names,
                                det.bank.component_labels, band.lower, band.upper,
@@ -563,6 +563,6 @@ def _case_recording(cfg: Mapping[str, Any], detectors: Sequence[Detector],
         telemetry=telemetry_groups(data, n), q_true=sim.q_true[0, :n],
         thruster_on=data[:n, signals.indices("thruster")], geometry=geometry,
         events=tuple(events),
-        properties={"config_hash": config_hash(cfg), "case": case, "run": str(RUN),
+        properties={"config_hash": study.config_hash, "case": case, "run": str(RUN),
                     "setting": setting},
     )

@@ -19,7 +19,7 @@ from typing import Any
 from mexfdi import tsv
 from mexfdi.campaign import failures, metrics
 from mexfdi.campaign.outcomes import CPU_TIME, Timings, read_outcomes, read_timings
-from mexfdi.config import ConfigError, lecture_tables
+from mexfdi.config import ConfigError, Study, lecture_tables
 from mexfdi.fileio import write_text
 from mexfdi.files import lecture as lec
 from mexfdi.files import plots
@@ -190,7 +190,7 @@ def wall_time_sentence(seconds: float) -> str:
             f"minute(s) and {s:.2f} seconds.")
 
 
-def write_tables(cfg: Mapping[str, Any], outcomes: Sequence[str], timings: Sequence[str],
+def write_tables(study: Study, outcomes: Sequence[str], timings: Sequence[str],
                  thresholds_path: str, out: Path, timing_out: Path) -> None:
     """The tables stage: every table of the lecture's manifest (unless ``tables.lecture`` is
     false) and of ours, each detector's headline table and detection-time plot, and the
@@ -204,6 +204,7 @@ def write_tables(cfg: Mapping[str, Any], outcomes: Sequence[str], timings: Seque
     ThresholdsError, OutcomeError
         A damaged thresholds file or campaign shard (the message names the file and field).
     """
+    cfg = study.cfg
     detectors = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
     lecture = lec.manifest() if lecture_tables(cfg) else []
     specs = lecture + lec.our_table_specs(detectors)
@@ -356,13 +357,13 @@ def _write_failures(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any], o
                                                 "Time to failure after the fault", notes))
 
 
-def calibration_report(cfg: Mapping[str, Any], runs: int, stream: str) -> str:
+def calibration_report(study: Study, runs: int, stream: str) -> str:
     """The failure-pattern table of ``runs`` held-out plants per cell (seed stream ``stream``)
     as TSV, and the count of the lecture's cells it reproduces; re-measure it whenever the
     plant changes."""
-    c = cfg["campaign"]
-    cells = failures.simulate_cells(cfg, c["faults"], c["fault_times"], range(runs), stream)
+    c = study.cfg["campaign"]
+    cells = failures.simulate_cells(study, c["faults"], c["fault_times"], range(runs), stream)
     body = failures.failure_rows(cells, failures.lecture_failures())
-    free = failures.simulate_fault_free(cfg, range(runs), stream)
+    free = failures.simulate_fault_free(study, range(runs), stream)
     return (to_tsv(body, failures.FAILURE_COLUMNS) + f"{failures.score(body)}; fault-free runs "
             f"failed: {free.failed} of {free.runs}\n")

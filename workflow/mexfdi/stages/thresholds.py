@@ -33,10 +33,10 @@ from mexfdi.campaign.cells import (
     cell_residuals,
     judge_cell,
     save_statistics,
-    scenario,
     simulate_cell,
 )
 from mexfdi.campaign.metrics import Rates, rates
+from mexfdi.config import Study
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection import kinds
 from mexfdi.detection.detector import Detector
@@ -44,7 +44,7 @@ from mexfdi.detection.setting import SettingKind, Tuning
 from mexfdi.fileio import write_text
 from mexfdi.files import plots
 from mexfdi.residuals.generation import residuals
-from mexfdi.spacecraft import Scenario, Spacecraft, nominal_torques
+from mexfdi.spacecraft import Scenario, nominal_torques
 from mexfdi.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
@@ -194,7 +194,7 @@ class DetectorThresholds:
 
 
 def thresholds_stage(
-    cfg: Mapping[str, Any], tune_tel: Telemetry, detectors: Sequence[Detector],
+    study: Study, tune_tel: Telemetry, detectors: Sequence[Detector],
     out_dir: str | Path,
 ) -> dict[str, DetectorThresholds]:
     """The thresholds stage: every detector's settings, with its trade-off tables and plots
@@ -202,8 +202,7 @@ def thresholds_stage(
 
     Parameters
     ----------
-    cfg : mapping
-        The resolved config.
+    study : Study
     tune_tel : Telemetry
         The fault-free tuning dataset (the bands, CUSUM, χ² and adaptive threshold are set on
         it).
@@ -215,42 +214,42 @@ def thresholds_stage(
     dict of str to DetectorThresholds
         By detector name, for :func:`mexfdi.files.thresholds.write_thresholds`.
     """
-    tc = cfg["tuning"]
+    cfg, tc = study.cfg, study.cfg["tuning"]
     first, n, n_free = int(tc["first_run"]), int(tc["runs"]), int(tc["fault_free_runs"])
     # The fault-free cells are the same plants for every detector: simulated once, saving
     # the runs' state at every fault case's onset, where its faulty cells start.
-    tune_scen, val_scen = scenario(cfg, "tune"), scenario(cfg, "tune", "tune-validation")
+    tune_scen, val_scen = study.scenario("tune"), study.scenario("tune", "tune-validation")
     val_runs = range(int(tc["validation_runs"]))
     cases = [(f, t) for det in detectors for f in det.faults
              for t in cfg["campaign"]["fault_times"]]
-    free = simulate_cell(cfg, tune_scen, None, None, range(first, first + n_free),
+    free = simulate_cell(study, tune_scen, None, None, range(first, first + n_free),
                          save_for=cases)
-    free_val = simulate_cell(cfg, val_scen, None, None, val_runs, save_for=cases)
-    ts = float(cfg["ts"])
+    free_val = simulate_cell(study, val_scen, None, None, val_runs, save_for=cases)
+    ts = study.ts
     windows = kinds.tuning_windows(tc, ts)
     out = {}
     for det in detectors:
         t0 = time.perf_counter()
         # Each cell's residuals once: every grid point and every setting judges them.
-        held = _residuals(det, _cells(cfg, tune_scen, free, range(first, first + n),
+        held = _residuals(det, _cells(study, tune_scen, free, range(first, first + n),
                                       det.faults), windows, ts)
-        check = _residuals(det, _cells(cfg, val_scen, free_val, val_runs, det.faults),
+        check = _residuals(det, _cells(study, val_scen, free_val, val_runs, det.faults),
                            windows, ts)
-        out[det.name] = tune_detector(cfg, det, tune_tel, held, check, Path(out_dir))
+        out[det.name] = tune_detector(study, det, tune_tel, held, check, Path(out_dir))
         log.info("%s tuned in %.1f s", det.name, time.perf_counter() - t0)
     return out
 
 
-def _cells(cfg: Mapping[str, Any], scen: Scenario, free: Cell, runs: Sequence[int],
+def _cells(study: Study, scen: Scenario, free: Cell, runs: Sequence[int],
            faults: Sequence[str]) -> list[Cell]:
     """``free`` and a cell per (fault, campaign fault time), resumed from ``free`` where it
     holds the runs."""
-    plan = [(f, t) for f in faults for t in cfg["campaign"]["fault_times"]]
+    plan = [(f, t) for f in faults for t in study.cfg["campaign"]["fault_times"]]
     out = [free]
-    draws = cell_draws(cfg, scen, runs)  # the same runs in every cell
+    draws = cell_draws(study, scen, runs)  # the same runs in every cell
     base = free if set(runs) <= set(free.runs) else None
     for i, (f, t) in enumerate(plan, 1):
-        out.append(simulate_cell(cfg, scen, f, t, runs, draws, resume=base))
+        out.append(simulate_cell(study, scen, f, t, runs, draws, resume=base))
         # A periodic line: the tuning simulates many cells before it can report.
         log.info("%s: simulated cell %d/%d (%s at %s s, %d runs)", scen.name, i, len(plan), f, t,
                  len(runs))
@@ -285,13 +284,13 @@ def _with_statistics(det: Detector, cells: Sequence[CellResiduals],
 
 
 def tune_detector(
-    cfg: Mapping[str, Any], det: Detector, tune_tel: Telemetry,
+    study: Study, det: Detector, tune_tel: Telemetry,
     held: Sequence[CellResiduals], check: Sequence[CellResiduals], out_dir: Path,
 ) -> DetectorThresholds:
     """One detector's settings: the ``th`` and ``σ`` bands tuned on the held-out cells
     ``held`` and validated on ``check`` (their trade-offs written to ``out_dir``), the
     settings fitted on the tuning data, and the headline setting."""
-    tc, ts = cfg["tuning"], float(cfg["ts"])
+    tc, ts = study.cfg["tuning"], study.ts
     fa_target, persistence = float(tc["false_alarm_target"]), int(tc["persistence"])
     r_ff = residuals(det.bank, tune_tel)[:, det.burn_in :]
     tuned: dict[str, Tuned] = {}
@@ -305,7 +304,7 @@ def tune_detector(
                        out_dir / f"{det.name}_{kind}.png")
         tuned[kind] = res
     sets: dict[str, SettingKind] = {f"tuned_{kind}": res.band for kind, res in tuned.items()}
-    sets.update(fitted_settings(cfg, det, tune_tel, r_ff, held))
+    sets.update(fitted_settings(study, det, tune_tel, r_ff, held))
     # The headline setting, chosen on the held-out tuning runs like the bands, and its rates
     # on the second held-out set.
     scores = score_settings(det, _with_statistics(det, held, sets, ts), sets, ts, persistence)
@@ -318,12 +317,11 @@ def tune_detector(
 
 
 def fitted_settings(
-    cfg: Mapping[str, Any], det: Detector, tune_tel: Telemetry, r_ff: np.ndarray,
+    study: Study, det: Detector, tune_tel: Telemetry, r_ff: np.ndarray,
     held: Sequence[CellResiduals],
 ) -> dict[str, SettingKind]:
     """The settings not tuned on a grid: every registered kind that applies to the detector
     (:func:`mexfdi.detection.kinds.tune_all`), fitted on the fault-free tuning residuals
     ``r_ff`` (runs, samples, k), the tuning telemetry and the held-out cells."""
-    torques = nominal_torques(Spacecraft.from_config(dict(cfg)))
-    return kinds.tune_all(Tuning(det, cfg["tuning"], float(cfg["ts"]), r_ff, tune_tel, held,
-                                 torques))
+    return kinds.tune_all(Tuning(det, study.cfg["tuning"], study.ts, r_ff, tune_tel, held,
+                                 nominal_torques(study.spacecraft)))
