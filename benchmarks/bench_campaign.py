@@ -6,6 +6,7 @@ Usage (from the project root, on a finished study: its config, detectors and thr
     python benchmarks/bench_campaign.py --results results
     python benchmarks/bench_campaign.py --results results --runs 10 100 --case Thruster2Closed
     python benchmarks/bench_campaign.py --results results --jobs   # the study's own jobs
+    python benchmarks/bench_campaign.py --results results --record # also into the doc
 
 For each number of runs, a fresh process runs one shard of that many runs of the case (at
 the first campaign fault time; ``None`` for fault-free) as a campaign job does, without the
@@ -25,6 +26,9 @@ that share a job's fault-free runs resuming from them.
 
 Every process runs in a campaign job's environment: ``mexfdi.jobenv``'s and one BLAS thread,
 as Snakemake gives a rule without ``threads:``.
+
+With ``--record`` the printed figures also go into section ``campaign`` (``campaign-jobs``
+with ``--jobs``) of ``docs/benchmarks.md`` (``record.py``).
 """
 
 from __future__ import annotations
@@ -39,6 +43,8 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+import record
 
 from mexfdi import jobenv
 
@@ -107,21 +113,33 @@ def _child(results: Path, *args: str) -> dict[str, float]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def study_jobs(results: Path) -> None:
-    """Print every campaign job's CPU per run and the campaign's."""
+def study_jobs(results: Path, rec: record.Recording | None = None) -> None:
+    """Print every campaign job's CPU per run and the campaign's; into ``rec`` too when
+    given."""
     from mexfdi import config
     from mexfdi.campaign.shards import jobs
 
     todo = jobs(config.load(results / "config.json"))
     cpu = runs = 0.0
+    rows = []
     for job in todo:
         r = _child(results, "--job-child", str(job.index))
         cpu, runs = cpu + r["cpu_s"], runs + r["runs"]
+        ms, job_s, rss = (f"{1e3 * r['cpu_s'] / r['runs']:.1f}", f"{r['cpu_s']:.1f}",
+                          f"{r['max_rss_mb']:.0f}")
+        rows.append((job.id, str(len(job.shards)), str(r["runs"]), ms, job_s, rss))
         print(f"campaign job {job.id} ({len(job.shards)} shards, {r['runs']} runs): "
-              f"{1e3 * r['cpu_s'] / r['runs']:5.1f} ms of CPU per run, {r['cpu_s']:.1f} s; "
-              f"peak RSS {r['max_rss_mb']:.0f} MB")
-    print(f"the campaign's {len(todo)} jobs: {1e3 * cpu / runs:5.1f} ms of CPU per run "
-          f"(simulate, residuals, every setting), {int(runs)} runs in {cpu:.1f} s")
+              f"{ms:>5} ms of CPU per run, {job_s} s; peak RSS {rss} MB")
+    ms, all_s, label = f"{1e3 * cpu / runs:.1f}", f"{cpu:.1f}", f"the campaign's {len(todo)} jobs"
+    rows.append((label, "", str(int(runs)), ms, all_s, ""))
+    print(f"{label}: {ms:>5} ms of CPU per run "
+          f"(simulate, residuals, every setting), {int(runs)} runs in {all_s} s")
+    if rec is not None:
+        rec.note("Each campaign job of the study in a fresh process, as Snakemake runs it: its "
+                 "CPU over its runs (simulate, residuals, every setting).")
+        rec.table(("campaign job", "shards", "runs", "ms of CPU per run", "CPU, s",
+                   "peak RSS, MB"), rows)
+        rec.write()
 
 
 def main() -> int:
@@ -135,7 +153,11 @@ def main() -> int:
                     help="time the study's campaign jobs instead (--case, --runs, --times unused)")
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--job-child", type=int, help=argparse.SUPPRESS)
+    record.add_flag(ap)
     args = ap.parse_args()
+    rec = record.Recording("campaign-jobs" if args.jobs else "campaign",
+                           "The campaign's jobs (`bench_campaign.py --jobs`)" if args.jobs
+                           else "One Monte-Carlo run and its scaling (`bench_campaign.py`)")
     if args.child:
         print(json.dumps(one_batch(args.results, args.case, args.child, args.times)))
         return 0
@@ -143,21 +165,36 @@ def main() -> int:
         print(json.dumps(one_job(args.results, args.job_child)))
         return 0
     if args.jobs:
-        study_jobs(args.results)
+        study_jobs(args.results, rec if args.record else None)
         return 0
     shards = 1 if args.case == "None" else args.times
-    rows = []
+    runs, rows = [], []
     for n in args.runs:
         r = _child(args.results, "--case", args.case, "--times", str(args.times),
                    "--child", str(n))
-        rows.append((n, r))
-        print(f"{args.case}, {shards} x {n:5d} runs: {1e3 * r['cpu_s'] / (n * shards):7.1f} ms "
-              f"of CPU per run (simulate, residuals, every setting); peak RSS "
-              f"{r['max_rss_mb']:.0f} MB")
-    (n0, r0), (n1, r1) = rows[0], rows[-1]
+        runs.append((n, r))
+        ms, rss = f"{1e3 * r['cpu_s'] / (n * shards):.1f}", f"{r['max_rss_mb']:.0f}"
+        rows.append((args.case, f"{shards} x {n}", ms, rss))
+        print(f"{args.case}, {shards} x {n:5d} runs: {ms:>7} ms "
+              f"of CPU per run (simulate, residuals, every setting); peak RSS {rss} MB")
+    (n0, r0), (n1, r1) = runs[0], runs[-1]
+    linearity = None
     if n1 != n0:
-        print(f"linearity: {n1 / n0:g}× the runs cost {r1['cpu_s'] / r0['cpu_s']:.2f}× the CPU "
-              f"({r1['cpu_s'] / r0['cpu_s'] / (n1 / n0):.2f} of proportional)")
+        linearity = (f"{n1 / n0:g}×", f"{r1['cpu_s'] / r0['cpu_s']:.2f}×",
+                     f"{r1['cpu_s'] / r0['cpu_s'] / (n1 / n0):.2f}")
+        print(f"linearity: {linearity[0]} the runs cost {linearity[1]} the CPU "
+              f"({linearity[2]} of proportional)")
+    if args.record:
+        where = ("fault-free" if args.case == "None" else "at the first campaign fault time"
+                 if shards == 1 else f"at each of the first {shards} fault times, sharing "
+                 "their draws")
+        rec.note(f"A job of {args.case} shards ({where}) in a fresh process, as a campaign "
+                 "job runs them without the files: its CPU over its runs.")
+        rec.table(("case", "shards x runs", "ms of CPU per run", "peak RSS, MB"), rows)
+        if linearity:
+            rec.table(("runs ×", "CPU ×", "of proportional"), [linearity],
+                      "Linearity (1.00: cost proportional to the runs):")
+        rec.write()
     return 0
 
 

@@ -4,6 +4,7 @@ Usage (from the project root)::
 
     python benchmarks/bench_ident.py            # OpenBLAS pinned to 1 thread (default)
     python benchmarks/bench_ident.py --threads 0  # leave the BLAS thread count alone
+    python benchmarks/bench_ident.py --record     # also into docs/benchmarks.md
 
 Case: random stable order-8 innovation model, 4 inputs, 3 outputs, N = 10000 samples,
 20 block rows. Every figure is the best of several runs and is also given as a ratio to a
@@ -12,7 +13,9 @@ factor, pseudo-inverse oblique projection, SVD, shift invariance, least squares 
 DARE for the gain), timed in the same run.
 
 The figures are dominated by many small dense operations; on a small shared machine the
-start-up cost of a multi-threaded BLAS dominates those, hence one thread by default.
+start-up cost of a multi-threaded BLAS dominates those, hence one thread by default. With
+``--record`` the printed figures also go into section ``ident`` of ``docs/benchmarks.md``
+(``record.py``).
 """
 
 from __future__ import annotations
@@ -22,22 +25,26 @@ import os
 import sys
 import timeit
 
+import record
+
 from mexfdi import jobenv  # loads no numpy: the threads below are set before it is
 
 
-def _setup_threads() -> tuple[str, int]:
+def _setup_threads() -> tuple[str, int, bool]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1,
                     help="BLAS threads (0 = do not touch the environment)")
     ap.add_argument("--repeat", type=int, default=5)
+    record.add_flag(ap)
     args = ap.parse_args()
     if args.threads > 0:
         # Must happen before numpy is imported to take effect.
         os.environ.update(jobenv.threads(args.threads))
-    return f"{args.threads}" if args.threads > 0 else "default", args.repeat
+    return f"{args.threads}" if args.threads > 0 else "default", args.repeat, args.record
 
 
-THREADS, REPEAT = _setup_threads()
+THREADS, REPEAT, RECORD = _setup_threads()
+REC = record.Recording("ident", "Identification (`bench_ident.py`)")
 
 import numpy as np  # noqa: E402
 from ident_case import bench_case, paired  # noqa: E402
@@ -133,35 +140,57 @@ def main() -> None:
     t_pem = best(run_pem, max(1, min(REPEAT, 2)))
     pm = res["m"]
 
-    print(f"mexfdi.ident benchmark: n={n}, m={m}, l={nl}, N={N}, block rows={i}, "
-          f"BLAS threads={THREADS}, best of {REPEAT}")
-    print(f"python {sys.version.split()[0]}, numpy {np.__version__}")
-    print(f"agreement with the plain LQ route: max relative Markov difference {dmk:.1e}")
+    case_line = (f"n={n}, m={m}, l={nl}, N={N}, block rows={i}, BLAS threads={THREADS}, "
+                 f"best of {REPEAT}")
+    versions = f"python {sys.version.split()[0]}, numpy {np.__version__}"
+    agreement = f"{dmk:.1e}"
+    print(f"mexfdi.ident benchmark: {case_line}")
+    print(versions)
+    print(f"agreement with the plain LQ route: max relative Markov difference {agreement}")
     print()
     print(f"{'figure':42s} {'time':>10s} {'target':>10s} {'÷ plain N4SID':>14s}")
-    rows = [
+    rows = []
+    for name, t, target in [
         ("plain numpy LQ+SVD N4SID, order 8", t_ref, None),
         ("plain numpy LQ+SVD N4SID, sweep 1..30", t_ref_sweep, None),
         ("n4sid, order 8", t_one, 0.030),
         ("n4sid_sweep, orders 1..30", t_sweep, None),
         ("arx_sweep, orders 1..30", t_arx, 0.2),
         ("pem, order 20 from n4sid", t_pem, 5.0),
-    ]
-    for name, t, target in rows:
-        tgt = f"<= {target:g} s" if target else ""
-        print(f"{name:42s} {t * 1e3:8.1f}ms {tgt:>10s} {t / t_ref:14.2f}")
+    ]:
+        ms, tgt, rel = f"{t * 1e3:.1f}", f"<= {target:g} s" if target else "", f"{t / t_ref:.2f}"
+        rows.append((name, ms, tgt, rel))
+        print(f"{name:42s} {ms:>8}ms {tgt:>10} {rel:>14}")
     print()
-    print(f"sweep / one order = {ratio:.2f} (median of {REPEAT} back-to-back pairs; "
-          f"target <= 3); plain LQ route: "
-          f"{t_ref_sweep / t_ref:.2f}")
+    sweep_ratio, plain_ratio = f"{ratio:.2f}", f"{t_ref_sweep / t_ref:.2f}"
+    print(f"sweep / one order = {sweep_ratio} (median of {REPEAT} back-to-back pairs; "
+          f"target <= 3); plain LQ route: {plain_ratio}")
     print("time by stage, ms (shared = correlation, factor, projections, SVD; fits = A, C, "
           "B and the state covariance):")
+    stages = []
     for label, ords in (("order 8", (n,)), ("orders 1..30", tuple(range(1, 31)))):
-        parts = sweep_parts(u, y, ords, i, REPEAT)
-        print(f"  {label:13s} " + "  ".join(f"{k} {v * 1e3:5.1f}" for k, v in parts.items()))
-    print(f"pem order 20: {pm.meta['iterations']} iterations, stop={pm.meta['stop']}, "
-          f"cost {pm.meta['initial_cost']:.4e} -> {pm.meta['cost']:.4e} "
-          f"(true model {mi.pem_cost(true, u, y):.4e}), {pm.meta['n_params']} free parameters")
+        parts = {k: f"{v * 1e3:.1f}" for k, v in sweep_parts(u, y, ords, i, REPEAT).items()}
+        stages.append((label, *parts.values()))
+        print(f"  {label:13s} " + "  ".join(f"{k} {v:>5}" for k, v in parts.items()))
+    its, stop, n_par = str(pm.meta["iterations"]), str(pm.meta["stop"]), str(pm.meta["n_params"])
+    cost0, cost = f"{pm.meta['initial_cost']:.4e}", f"{pm.meta['cost']:.4e}"
+    cost_true = f"{mi.pem_cost(true, u, y):.4e}"
+    print(f"pem order 20: {its} iterations, stop={stop}, cost {cost0} -> {cost} "
+          f"(true model {cost_true}), {n_par} free parameters")
+    if RECORD:
+        REC.note(f"Case: {case_line}; {versions}. Ratios to the plain numpy LQ + SVD N4SID "
+                 "of order 8, timed in the same run.")
+        REC.table(("figure", "time, ms", "target", "÷ plain N4SID"), rows)
+        REC.figures([("max relative Markov difference to the plain LQ route", agreement),
+                     (f"sweep / one order (median of {REPEAT} pairs; target <= 3)", sweep_ratio),
+                     ("sweep / one order, plain LQ route", plain_ratio)])
+        REC.table(("stages, ms", *parts), stages,
+                  "Time by stage, ms (shared = correlation, factor, projections, SVD; fits = "
+                  "A, C, B and the state covariance):")
+        REC.table(("PEM, order 20", "iterations", "stop", "initial cost", "cost",
+                   "true model's cost", "free parameters"),
+                  [("from n4sid", its, stop, cost0, cost, cost_true, n_par)])
+        REC.write()
 
 
 if __name__ == "__main__":

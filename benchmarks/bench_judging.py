@@ -3,7 +3,7 @@
 
 Usage (from the project root)::
 
-    python benchmarks/bench_judging.py [--runs 100] [--samples 10000] [--repeat 5]
+    python benchmarks/bench_judging.py [--runs 100] [--samples 10000] [--repeat 5] [--record]
 
 Case: the default study's thruster detector in shape (3 selected directional residuals of 3
 components, 4 faults, a symptom window and burn-in of 200 samples, persistence 1), a fixed
@@ -13,7 +13,9 @@ each band setting (the selected residuals picked once, the alarms and outcome in
 compiled pass per run), and the same outcome read array by array from the library's
 functions: the band's alarms, persistence, burn-in, the symptom memory
 (``trailing_count``), :func:`mexfdi.detection.isolation.isolate_signature` and the outcome of the
-alarms and decisions. The two outcomes are checked equal; the ratio is printed.
+alarms and decisions. The two outcomes are checked equal; the ratio is printed. With
+``--record`` the printed figures also go into section ``judging`` of ``docs/benchmarks.md``
+(``record.py``).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import fields
+
+import record
 
 from mexfdi import jobenv
 
@@ -84,7 +88,9 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--samples", type=int, default=10000)
     ap.add_argument("--repeat", type=int, default=5)
+    record.add_flag(ap)
     args = ap.parse_args()
+    rec = record.Recording("judging", "Judging one band setting (`bench_judging.py`)")
     det, ch, band, onset = case(args.runs, args.samples)
     picked = ch[..., list(det.selected)]
     valid = ~np.isnan(ch[..., 0])
@@ -93,12 +99,22 @@ def main() -> None:
     t_chain, want = best(lambda: chain(det, ch, band, onset, 1), args.repeat)
     same = all(np.array_equal(getattr(got, f.name), getattr(want, f.name), equal_nan=True)
                for f in fields(Outcome))
-    print(f"signature judging of one band setting, {args.runs} runs x {args.samples} samples, "
-          f"{len(det.selected)} residuals, {len(det.faults)} faults (best of {args.repeat})")
-    print(f"  compiled pass (judge)   {1e3 * t_pass:8.2f} ms")
-    print(f"  array chain             {1e3 * t_chain:8.2f} ms")
-    print(f"  chain / pass = {t_chain / t_pass:.1f}; outcomes {'equal' if same else 'DIFFER'}; "
-          f"detected {int(got.detected.sum())}, false alarms {int(got.false_alarm.sum())}")
+    case_line = (f"{args.runs} runs x {args.samples} samples, {len(det.selected)} residuals, "
+                 f"{len(det.faults)} faults (best of {args.repeat})")
+    pass_ms, chain_ms = f"{1e3 * t_pass:.2f}", f"{1e3 * t_chain:.2f}"
+    ratio, outcomes = f"{t_chain / t_pass:.1f}", "equal" if same else "DIFFER"
+    detected, false_alarms = str(int(got.detected.sum())), str(int(got.false_alarm.sum()))
+    print(f"signature judging of one band setting, {case_line}")
+    print(f"  compiled pass (judge)   {pass_ms:>8} ms")
+    print(f"  array chain             {chain_ms:>8} ms")
+    print(f"  chain / pass = {ratio}; outcomes {outcomes}; "
+          f"detected {detected}, false alarms {false_alarms}")
+    if args.record:
+        rec.note(f"Signature judging of one band setting, {case_line}.")
+        rec.figures([("compiled pass (judge), ms", pass_ms), ("array chain, ms", chain_ms),
+                     ("chain / pass", ratio), ("outcomes", outcomes), ("detected", detected),
+                     ("false alarms", false_alarms)])
+        rec.write()
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ Usage (from the project root)::
 
     python benchmarks/bench_residuals.py              # OpenBLAS pinned to 1 thread (default)
     python benchmarks/bench_residuals.py --threads 0  # leave the BLAS thread count alone
+    python benchmarks/bench_residuals.py --record     # also into docs/benchmarks.md
 
 Case (the issue's target): 100 runs × 10000 samples through a bank of 10 observers of
 order 20, each driven by 8 inputs and 3 outputs (random stable innovation models). Reported:
@@ -11,7 +12,9 @@ the best of ``--repeat`` calls of :func:`mexfdi.residuals.generation.residuals` 
 observer threads, and the ratio to a plain-numpy baseline timed in the same run: a per-sample
 loop with the runs axis vectorised (``x = x @ Fᵀ + …`` for all runs at once, one observer
 after the other), timed on ``--baseline-samples`` samples and scaled linearly to 10000. The
-baseline's residuals are checked against the library's on those samples.
+baseline's residuals are checked against the library's on those samples. With ``--record``
+the printed figures also go into section ``residuals`` of ``docs/benchmarks.md``
+(``record.py``).
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ import argparse
 import os
 import sys
 import time
+
+import record
 
 from mexfdi import jobenv  # loads no numpy: the threads below are set before it is
 
@@ -34,6 +39,7 @@ def _setup() -> argparse.Namespace:
     ap.add_argument("--observers", type=int, default=10)
     ap.add_argument("--order", type=int, default=20)
     ap.add_argument("--baseline-samples", type=int, default=1000)
+    record.add_flag(ap)
     args = ap.parse_args()
     if args.threads > 0:
         # Must happen before numpy is imported to take effect.
@@ -42,6 +48,7 @@ def _setup() -> argparse.Namespace:
 
 
 ARGS = _setup()
+REC = record.Recording("residuals", "Residual generation (`bench_residuals.py`)")
 
 import numpy as np  # noqa: E402
 
@@ -111,15 +118,28 @@ def main() -> int:
     err = np.max(np.abs(baseline(bank, part[:, :200], columns)
                         - residuals(bank, part[:, :200], columns)))
 
-    print(f"case: {ARGS.runs} runs x {ARGS.samples} samples, {ARGS.observers} observers of "
-          f"order {ARGS.order}, {M_IN} inputs, {L_OUT} outputs; BLAS threads "
-          f"{ARGS.threads if ARGS.threads > 0 else 'default'}; {os.cpu_count()} CPUs")
-    print(f"first call (numba compile or cache load): {warm:.2f} s")
-    print(f"residuals, 1 thread : {t1:.3f} s (best of {ARGS.repeat})")
-    print(f"residuals, 2 threads: {t2:.3f} s (best of {ARGS.repeat})")
-    print(f"numpy per-sample baseline: {tb:.2f} s (timed on {nb} samples, scaled)")
-    print(f"speed-up vs baseline: {tb / t1:.1f}x (1 thread), {tb / t2:.1f}x (2 threads)")
-    print(f"max |baseline - residuals| on 200 samples: {err:.2e}")
+    case_line = (f"{ARGS.runs} runs x {ARGS.samples} samples, {ARGS.observers} observers of "
+                 f"order {ARGS.order}, {M_IN} inputs, {L_OUT} outputs; BLAS threads "
+                 f"{ARGS.threads if ARGS.threads > 0 else 'default'}; {os.cpu_count()} CPUs")
+    warm_s, t1_s, t2_s, tb_s = f"{warm:.2f}", f"{t1:.3f}", f"{t2:.3f}", f"{tb:.2f}"
+    up1, up2, err_s = f"{tb / t1:.1f}x", f"{tb / t2:.1f}x", f"{err:.2e}"
+    print(f"case: {case_line}")
+    print(f"first call (numba compile or cache load): {warm_s} s")
+    print(f"residuals, 1 thread : {t1_s} s (best of {ARGS.repeat})")
+    print(f"residuals, 2 threads: {t2_s} s (best of {ARGS.repeat})")
+    print(f"numpy per-sample baseline: {tb_s} s (timed on {nb} samples, scaled)")
+    print(f"speed-up vs baseline: {up1} (1 thread), {up2} (2 threads)")
+    print(f"max |baseline - residuals| on 200 samples: {err_s}")
+    if ARGS.record:
+        REC.note(f"Case: {case_line}. Best of {ARGS.repeat}; the baseline timed on {nb} "
+                 "samples and scaled.")
+        REC.figures([("first call (numba compile or cache load), s", warm_s),
+                     ("residuals, 1 thread, s", t1_s), ("residuals, 2 threads, s", t2_s),
+                     ("numpy per-sample baseline (scaled), s", tb_s),
+                     ("speed-up vs baseline, 1 thread", up1),
+                     ("speed-up vs baseline, 2 threads", up2),
+                     ("max |baseline - residuals| on 200 samples", err_s)])
+        REC.write()
     return 0
 
 

@@ -5,7 +5,9 @@ measured in the same run: the plant alone (RK4 substeps, no controller or sensor
 by the vectorised numpy reference of :mod:`mexfdi.spacecraft.dynamics` over the same runs,
 timed on 1000 samples and scaled to 10000.
 
-Usage: ``python benchmarks/bench_simulator.py [--runs 100] [--samples 10000]``
+Usage: ``python benchmarks/bench_simulator.py [--runs 100] [--samples 10000] [--record]``
+(``--record``: the printed figures also go into section ``simulator`` of
+``docs/benchmarks.md``, by ``record.py``).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import record
 
 from mexfdi import config
 from mexfdi.spacecraft import Scenario, Spacecraft, draw, simulate
@@ -27,7 +30,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--samples", type=int, default=10000)
+    record.add_flag(ap)
     args = ap.parse_args()
+    rec = record.Recording("simulator", "Simulator throughput (`bench_simulator.py`)")
     cfg = config.load(ROOT / "config" / "config.yaml")
     cfg["n_samples"] = args.samples
     sc = Spacecraft.from_config(cfg)
@@ -57,13 +62,24 @@ def main() -> None:
         s = rk4_step(body, s, torque, h)
     t_base = (time.perf_counter() - t0) * args.samples / n_base
 
-    print(f"batch: {args.runs} runs x {args.samples} samples, flexible modes: {body.modes}")
-    print(f"random draws            {t_draw:8.3f} s")
-    print(f"closed-loop simulation  {t_sim:8.3f} s")
-    print(f"total                   {total:8.3f} s   (floor: 10 s)")
-    print(f"run-samples per second  {run_samples / total:12.0f}")
-    print(f"numpy plant-only baseline (scaled) {t_base:8.3f} s")
-    print(f"ratio baseline / ours   {t_base / total:8.1f}x")
+    case_line = f"{args.runs} runs x {args.samples} samples, flexible modes: {body.modes}"
+    draw_s, sim_s, total_s = f"{t_draw:.3f}", f"{t_sim:.3f}", f"{total:.3f}"
+    rate, base_s, ratio = f"{run_samples / total:.0f}", f"{t_base:.3f}", f"{t_base / total:.1f}x"
+    print(f"batch: {case_line}")
+    print(f"random draws            {draw_s:>8} s")
+    print(f"closed-loop simulation  {sim_s:>8} s")
+    print(f"total                   {total_s:>8} s   (floor: 10 s)")
+    print(f"run-samples per second  {rate:>12}")
+    print(f"numpy plant-only baseline (scaled) {base_s:>8} s")
+    print(f"ratio baseline / ours   {ratio:>9}")
+    if args.record:
+        rec.note(f"Batch: {case_line}; the baseline timed on {n_base} samples and scaled "
+                 "(floor of the total: 10 s).")
+        rec.figures([("random draws, s", draw_s), ("closed-loop simulation, s", sim_s),
+                     ("total, s", total_s), ("run-samples per second", rate),
+                     ("numpy plant-only baseline (scaled), s", base_s),
+                     ("ratio baseline / ours", ratio)])
+        rec.write()
 
 
 if __name__ == "__main__":

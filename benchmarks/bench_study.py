@@ -6,6 +6,7 @@ Usage (from the project root, with the project's environment active)::
     python benchmarks/bench_study.py --run -c 2 --configfile config/test.yaml
     python benchmarks/bench_study.py --results results  # summarise a finished study
     python benchmarks/bench_study.py --numerics 2     # pinned numerics against the host's
+    python benchmarks/bench_study.py --run --record   # also into docs/benchmarks.md
 
 With ``--run`` the workflow runs from an empty ``results/`` in a temporary folder (``-d``), so
 a study already in the project is left alone, and its wall time is printed. Either way the
@@ -20,6 +21,9 @@ With ``--numerics K`` the study runs 2K times back to back, alternately with the
 numerics (``mexfdi.jobenv``) and with every choice left to the host (``MEXFDI_NUMERICS=host``),
 after one unmeasured run of each to compile both targets' kernels; it prints every wall time
 and the ratio of the medians, pinned / host: what the pinning costs.
+
+With ``--record`` the printed figures also go into section ``study`` (``study-numerics`` with
+``--numerics``) of ``docs/benchmarks.md`` (``record.py``).
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
+
+import record
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -93,22 +99,38 @@ def run_study(cores: int, extra: list[str], env: dict[str, str] | None = None
     return work / "results", time.perf_counter() - t0
 
 
-def numerics_ratio(cores: int, extra: list[str], pairs: int) -> None:
-    """Print the wall times of ``pairs`` pinned and host runs, alternated, and their ratio."""
+def numerics_ratio(cores: int, extra: list[str], pairs: int,
+                   rec: record.Recording | None = None) -> None:
+    """Print the wall times of ``pairs`` pinned and host runs, alternated, and their ratio;
+    into ``rec`` too when given."""
     from mexfdi import jobenv
 
     pinned = {k: v for k, v in os.environ.items() if k != jobenv.SWITCH}
     envs = {"pinned": pinned, "host": {**pinned, jobenv.SWITCH: "host"}}
     for env in envs.values():  # compiles each target's kernels into numba's cache
         run_study(cores, extra, env)
-    walls: dict[str, list[float]] = {k: [] for k in envs}
+    secs: dict[str, list[float]] = {k: [] for k in envs}
+    walls: dict[str, list[str]] = {k: [] for k in envs}  # as printed
     for i in range(pairs):
         for name in (("pinned", "host") if i % 2 == 0 else ("host", "pinned")):
-            walls[name].append(run_study(cores, extra, envs[name])[1])
-            print(f"{name:<7} run {len(walls[name])}: {walls[name][-1]:.1f} s", flush=True)
-    med = {k: statistics.median(v) for k, v in walls.items()}
-    print(f"median wall, pinned {med['pinned']:.1f} s, host {med['host']:.1f} s: "
-          f"pinned / host = {med['pinned'] / med['host']:.3f}")
+            wall = run_study(cores, extra, envs[name])[1]
+            secs[name].append(wall)
+            walls[name].append(f"{wall:.1f}")
+            print(f"{name:<7} run {len(walls[name])}: {walls[name][-1]} s", flush=True)
+    med = {k: f"{statistics.median(v):.1f}" for k, v in secs.items()}
+    ratio = f"{statistics.median(secs['pinned']) / statistics.median(secs['host']):.3f}"
+    print(f"median wall, pinned {med['pinned']} s, host {med['host']} s: "
+          f"pinned / host = {ratio}")
+    if rec is not None:
+        rec.note(f"The study with -c{cores}, pinned numerics (`mexfdi.jobenv`) and "
+                 "the host's own choices (`MEXFDI_NUMERICS=host`) alternated, after one "
+                 "unmeasured run of each that compiles both targets' kernels.")
+        rec.table(("run", "pinned, s", "host, s"),
+                  [*((str(k + 1), p, h) for k, (p, h) in
+                     enumerate(zip(walls["pinned"], walls["host"], strict=True))),
+                   ("median", med["pinned"], med["host"])])
+        rec.figures([("pinned / host (medians)", ratio)])
+        rec.write()
 
 
 def main() -> int:
@@ -119,30 +141,53 @@ def main() -> int:
     ap.add_argument("--results", type=Path, default=ROOT / "results")
     ap.add_argument("--numerics", type=int, metavar="K",
                     help="K alternated pairs of pinned and host runs: the pinning's cost")
+    record.add_flag(ap)
     args = ap.parse_args()
+    rec = record.Recording("study-numerics" if args.numerics else "study",
+                           "Pinned numerics against the host's (`bench_study.py --numerics`)"
+                           if args.numerics else "A whole study (`bench_study.py`)")
     wall = None
     results = args.results
     extra = ["--configfile", *args.configfile] if args.configfile else []
     if args.numerics:
-        numerics_ratio(args.cores, extra, args.numerics)
+        numerics_ratio(args.cores, extra, args.numerics, rec if args.record else None)
         return 0
     if args.run:
         results, wall = run_study(args.cores, extra)
     stages = summarise(results)
     start = {s: startup_s(m) for s, m in STAGE_MODULES.items() if s in stages}
-    print(f"{'stage':<16}{'jobs':>6}{'job-s':>10}{'start-up s':>12}{'max RSS MB':>12}")
+    columns = ("stage", "jobs", "job-s", "start-up s", "max RSS MB")
+    line = "{:<16}{:>6}{:>10}{:>12}{:>12}"
+    print(line.format(*columns))
     tot = defaultdict(float)
+    rows = []
     for s, st in stages.items():
         up = start.get(s, 0.0) * st["jobs"]
         tot["jobs"] += st["jobs"]
         tot["wall_s"] += st["wall_s"]
         tot["startup_s"] += up
-        print(f"{s:<16}{int(st['jobs']):>6}{st['wall_s']:>10.1f}{up:>12.1f}"
-              f"{st['max_rss_mb']:>12.0f}")
-    print(f"{'all':<16}{int(tot['jobs']):>6}{tot['wall_s']:>10.1f}{tot['startup_s']:>12.1f}")
-    print(f"start-up share of the job-seconds: {tot['startup_s'] / tot['wall_s']:.1%}")
+        rows.append((s, str(int(st["jobs"])), f"{st['wall_s']:.1f}", f"{up:.1f}",
+                     f"{st['max_rss_mb']:.0f}"))
+        print(line.format(*rows[-1]))
+    rows.append(("all", str(int(tot["jobs"])), f"{tot['wall_s']:.1f}", f"{tot['startup_s']:.1f}",
+                 ""))
+    print(line.format(*rows[-1]).rstrip())
+    share = f"{tot['startup_s'] / tot['wall_s']:.1%}"
+    print(f"start-up share of the job-seconds: {share}")
+    figures = [("start-up share of the job-seconds", share)]
     if wall is not None:
-        print(f"study wall time with -c{args.cores}: {wall:.1f} s ({results.parent})")
+        wall_s = f"{wall:.1f}"
+        figures.append((f"study wall time with -c{args.cores}, s", wall_s))
+        print(f"study wall time with -c{args.cores}: {wall_s} s ({results.parent})")
+    if args.record:
+        rec.note("Job-seconds per stage: the wall time of each job from its `benchmark:` file, "
+                 "summed; start-up: a fresh interpreter importing the stage's modules, times "
+                 "its jobs; peak RSS: the stage's largest job."
+                 + (" The study ran from an empty `results/` in a scratch folder."
+                    if wall is not None else ""))
+        rec.table(columns, rows)
+        rec.figures(figures)
+        rec.write()
     return 0
 
 

@@ -1,6 +1,5 @@
-# Stage 5: the Monte-Carlo campaign in independent shards (an outcome file each), dealt into
-# jobs of campaign.shards_per_job shards (a rule per job: Snakemake outputs cannot vary in
-# number with a wildcard), and the lecture's tables.
+# Stage 5: the Monte-Carlo campaign's shards dealt into jobs (a rule per job: a rule's outputs
+# cannot vary in number with a wildcard), and the tables.
 from mexfdi.campaign.shards import shards as campaign_shards
 from mexfdi.files.lecture import manifest, our_table_specs
 

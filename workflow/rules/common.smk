@@ -1,7 +1,5 @@
-# Config is validated once, when the workflow loads: mexfdi.config checks the schema
-# (config/schema.yaml) and the rules across keys (positive-definite inertia, a stable loop at
-# ts, fault times inside the horizon, ...) with one-line messages naming the key and value;
-# Snakemake's validator then checks the same schema.
+# The config is validated once, as the workflow loads: mexfdi.config's schema and cross-key
+# rules give one-line messages naming the key; Snakemake's validator checks the same schema.
 from mexfdi import config as mexfdi_config
 from mexfdi import jobenv
 from mexfdi.stages import provenance as mexfdi_provenance
@@ -17,21 +15,15 @@ RESOLVED = "results/config.json"
 CAMPAIGN_JOBS = campaign_jobs(config)
 # Below every campaign job (priorities: models.smk): the jobs that fill the cores around them.
 FILL_PRIORITY = -len(CAMPAIGN_JOBS) - 1
-# Every job runs `python -m mexfdi` in this environment (--sdm conda; the path is relative to
-# the rule files). It holds the dependencies only: Snakemake builds it from a copy under
-# .snakemake/, where a relative path to the project means nothing, so every shell job finds
-# the library of this workflow's tree first on PYTHONPATH instead (the prefix keeps
-# Snakemake's default strict mode). The prefix also sets the job environment of
-# mexfdi.jobenv (the C library's memory thresholds, so batches reuse their memory).
+# The conda environment (--sdm conda) holds the dependencies only, so every shell job finds
+# this tree's library first on PYTHONPATH; the prefix also sets mexfdi.jobenv's environment.
 CONDA_ENV = "../../envs/mexfdi.yaml"
 LIB = str(Path(workflow.basedir) / "workflow")
 shell.prefix(
     "set -euo pipefail; export PYTHONPATH={LIB:q}${{PYTHONPATH:+:$PYTHONPATH}}; "
     + jobenv.exports().replace("{", "{{").replace("}", "}}")
 )
-# No rule declares threads: every job runs on one thread (the stages call
-# mexfdi.residuals.generation.residuals with its default threads=1, and Snakemake sets the BLAS thread
-# variables to the rule's threads, 1).
+# No rule declares threads: every job runs on one thread (Snakemake sets the BLAS threads to 1).
 
 
 rule resolved_config:
@@ -47,8 +39,7 @@ rule resolved_config:
     conda:
         CONDA_ENV
     params:
-        # A shell job, not a run: block, which Snakemake would run in a second Snakemake
-        # process that loads the whole workflow again (about 5 s before the first stage).
+        # A shell job: a run: block would load the whole workflow again in a second process.
         text=mexfdi_config.canonical(config),
     shell:
         "printf '%s' {params.text:q} | python -m mexfdi config --config - --out {output.cfg}"

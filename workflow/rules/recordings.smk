@@ -20,9 +20,7 @@ rule recordings:
         "results/logs/recordings.log",
     benchmark:
         "results/benchmarks/recordings.tsv"
-    # After the campaign's jobs (campaign.smk): on a small machine they then start together
-    # and end together, and this job fills a core beside them or the tables job instead of
-    # holding back a campaign job by its length.
+    # Below the campaign's jobs: it fills a free core instead of delaying one of them.
     priority: FILL_PRIORITY
     conda:
         CONDA_ENV

@@ -1,6 +1,5 @@
-# Stage 4: th and σ tuned on held-out tuning runs, validated on a second held-out set; one
-# job per detector (they share nothing but the fault-free plants, which each simulates), then
-# one thresholds.json.
+# Stage 4: th and σ tuned on held-out runs, validated on a second held-out set; one job per
+# detector (they share only the fault-free plants), then one thresholds.json.
 
 
 rule thresholds_detector:
