@@ -99,7 +99,7 @@ def test_analytic_gradient_matches_finite_differences(with_d, random_system,
     E, X = _residuals(M.A, M.B, M.C, M.D, M.H, M.x0, u, y)
     W = np.diag([1.0, 2.0])
     Lw = np.linalg.cholesky(W)
-    JtJ, Jte = _normal_equations(lay, Qb, M.A, M.B, M.C, M.D, M.H, M.x0, X, E, u, y, Lw)
+    JtJ, Jte = _normal_equations(lay, Qb, M, X, E, u, y, Lw)
 
     def half_cost(beta: np.ndarray) -> float:
         A, B, C, D, H, x0 = lay.unpack(p0 + Qb @ beta, D0)
@@ -190,7 +190,7 @@ def test_normal_equations_are_the_reference_recursions(modal, nl, with_d, N, ran
                                                    innovation_data)
     if not modal:
         monkeypatch.setattr(prediction_error, "modal_form", lambda F: None)
-    JtJ, Jte = _normal_equations(lay, Qb, M.A, M.B, M.C, M.D, M.H, M.x0, X, E, u, y, Lw)
+    JtJ, Jte = _normal_equations(lay, Qb, M, X, E, u, y, Lw)
     ref_JtJ, ref_Jte = _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw)
     np.testing.assert_allclose(JtJ, ref_JtJ, rtol=0, atol=1e-12 * np.abs(ref_JtJ).max())
     np.testing.assert_allclose(Jte, ref_Jte, rtol=0, atol=1e-12 * np.abs(ref_Jte).max())
@@ -207,7 +207,7 @@ def test_normal_equations_of_a_nilpotent_predictor_fall_back_to_the_dense_recurs
     Qb = _ddlc_basis(lay, M.A, M.B, M.C, M.H, M.x0)
     E, X = _residuals(M.A, M.B, M.C, M.D, M.H, M.x0, u, y)
     Lw = np.linalg.cholesky(np.linalg.inv(E.T @ E / len(u)))
-    JtJ, Jte = _normal_equations(lay, Qb, M.A, M.B, M.C, M.D, M.H, M.x0, X, E, u, y, Lw)
+    JtJ, Jte = _normal_equations(lay, Qb, M, X, E, u, y, Lw)
     ref_JtJ, ref_Jte = _normal_equations_by_chunk(lay, Qb, M, X, E, u, y, Lw)
     np.testing.assert_allclose(JtJ, ref_JtJ, rtol=0, atol=1e-12 * np.abs(ref_JtJ).max())
     np.testing.assert_allclose(Jte, ref_Jte, rtol=0, atol=1e-12 * np.abs(ref_Jte).max())

@@ -129,11 +129,8 @@ def initial_state_predict(A: Arr, B: Arr, C: Arr, D: Arr, H: Arr, u: Arr, y: Arr
     X = state_scan(W, T, powers)
     base = X @ C.T + u[:T] @ D.T
     r = (y[:T] - base).reshape(-1)
-    # Normal equations (one n × n solve instead of an SVD-based least squares of the
-    # (T·l) × n matrix) when Φ is well conditioned: the rounding error of the fitted
-    # response Φ x0 is then ~eps·κ(Φ) < 1e-12 relative and that of x0 ~eps·κ(Φ)²; the
-    # minimum-norm driver handles everything else (it would not truncate above this
-    # conditioning either, so both solve the same problem).
+    # One n × n solve where Φ is well conditioned (Φ x0 then within ~eps·κ(Φ) < 1e-12, and the
+    # minimum-norm driver would not truncate either); that driver takes everything else.
     G = Phi.T @ Phi
     try:
         Lg = np.linalg.cholesky(G)

@@ -127,13 +127,11 @@ def _ddlc_basis(layout: _Layout, A: Arr, B: Arr, C: Arr, H: Arr, x0: Arr) -> Arr
     T[s["C"]] = -np.kron(C, eye)
     T[s["H"]] = np.kron(eye, H.T)
     T[s["x0"]] = np.kron(eye, x0[None, :])
-    # Zeros as +0: the sign of a zero pivot steers the sign of a Householder reflector
-    # (LAPACK dlarfg), and so which orthonormal basis of the complement comes out; the
-    # Marquardt damping of the search is not invariant to that basis.
+    # Zeros as +0: a zero pivot's sign picks the Householder reflector (LAPACK dlarfg), so the
+    # complement's basis, to which the Marquardt damping is not invariant.
     T += 0.0
-    # Rank-revealing QR is enough to split range(T) from its complement and is several
-    # times cheaper than a full SVD of this tall matrix; the complement's columns of Q are
-    # its reflectors applied to [0; I], half the work of forming all of Q.
+    # Rank-revealing QR splits range(T) from its complement, cheaper than an SVD; the
+    # complement's columns of Q are its reflectors applied to [0; I], not all of Q.
     (qr, tau), R, _ = sla.qr(T, mode="raw", pivoting=True, check_finite=False)
     dr = np.abs(np.diag(R))
     rank = int(np.sum(dr > dr[0] * 1e-10)) if dr.size and dr[0] > 0 else 0
@@ -173,11 +171,25 @@ def pem_cost(model: StateSpaceModel | ArxModel, u: ArrayLike, y: ArrayLike) -> f
 
 
 def _normal_equations(
-    layout: _Layout, Qb: Arr, A: Arr, B: Arr, C: Arr, D: Arr, H: Arr, x0: Arr, X: Arr,
-    E: Arr, u: Arr, y: Arr, Lw: Arr,
+    layout: _Layout, Qb: Arr, M: StateSpaceModel, X: Arr, E: Arr, u: Arr, y: Arr, Lw: Arr
 ) -> tuple[Arr, Arr]:
-    """``Σ ψ W ψᵀ`` and ``Σ ψ W e`` over the data, W = Lw Lwᵀ, ψ = ∂e/∂(chart coords).
+    """``Σ ψ W ψᵀ`` (K, K) and ``Σ ψ W e`` (K,) over the data, ψ = ∂e/∂(chart coords).
 
+    Parameters
+    ----------
+    layout : _Layout
+    Qb : ndarray, shape (layout.size, K)
+        Chart basis (:func:`_ddlc_basis`).
+    M : StateSpaceModel
+        The iterate; ``B`` and ``x0`` enter only through ``X``.
+    X, E : ndarray, shape (N, n) and (N, l)
+        Predictor states and residuals of ``M`` on ``u`` (N, m) and ``y`` (N, l).
+    u, y : ndarray
+    Lw : ndarray, shape (l, l)
+        Lower Cholesky factor of the weighting ``W = Lw Lwᵀ`` (``Σ̂⁻¹`` in :func:`pem`).
+
+    Notes
+    -----
     The sensitivity recursion is driven by the derivative of the predictor matrices,
     ``∂x̂⁺ = F ∂x̂ + ∂F x̂ + ∂B̄ u + ∂H y`` with ``F = A - HC``, ``B̄ = B - HD`` (so
     ``∂F = ∂A - ∂H C - H ∂C`` and ``∂B̄ = ∂B - ∂H D - H ∂D``): the forcing of every chart
@@ -193,6 +205,7 @@ def _normal_equations(
     ``ψᵀ ψ`` of the chunk's ``(samples · l, K)`` rows.
     """
     n, nl = layout.n, layout.nl
+    A, C, D, H = M.A, M.C, M.D, M.H
     dA, dB, dC, dD, dH, dx0 = layout.directions(Qb)
     K = Qb.shape[1]
     N, m = u.shape
@@ -268,8 +281,7 @@ def _dense_block_numpy(Zb: Arr, F: Arr) -> None:
 @njit(cache=True)
 def _dense_block(gemm, Zb, F):  # pragma: no cover - compiled
     # _dense_block_numpy step for step: each F @ z is numpy's own dgemm call (row major,
-    # neither transposed, alpha 1, beta 0) on the contiguous (n, K) slices of Zb into a work
-    # array, then added to the forcing; a Python step cost about 5 µs besides its product.
+    # neither transposed, alpha 1, beta 0) into a work array, then added to the forcing.
     T, n, K = Zb.shape
     size = n * K * Zb.itemsize
     work = np.empty((n, K))
@@ -371,13 +383,13 @@ def _gauss_newton_system(
 ) -> tuple[Arr, Arr, Arr] | None:
     """Chart basis ``Qb`` and the ``Σ̂⁻¹``-weighted normal equations ``JtJ``, ``Jte`` at
     ``p`` (:func:`_normal_equations`); None if the residual covariance is singular."""
-    A, B, C, D, H, x0 = layout.unpack(p, D_fixed)
-    Qb = _ddlc_basis(layout, A, B, C, H, x0)
+    M = StateSpaceModel(*layout.unpack(p, D_fixed))
+    Qb = _ddlc_basis(layout, M.A, M.B, M.C, M.H, M.x0)
     try:
         Lw = np.linalg.cholesky(np.linalg.inv(ev.S))
     except np.linalg.LinAlgError:
         return None
-    JtJ, Jte = _normal_equations(layout, Qb, A, B, C, D, H, x0, ev.X, ev.E, d.u, d.y, Lw)
+    JtJ, Jte = _normal_equations(layout, Qb, M, ev.X, ev.E, d.u, d.y, Lw)
     return Qb, JtJ, Jte
 
 

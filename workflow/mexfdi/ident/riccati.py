@@ -139,9 +139,8 @@ def _doubling_iterations(
             a, g, h = Ak[act], Gk[act], Hk[act]
             W = eye + g @ h
             try:
-                # The explicit inverse (LU + triangular inversion) and one product are
-                # about twice as fast as an LU solve with the 2n right-hand sides on these
-                # small stacks; W = I + GH has eigenvalues >= 1.
+                # Explicit inverse: cheaper than an LU solve with 2n right-hand sides on these
+                # small stacks, and safe as W = I + GH has eigenvalues >= 1.
                 Wi = np.linalg.inv(W)
             except np.linalg.LinAlgError:
                 if act.size > 1:
@@ -302,9 +301,8 @@ def kalman_gain_joint(
             return H, Re, "dare-regularised", rho
         except (np.linalg.LinAlgError, ValueError):
             continue
-    # Scale-free last resort (exact data have Q, S, R at rounding level): a small process
-    # noise against unit measurement noise gives a stabilising gain for any detectable
-    # (A, C); the gain itself is irrelevant for noise-free data.
+    # Last resort for exact data (Q, S, R at rounding level): a small process noise against
+    # unit measurement noise stabilises any detectable (A, C); the gain is then irrelevant.
     J = np.block([[1e-6 * np.eye(n), np.zeros((n, nl))], [np.zeros((nl, n)), np.eye(nl)]])
     try:
         H, Re, rho = attempt(J)

@@ -77,11 +77,8 @@ def hankel_correlation(z: NDArray[np.float64], rows: int) -> NDArray[np.float64]
 def _windows(z, full, j):  # pragma: no cover - compiled
     # Block (s, s+τ) of the correlation is (full[τ] − head_τ[s] − tail_τ[r−1−s−τ]) / j and
     # block (s+τ, s) its transpose, for full (r, d, d) the lag sums; head_τ[s] =
-    # Σ_{t<s} z(t) z(t+τ)ᵀ and tail_τ[c] the last c terms of the lag-τ sum, each summed in
-    # the order of numpy's cumsum over the products (the first term alone, then one
-    # addition per term): the numbers of the numpy form (np.einsum of the terms, np.cumsum,
-    # the differences, the blocks moved into place, the division) without its ~10 calls per
-    # lag and its strided copy, which cost a third as much as the r products of the data.
+    # Σ_{t<s} z(t) z(t+τ)ᵀ and tail_τ[c] the last c terms of the lag-τ sum. Each is summed in
+    # np.cumsum's order, so R is the numpy form's (einsum, cumsum, differences) bit for bit.
     rows, d = full.shape[0], full.shape[1]
     N = z.shape[0]
     R = np.empty((rows * d, rows * d))

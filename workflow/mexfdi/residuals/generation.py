@@ -70,13 +70,10 @@ def _run_observer(z, in_idx, out_idx, u_mean, y_mean, A, jstart, B, C, D, H, W, 
                   x_saved):  # pragma: no cover - compiled
     # One observer over every run at once, in the runs-innermost layout: z is
     # (samples, columns, runs), r_out (samples, components, runs), states (samples, n, runs).
-    # Every operation is an elementwise loop over runs with no dependence between them, which
-    # LLVM vectorises (SIMD across runs) without fastmath, so a run's numbers are
-    # bit-identical whatever the batch size. nogil: observers of a bank write disjoint
-    # component slices of r_out, so they can run on threads. Row i of A is zero left of
-    # column jstart[i] (A comes in Hessenberg form, which halves the n² part of the cost).
-    # No data-dependent branch inside the loops over runs: one (e.g. skipping zero entries of
-    # D) stops LLVM from vectorising them and made the kernel ~3x slower.
+    # Elementwise loops over independent runs vectorise without fastmath, so a run's numbers
+    # do not depend on the batch size; a data-dependent branch in them would stop that.
+    # nogil: a bank's observers write disjoint slices of r_out, so they run on threads.
+    # Row i of A (Hessenberg) is zero left of column jstart[i].
     # Checkpoints: the runs start at sample t_first from x_first (n, runs), and their state
     # before each sample of t_save (sorted, distinct) is saved to x_saved (len, n, runs).
     samples, runs = z.shape[0], z.shape[2]

@@ -62,7 +62,6 @@ def identify_bank(
     run: int = 0,
     weighting: str = "identity",
     burn_in: int = 0,
-    scheme: str = "custom",
 ) -> ResidualBank:
     """Identify one model per (inputs, outputs) subset and build the bank of its observers.
 
@@ -86,12 +85,14 @@ def identify_bank(
         ``W`` of every observer; ``"whiten"`` uses the identification run itself (after
         ``burn_in`` samples); call
         :func:`~mexfdi.residuals.whitening.whiten_bank` to whiten on other fault-free data.
-    scheme : str
-        Recorded in :attr:`~mexfdi.residuals.observer.ResidualBank.scheme`.
+    burn_in : int
+        Samples dropped at the start of the run (observer transient) before whitening.
 
     Returns
     -------
     ResidualBank
+        Of scheme ``"custom"``; :func:`dedicated_output_bank` and the other scheme builders
+        relabel theirs as ``ResidualBank(bank.observers, scheme)``.
     """
     if weighting not in WEIGHTINGS:
         raise ResidualError(f"weighting: expected one of {WEIGHTINGS}, got {weighting!r}")
@@ -106,9 +107,9 @@ def identify_bank(
         raise ResidualError(f"names: {len(labels)} names for {len(subsets)} subsets")
     used = np.array(sorted({index[c] for ins, outs in subsets for c in (*ins, *outs)
                             if c in index}), dtype=np.int64)
-    names = {j: c for c, j in index.items()}
+    column = {j: c for c, j in index.items()}
     _, nv = _prepare(arr[run : run + 1], used, np.zeros_like(used),
-                     None if nv is None else nv[run : run + 1], [names[j] for j in used])
+                     None if nv is None else nv[run : run + 1], [column[j] for j in used])
     rec = arr[run, : nv[0]]
     observers = []
     for (ins, outs), k, nm in zip(subsets, orders, labels, strict=True):
@@ -122,7 +123,7 @@ def identify_bank(
         model = identify(u - um, y - ym, int(k))
         observers.append(Observer.from_model(
             model, name=nm, inputs=tuple(ins), outputs=tuple(outs), u_mean=um, y_mean=ym))
-    bank = ResidualBank(tuple(observers), scheme)
+    bank = ResidualBank(tuple(observers))
     if weighting == "whiten":
         bank = whiten_bank(bank, arr[run : run + 1], tuple(index), nv, burn_in=burn_in)
     return bank
@@ -179,7 +180,8 @@ def dedicated_output_bank(identify: Identify, data: Any, columns: Sequence[str] 
     order unless ``names`` is given.
     """
     subsets = [(tuple(inputs), (o,)) for o in outputs]
-    return identify_bank(identify, data, columns, subsets, order, scheme="dos", **kw)
+    bank = identify_bank(identify, data, columns, subsets, order, **kw)
+    return ResidualBank(bank.observers, "dos")
 
 
 def generalised_output_bank(identify: Identify, data: Any, columns: Sequence[str] | None,
@@ -193,7 +195,8 @@ def generalised_output_bank(identify: Identify, data: Any, columns: Sequence[str
     if len(outputs) < 2:
         raise ResidualError(f"outputs: the generalised scheme needs >= 2 outputs, got {outputs}")
     subsets = [(tuple(inputs), o) for o in _leave_one_out(outputs)]
-    return identify_bank(identify, data, columns, subsets, order, scheme="gos", **kw)
+    bank = identify_bank(identify, data, columns, subsets, order, **kw)
+    return ResidualBank(bank.observers, "gos")
 
 
 def generalised_input_bank(identify: Identify, data: Any, columns: Sequence[str] | None,
@@ -207,7 +210,8 @@ def generalised_input_bank(identify: Identify, data: Any, columns: Sequence[str]
     if len(inputs) < 2:
         raise ResidualError(f"inputs: the generalised scheme needs >= 2 inputs, got {inputs}")
     subsets = [(i, tuple(outputs)) for i in _leave_one_out(inputs)]
-    return identify_bank(identify, data, columns, subsets, order, scheme="gis", **kw)
+    bank = identify_bank(identify, data, columns, subsets, order, **kw)
+    return ResidualBank(bank.observers, "gis")
 
 
 def dedicated_input_bank(identify: Identify, data: Any, columns: Sequence[str] | None,
@@ -219,4 +223,5 @@ def dedicated_input_bank(identify: Identify, data: Any, columns: Sequence[str] |
     unknown inputs.
     """
     subsets = [((i,), tuple(outputs)) for i in inputs]
-    return identify_bank(identify, data, columns, subsets, order, scheme="dis", **kw)
+    bank = identify_bank(identify, data, columns, subsets, order, **kw)
+    return ResidualBank(bank.observers, "dis")

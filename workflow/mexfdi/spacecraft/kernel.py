@@ -479,9 +479,8 @@ def run_batch(
                     want = ts * min(frac[j], 1.0)
                 else:
                     want = ts * frac[j] / peak
-                # Impulse accumulation: an on-time too short for the minimum impulse bit is
-                # carried to the next cycle instead of lost, so the average impulse follows the
-                # demand without a dead band; a thruster the demand no longer uses drops it.
+                # An on-time below the minimum impulse bit carries to the next cycle (no dead
+                # band in the average impulse); a thruster the demand no longer uses drops it.
                 carry[j] = carry[j] + want if want > 0.0 else 0.0
                 if carry[j] >= min_on:
                     cmd[j] = min(carry[j], ts)
@@ -509,9 +508,8 @@ def run_batch(
             # -- failure criteria on the true state at t_k ----------------------------------
             dep = _qerr(qr, s[0:4], vec)
             rate = math.sqrt(s[4] ** 2 + s[5] ** 2 + s[6] ** 2)
-            # Torque monitor: the busiest thruster's demanded duty (1: the demand no longer
-            # fits in the cycle), averaged over the window. An average, not a run of cycles in
-            # a row: a growing oscillation loads alternate thrusters, each only part-time.
+            # Torque monitor: the busiest thruster's duty averaged over the window, not a run of
+            # saturated cycles: a growing oscillation loads alternate thrusters part-time.
             slot = k % fail_window
             duty = min(peak, 1.0)
             duty_sum += duty - duty_hist[slot]

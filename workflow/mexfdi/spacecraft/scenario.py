@@ -126,10 +126,8 @@ class Draws:
 
 def _one_run(sc: Spacecraft, scenario: Scenario, seed: np.random.SeedSequence,
              noise: Array) -> dict[str, Array]:
-    # Plant, sensor and excitation draws use separate child streams so that adding a draw to
-    # one never shifts the numbers of another. The noise, the one large draw, is written
-    # straight into its row of the batch's array (``noise``, (samples, 21)): the same numbers
-    # in the same order as a fresh array, without stacking 1.7 MB per run afterwards.
+    # Separate child streams, so a draw added to one never shifts another's numbers; the noise
+    # goes straight into its row of the batch's ``noise`` (same numbers, no copy per run).
     plant_rng, sensor_rng, noise_rng, excite_rng = (
         np.random.Generator(np.random.PCG64(s)) for s in seed.spawn(4)
     )

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -189,21 +190,43 @@ def simulate(
     if fault is not None:
         fault.check_horizon(sc.ts, sc.n_samples)
     N, ts = sc.n_samples, sc.ts
-    fail_window = round(sc.failure.torque_window_s / ts)
-    size = kernel.state_size(sc.flexible.delta.shape[1], fail_window)
+    size = kernel.state_size(sc.flexible.delta.shape[1], _torque_window(sc))
     k_save = _save_samples(save_at, fault, N)
     if resume is None:
         k_start, state_in = np.zeros(len(runs), dtype=np.int64), np.empty((len(runs), size))
     else:
-        rows, k_start, state_in = _resume_points(resume.checkpoints, scenario, root_seed, runs,
-                                                 fault, ts)
+        rows, k0, k_start, state_in = _resume_points(resume.checkpoints, scenario,
+                                                     root_seed, runs, fault, ts)
     d = draws if draws is not None else draw(sc, scenario, root_seed, runs)
-    fl = sc.flexible
-    body = Body(d.J, fl.delta, fl.omega, fl.zeta)
-    tau_nom, table, tau_on = _thruster_torques(sc, d)
-    comp, idx, mode, k_fault = _fault_codes(fault, ts, N)
     out = _Outputs.empty(len(runs), N)
     state_out = np.full((len(runs), k_save.size, size), np.nan)
+    kernel.run_batch(
+        *_model_arguments(sc, scenario, d, fault),
+        out.data, out.q_hist, out.w_hist, out.n_valid, out.crit, out.fail_t,
+        out.max_dep, out.max_rate, k_start, state_in, k_save, state_out,
+    )
+    if resume is not None:
+        out.take_before(resume.checkpoints.outputs, rows, k_start, k0)
+    ck = (Checkpoints(scenario.name, int(root_seed), runs, tuple(int(k) for k in k_save),
+                      state_out, out) if k_save.size else None)
+    return out.result(ts, runs, ck)
+
+
+def _torque_window(sc: Spacecraft) -> int:
+    """The kernel's ``fail_window``: samples over which the Torque criterion averages the
+    busiest thruster's duty."""
+    return round(sc.failure.torque_window_s / sc.ts)
+
+
+def _model_arguments(
+    sc: Spacecraft, scenario: Scenario, d: Draws, fault: Fault | None
+) -> tuple[Any, ...]:
+    """The arguments of :func:`mexfdi.spacecraft.kernel.run_batch` before its output arrays:
+    plant, thrusters, controller, sensors, disturbances, failure criteria and fault of the
+    runs drawn as ``d``, in the kernel's order and units."""
+    ts, fl = sc.ts, sc.flexible
+    body = Body(d.J, fl.delta, fl.omega, fl.zeta)
+    tau_nom, table, tau_on = _thruster_torques(sc, d)
     ctrl, gy, st, de, fa = (
         sc.controller,
         sc.gyro,
@@ -212,7 +235,7 @@ def simulate(
         sc.failure,
     )
     burn0, burn1 = (round(t / ts) for t in scenario.burn)
-    kernel.run_batch(
+    return (
         ts, sc.substeps, d.J, body.J_eff_inv, fl.delta, body._c1, body._c0,
         table.positive, table.negative, sc.thrusters.min_on_time_s, tau_nom, tau_on,
         ctrl.kp, ctrl.kd, ctrl.ki, ctrl.feedforward, ctrl.star_tracker_gain,
@@ -222,16 +245,9 @@ def simulate(
         de.noise, de.bias_walk, d.engine_torque, d.engine_growth, burn0, burn1,
         d.noise, d.prbs, d.setpoint,
         fa.attitude, fa.burn_rate if scenario.manoeuvres else fa.rate, fa.burn_rate,
-        round(fa.rate_persistence_s / ts), fa.torque_duty, fail_window,
-        comp, idx, mode, k_fault, sc.gyro_drift_rate,
-        _OFFSETS, out.data, out.q_hist, out.w_hist, out.n_valid, out.crit, out.fail_t,
-        out.max_dep, out.max_rate, k_start, state_in, k_save, state_out,
+        round(fa.rate_persistence_s / ts), fa.torque_duty, _torque_window(sc),
+        *_fault_codes(fault, ts, sc.n_samples), sc.gyro_drift_rate, _OFFSETS,
     )
-    if resume is not None:
-        out.take_before(resume.checkpoints.outputs, rows, k_start, k_fault)
-    ck = (Checkpoints(scenario.name, int(root_seed), runs, tuple(int(k) for k in k_save),
-                      state_out, out) if k_save.size else None)
-    return out.result(ts, runs, ck)
 
 
 def batch_rows(batch: Sequence[int], runs: Sequence[int]) -> list[int]:
@@ -264,10 +280,10 @@ def _save_samples(save_at: Sequence[int], fault: Fault | None, N: int) -> NDArra
 def _resume_points(
     ck: Checkpoints | None, scenario: Scenario, root_seed: int, runs: tuple[int, ...],
     fault: Fault | None, ts: float,
-) -> tuple[list[int], NDArray[np.int64], Array]:
-    """Where a fault case resumed from ``ck`` starts: each run's row in ``ck``, and the
-    kernel's ``k_start`` and ``state_in`` (the fault's onset sample where the fault-free run
-    reached it, −1 where it had stopped before: copied whole)."""
+) -> tuple[list[int], int, NDArray[np.int64], Array]:
+    """Where a fault case resumed from ``ck`` starts: each run's row in ``ck``, the fault's
+    onset sample ``k0``, and the kernel's ``k_start`` and ``state_in`` (``k0`` where the
+    fault-free run reached it, −1 where it had stopped before: copied whole)."""
     if fault is None:
         raise ValueError("resume: only a fault case resumes from a fault-free batch")
     if ck is None:
@@ -282,7 +298,7 @@ def _resume_points(
                          f"at {fault.onset_s:g} s (saved at {list(ck.samples)})")
     rows = batch_rows(ck.runs, runs)
     k_start = np.where(ck.outputs.n_valid[rows] > k0, k0, -1).astype(np.int64)
-    return rows, k_start, ck.state[rows, ck.samples.index(k0)]
+    return rows, k0, k_start, ck.state[rows, ck.samples.index(k0)]
 
 
 def nominal_torques(sc: Spacecraft) -> Array:

@@ -35,12 +35,8 @@ from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
-# Coordinate-descent sweeps of the bounded least-squares allocation and its propellant weight
-# μ (N²·m² per unit on-time fraction). Cyclic descent converges slowly along the null space
-# of B (8 thrusters, 3 torques): 60 sweeps leave up to 0.02 N·m above scipy's lsq_linear
-# optimum on random saturated demands, 200 sweeps 8e-4 N·m, most of it μ's own price (μ/|b_j|
-# per active thruster), and more sweeps gain nothing (tests/test_spacecraft.py checks 1e-3).
-# μ picks the cheaper of equal-torque solutions without costing torque.
+# Sweeps of the bounded least-squares allocation: within 1e-3 N·m of lsq_linear's optimum, and
+# more gain nothing. μ (N²·m² per on-time fraction) picks the cheaper of equal-torque solutions.
 LSQ_SWEEPS = 200
 LSQ_PROPELLANT = 1e-3
 

@@ -158,9 +158,9 @@ def build_bank(
             else [(ins, tuple(x for x in outs if x != o)) for o in outs]
         )
         bank = identify_bank(
-            identifier(model.meta["method"], ts), ident, None, subsets, int(model.meta["order"]),
-            scheme=scheme,
+            identifier(model.meta["method"], ts), ident, None, subsets, int(model.meta["order"])
         )
+        bank = ResidualBank(bank.observers, scheme)
     if weighting == "whiten":
         bank = whiten_bank(bank, tune, burn_in=burn_in)
     pairs = spec.get("redundancy") or []
