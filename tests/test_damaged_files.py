@@ -47,9 +47,11 @@ def cfg() -> dict:
 
 @pytest.fixture
 def res(study: Path, tmp_path: Path) -> Path:
-    """A private copy of the study's results (without the large, unused folders)."""
+    """A private copy of the study's results (without the large, unused folders), and without
+    their lineage records: the damage meets each reader's own checks, as a file of no stage's
+    (a user's, an older study's) would; tests/test_lineage.py tests the records."""
     out = tmp_path / "results"
-    ignore = shutil.ignore_patterns("rerun", "logs", "benchmarks", "*.png", "*.mcap")
+    ignore = shutil.ignore_patterns("rerun", "logs", "benchmarks", "*.png", "*.mcap", ".lineage")
     shutil.copytree(study / "results", out, ignore=ignore)
     return out
 

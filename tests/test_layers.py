@@ -15,7 +15,8 @@ LIBRARY = Path(__file__).resolve().parents[1] / "workflow" / "mexfdi"
 #: Layers, lowest first: a module may import its own layer's modules and any layer below.
 LAYERS = (
     # The package's own __init__ holds its version and docstring only.
-    ("__init__", "errors", "jobenv", "blas", "fileio", "tsv", "signals", "telemetry"),
+    ("__init__", "errors", "jobenv", "blas", "lineage", "fileio", "tsv", "signals",
+     "telemetry"),
     ("spacecraft",),
     ("ident",),
     ("residuals",),
@@ -108,4 +109,5 @@ def test_the_cli_loads_no_stage_to_catch_errors() -> None:
             "('mexfdi.', 'numpy', 'pyarrow', 'scipy'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
-    assert eval(out) == ["mexfdi.cli", "mexfdi.errors"]
+    # The lineage journal is the standard library and the errors only.
+    assert eval(out) == ["mexfdi.cli", "mexfdi.errors", "mexfdi.lineage"]

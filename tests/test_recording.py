@@ -98,8 +98,11 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 
 def test_files_written(study: dict) -> None:
-    names = sorted(p.name for p in study["out"].iterdir())
+    names = sorted(p.name for p in study["out"].iterdir() if not p.name.startswith("."))
     assert names == ["FaultFree.rrd", "Thruster2Open.rrd", "thruster_residuals.png"]
+    # each with the lineage record of the stage that wrote it
+    assert sorted(p.name for p in (study["out"] / ".lineage").iterdir()) == [
+        f"{n}.json" for n in names]
 
 
 def test_series_equal_the_arrays_that_made_them(study: dict) -> None:

@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mexfdi import __version__, errors
+from mexfdi import __version__, errors, lineage
 
 if TYPE_CHECKING:
     from mexfdi.config import Study
@@ -196,8 +196,13 @@ def _a(*flags: str, **kw: Any) -> tuple[tuple[str, ...], dict[str, Any]]:
 
 _REQ = {"required": True}
 _MANY = {"nargs": "+", "required": True}
-_DETECTORS = _a("--detectors", **_MANY, help="design/*.json")
-_THRESHOLDS = _a("--thresholds", **_REQ, help="tuning/thresholds.json")
+#: Marks an argument naming files the stage reads: each is checked against its lineage
+#: record before the stage runs (:mod:`mexfdi.lineage`).
+_IN = {"_input": True}
+_DETECTORS = _a("--detectors", **_MANY, **_IN, help="design/*.json")
+_THRESHOLDS = _a("--thresholds", **_REQ, **_IN, help="tuning/thresholds.json")
+#: Subcommands that write no pipeline results, so no lineage records.
+_UNRECORDED = frozenset({"calibration", "checksums", "summary"})
 
 #: Every subcommand: name, function, help, whether it takes ``--config FILE...``, its
 #: arguments, and a group of mutually exclusive ones.
@@ -209,28 +214,28 @@ _COMMANDS: tuple[tuple[str, Callable[..., Any], str, bool, tuple, tuple], ...] =
       _a("--out", **_MANY, help="output files (.parquet, .mcap)")), ()),
     ("models", cmd_models, "order sweep and selection of one model set", True,
      (_a("--model", **_REQ, help="name of the model set in ident.models"),
-      _a("--ident", **_REQ, help="identification telemetry"),
-      _a("--valid", **_REQ, help="validation telemetry"),
+      _a("--ident", **_REQ, **_IN, help="identification telemetry"),
+      _a("--valid", **_REQ, **_IN, help="validation telemetry"),
       _a("--sweep", **_REQ, help="order-sweep TSV of this model set"),
       _a("--vaf-plot", **_REQ, help="VAF against order, PNG"),
       _a("--sv-plot", **_REQ, help="singular values, PNG"),
       _a("--out", **_REQ, help="selected model, .npz")), ()),
     ("vaf-table", cmd_vaf_table, "merge the sweeps into the lecture-style tables", False,
-     (_a("--sweeps", **_MANY, help="per-model sweep TSVs"),
+     (_a("--sweeps", **_MANY, **_IN, help="per-model sweep TSVs"),
       _a("--order-sweep", **_REQ, help="all orders of all model sets, TSV"),
       _a("--vaf-table", **_REQ, help="the selected models, lecture's columns")), ()),
     ("design", cmd_design, "residual banks, signatures and isolability", True,
-     (_a("--ident", **_REQ, help="identification telemetry"),
-      _a("--tune", **_REQ, help="fault-free tuning telemetry"),
-      _a("--models", **_MANY, help="selected models (.npz)"),
+     (_a("--ident", **_REQ, **_IN, help="identification telemetry"),
+      _a("--tune", **_REQ, **_IN, help="fault-free tuning telemetry"),
+      _a("--models", **_MANY, **_IN, help="selected models (.npz)"),
       _a("--lecture", help="folder of the lecture's tables (optional)"),
       _a("--out-dir", **_REQ, help="results/design")), ()),
     ("thresholds", cmd_thresholds, "tune th and σ on held-out tuning runs", True,
-     (_a("--tune", **_REQ, help="fault-free tuning telemetry (the bands)"), _DETECTORS,
+     (_a("--tune", **_REQ, **_IN, help="fault-free tuning telemetry (the bands)"), _DETECTORS,
       _a("--out-dir", **_REQ, help="results/tuning (trade-off tables, plots)"),
       _a("--out", help="thresholds JSON (default OUT_DIR/thresholds.json)")), ()),
     ("merge-thresholds", cmd_merge_thresholds, "one thresholds.json from per-detector ones",
-     False, (_a("--parts", **_MANY, help="per-detector thresholds JSON"),
+     False, (_a("--parts", **_MANY, **_IN, help="per-detector thresholds JSON"),
              _a("--out", **_REQ, help="tuning/thresholds.json")), ()),
     ("campaign-shard", cmd_campaign_shard, "Monte-Carlo shards, a file each", True,
      (_a("--shard", **_MANY, help="shard ids, e.g. Thruster2Open_100_0"), _THRESHOLDS,
@@ -240,8 +245,8 @@ _COMMANDS: tuple[tuple[str, Callable[..., Any], str, bool, tuple, tuple], ...] =
       _a("--resume-dir", help="keep finished batches here until the job ends, and take them "
          "from here on a rerun of an interrupted job")), ()),
     ("tables", cmd_tables, "the lecture's tables from the campaign outcomes", True,
-     (_a("--outcomes", **_MANY, help="campaign shard Parquet files"), _THRESHOLDS,
-      _a("--timing", **_MANY, help="campaign timing Parquet files"),
+     (_a("--outcomes", **_MANY, **_IN, help="campaign shard Parquet files"), _THRESHOLDS,
+      _a("--timing", **_MANY, **_IN, help="campaign timing Parquet files"),
       _a("--out-dir", **_REQ, help="results/tables"),
       _a("--timing-dir", **_REQ, help="results/timing (the CPU-time table: measured, not "
          "reproduced)")), ()),
@@ -254,7 +259,7 @@ _COMMANDS: tuple[tuple[str, Callable[..., Any], str, bool, tuple, tuple], ...] =
       _a("--setting", default="tuned_sigma", help="threshold setting (tuned_sigma)"),
       _a("--out-dir", **_REQ, help="results/rerun")), ()),
     ("provenance", cmd_provenance, "record what computed the study", False,
-     (_a("--config", **_REQ, help="the resolved config, results/config.json"),
+     (_a("--config", **_REQ, **_IN, help="the resolved config, results/config.json"),
       _a("--out", **_REQ, help="results/provenance.json"),
       _a("--root", default=".", help="the project's git checkout (.)")), ()),
     ("checksums", cmd_checksums, "check the results against a checksum manifest", False,
@@ -264,7 +269,7 @@ _COMMANDS: tuple[tuple[str, Callable[..., Any], str, bool, tuple, tuple], ...] =
          help="write the manifest from the results instead of checking")), ()),
     ("summary", cmd_summary, "the headline figures of a study (the README's)", False,
      (_a("--tables", **_REQ, help="results/tables"),
-      _a("--thresholds", **_REQ, help="results/tuning/thresholds.json")),
+      _a("--thresholds", **_REQ, **_IN, help="results/tuning/thresholds.json")),
      (_a("--write", metavar="FILE", help="replace FILE's headline block"),
       _a("--check", metavar="FILE", help="exit 1 unless FILE's block is current"))),
 )
@@ -280,12 +285,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="STAGE")
     for name, func, help_, configs, args, exclusive in _COMMANDS:
         sp = sub.add_parser(name, help=help_, description=func.__doc__)
-        sp.set_defaults(func=func)
+        inputs = ["config"] if configs else []
         if configs:
             sp.add_argument("--config", nargs="+", required=True, metavar="FILE",
                             help="config files (YAML or JSON), later ones override earlier ones")
         for flags, kw in args:
+            kw = dict(kw)
+            if kw.pop("_input", False):
+                inputs.append(flags[0].lstrip("-").replace("-", "_"))
             sp.add_argument(*flags, **kw)
+        sp.set_defaults(func=func, inputs=tuple(inputs))
         group = sp.add_mutually_exclusive_group() if exclusive else None
         for flags, kw in exclusive:
             group.add_argument(*flags, **kw)
@@ -299,10 +308,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
         stream=sys.stderr,
     )
+    lineage.discard()
     try:
+        for name in args.inputs:
+            value = getattr(args, name)
+            for path in value if isinstance(value, list) else [value]:
+                lineage.check(path)
         # A stage may return an exit status (checksums: 1 when a file differs).
         status = args.func(args)
+        if args.command not in _UNRECORDED:
+            lineage.write_records(args.command)
     except _INPUT_ERRORS as exc:
         print(f"mexfdi {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        lineage.discard()
     return status or 0

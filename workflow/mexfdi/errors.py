@@ -13,6 +13,7 @@ __all__ = [
     "FaultError",
     "IdentificationError",
     "IsolationError",
+    "LineageError",
     "ManifestError",
     "ModelFileError",
     "OutcomeError",
@@ -114,6 +115,11 @@ class ThresholdsError(ValueError):
 class OutcomeError(ValueError):
     """A campaign shard file that cannot be used: unreadable, wrong columns or types, or not
     exactly the runs its shard should hold (the message names the file and the field)."""
+
+
+class LineageError(ValueError):
+    """A results file changed since the stage that wrote it recorded it (:mod:`mexfdi.lineage`):
+    the message names the file, the stage and how to go on."""
 
 
 class ManifestError(ValueError):

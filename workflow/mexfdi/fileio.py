@@ -1,6 +1,8 @@
 """File helpers: atomic writes, and the checked reading of files (the project's ``.npz`` formats).
 
-Every artefact of the pipeline is either complete or absent: a stage that fails part-way
+Every write and checked read is noted in the stage's lineage (:mod:`mexfdi.lineage`), and a
+read file is checked against the record of the stage that wrote it. Every artefact of the
+pipeline is either complete or absent: a stage that fails part-way
 must leave nothing half-written in ``results/`` (the design rule of the project), so all
 writers go through :func:`atomic_path`, :func:`atomic_open` and :func:`write_text`. Readers
 open their files inside :func:`reading`, and those of the project's own ``.npz`` formats
@@ -13,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import errno
 import glob
-import hashlib
 import os
 import re
 import time
@@ -24,6 +25,7 @@ from typing import IO
 
 import numpy as np
 
+from mexfdi import lineage
 from mexfdi.errors import ResultsWriteError
 
 #: Start of this process (seconds since the epoch, as file modification times): a temporary
@@ -69,15 +71,6 @@ def remove_stale_temps(target: str | os.PathLike[str]) -> list[Path]:
     return removed
 
 
-def sha256_file(path: str | os.PathLike[str]) -> str:
-    """SHA-256 of a file's bytes, hex, read in blocks of 1 MiB (size costs no memory)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def fsync_path(path: str | os.PathLike[str], directory: bool = False) -> None:
     """Flush a file's (or a directory's entries') data to disk."""
     fd = os.open(path, os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0))
@@ -107,6 +100,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         fsync_path(tmp)
         os.replace(tmp, target)
         fsync_path(target.parent, directory=True)
+        lineage.note_written(target)
     except BaseException as exc:
         # On a read-only disk the unlink fails too: the first error is the one to report.
         with contextlib.suppress(OSError):
@@ -168,6 +162,7 @@ def reading(path: str | os.PathLike[str], error: type[Exception], what: str,
     p = Path(path)
     if not p.is_file():
         raise error(f"{p}: no such {what} file")
+    lineage.check(p)
     try:
         yield p
     except error as exc:

@@ -23,7 +23,8 @@ from pathlib import Path, PurePosixPath
 from typing import Literal
 
 from mexfdi.errors import ManifestError
-from mexfdi.fileio import sha256_file, write_text
+from mexfdi.fileio import write_text
+from mexfdi.lineage import sha256_file
 
 __all__ = [
     "REPRODUCIBLE",

@@ -30,7 +30,8 @@ from typing import Any
 
 from mexfdi import __version__, jobenv
 from mexfdi import config as cfgmod
-from mexfdi.fileio import sha256_file, write_text
+from mexfdi.fileio import write_text
+from mexfdi.lineage import sha256_file
 
 __all__ = [
     "IGNORED_UNTRACKED",

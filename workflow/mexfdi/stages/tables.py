@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mexfdi import tsv
+from mexfdi import lineage, tsv
 from mexfdi.campaign import failures, metrics
 from mexfdi.campaign.outcomes import CPU_TIME, Timings, read_outcomes, read_timings
 from mexfdi.config import ConfigError, Study, lecture_tables
@@ -216,6 +216,9 @@ def write_tables(study: Study, outcomes: Sequence[str], timings: Sequence[str],
             need[spec.detector].append(spec.setting)
     thresholds = read_thresholds(thresholds_path, need)
     rows = read_outcomes(outcomes, cfg, thresholds)
+    edited = lineage.edits_behind([*outcomes, thresholds_path])
+    edit_notes = [f"Rests on files edited by hand and accepted ({lineage.ACCEPT_ENV}): "
+                  f"{', '.join(edited)}."] if edited else []
     for spec in specs:
         if spec.detector not in detectors:
             raise ConfigError(f"config key 'design.detectors': table {spec.id} needs a detector "
@@ -227,7 +230,7 @@ def write_tables(study: Study, outcomes: Sequence[str], timings: Sequence[str],
         else:
             body = single_run_rows(rows, spec.detector, spec.setting, cells, spec)
             cols = lecture_cols = SINGLE_COLUMNS
-        notes = [thresholds[spec.detector]["settings"][spec.setting]["text"]]
+        notes = [thresholds[spec.detector]["settings"][spec.setting]["text"], *edit_notes]
         if spec.kind == "monte_carlo":
             notes.append(CPU_NOTE)
         _write_table(out, spec.id, body, cols, lecture_cols,
@@ -235,7 +238,7 @@ def write_tables(study: Study, outcomes: Sequence[str], timings: Sequence[str],
                      [spec] if spec.lecture else [])
     for d in detectors:
         family = [s for s in lecture if s.kind == "monte_carlo" and s.detector == d]
-        _write_headline(rows, cfg, thresholds, d, detectors[d], family, out)
+        _write_headline(rows, cfg, thresholds, d, detectors[d], family, out, edit_notes)
         plots.detection_times(rows, d, "tuned_sigma", out / f"{d}_detection_times.png")
     _write_failures(rows, cfg, out)
     write_cpu_times(read_timings(timings), cfg, lecture, timing_out)
@@ -249,10 +252,10 @@ def _cells(cfg: Mapping[str, Any], faults: Sequence[str]) -> list[tuple[str, flo
 
 def _write_headline(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any],
                     thresholds: Mapping[str, Any], detector: str, faults: Sequence[str],
-                    family: Sequence[TableSpec], out: Path) -> None:
+                    family: Sequence[TableSpec], out: Path, extra: Sequence[str] = ()) -> None:
     """``{detector}_headline.{tsv,md,tex}`` and ``_vs_lecture.md``: the detector's headline
     setting (chosen on the tuning runs) beside ``family``, the lecture's Monte-Carlo tables
-    of its fault family."""
+    of its fault family; ``extra`` notes below the table's own."""
     setting = thresholds[detector]["headline"]["setting"]  # checked by read_thresholds
     spec = TableSpec(f"{detector}_headline", "monte_carlo", detector, "headline", math.nan, "",
                      math.nan, setting_key=setting)
@@ -261,7 +264,7 @@ def _write_headline(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any],
     cols = (*MC_COLUMNS, *MC_EXTRA)
     notes = [thresholds[detector]["settings"][setting]["text"],
              "Headline: the detector's best setting on the held-out tuning runs (false alarm, "
-             "then missed, then wrong isolation, then detection time).", CPU_NOTE]
+             "then missed, then wrong isolation, then detection time).", *extra, CPU_NOTE]
     _write_table(out, spec.id, body, cols, cols, f"{detector} detector, headline setting "
                  f"{setting}", notes, family, MC_COLUMNS)
 
