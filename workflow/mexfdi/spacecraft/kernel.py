@@ -17,9 +17,11 @@ operations in the same order (no fastmath), so every number is bit-identical.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numpy.typing import NDArray
 
 from mexfdi.spacecraft.thrusters import LSQ_PROPELLANT, LSQ_SWEEPS
 
@@ -39,6 +41,86 @@ SCALE, CLIP, LEAST_SQUARES = 0, 1, 2
 #: carries (8) and the torque monitor's window.
 _SCALARS = 5
 _ARRAYS = 6 + 6 + 3 + 4 + 4 + 3 + 3 + 8
+
+Array = NDArray[np.float64]
+Index = NDArray[np.int64]
+
+
+class Criteria(NamedTuple):
+    """The failure criteria (:class:`~mexfdi.spacecraft.params.Failure`) in samples and SI.
+
+    Attributes
+    ----------
+    fail_att : float
+        Depointing limit, rad.
+    fail_rate, fail_rate_burn : float
+        Body-rate limits of the run outside the burn and during it, rad/s.
+    fail_rate_persist : int
+        Samples in a row the rate may exceed its limit.
+    fail_duty : float
+        Limit of the busiest thruster's duty averaged over the window, –.
+    fail_window : int
+        The torque monitor's window, samples.
+    """
+
+    fail_att: float
+    fail_rate: float
+    fail_rate_burn: float
+    fail_rate_persist: int
+    fail_duty: float
+    fail_window: int
+
+
+class FaultCodes(NamedTuple):
+    """The fault of a batch in the kernel's codes.
+
+    Attributes
+    ----------
+    f_comp : int
+        :data:`NO_FAULT`, :data:`THRUSTER_FAULT` or :data:`GYRO_FAULT`.
+    f_idx : int
+        The faulty thruster (0…7) or gyro channel (0…5).
+    f_mode : int
+        :data:`OPEN` or :data:`CLOSED` (thruster); :data:`NULL`, :data:`DRIFT` or
+        :data:`CONST` (gyro).
+    k_fault : int
+        Onset sample (the number of samples: never).
+    drift_rate : float
+        A drifting gyro channel's rate error per second after the onset, rad/s².
+    """
+
+    f_comp: int
+    f_idx: int
+    f_mode: int
+    k_fault: int
+    drift_rate: float
+
+
+class States(NamedTuple):
+    """Checkpoints of a batch: where each run starts and the states it saves.
+
+    Run ``r`` starts at sample ``k_start[r]``, from its initial state at 0 and from the state
+    ``state_in[r]`` after it (the state saved before that sample of a run of the same
+    draws), or is left alone where ``k_start[r] < 0``; its outputs before the start are the
+    caller's. Its state before each sample of ``k_save`` that it reaches is saved to
+    ``state_out[r, i]``. State rows are :func:`state_size` long (layout: :data:`_SCALARS`).
+
+    Attributes
+    ----------
+    k_start : ndarray of int, shape (R,)
+        Each run's first sample, or −1.
+    state_in : ndarray, shape (R, size)
+        Each run's state before ``k_start`` (read where ``k_start > 0``).
+    k_save : ndarray of int, shape (S,)
+        Samples before which the runs save their state, sorted and distinct.
+    state_out : ndarray, shape (R, S, size)
+        The saved states (left alone where a run stopped before the sample).
+    """
+
+    k_start: Index
+    state_in: Array
+    k_save: Index
+    state_out: Array
 
 
 @njit(cache=True, inline="always")
@@ -223,90 +305,26 @@ def integrate(s0, torques, h, J, Jinv, delta, c1, c0):
 
 @njit(cache=True)
 def run_batch(
-    ts,
-    substeps,
-    J,
-    Jinv,
-    delta,
-    c1,
-    c0,
-    alloc_pos,
-    alloc_neg,
-    min_on,
-    tau_nom,
-    tau_on,
-    kp,
-    kd,
-    ki,
-    feedforward,
-    st_gain,
-    rate_src,
-    est_src,
-    saturation,
-    arw,
-    bias_step,
-    quantum,
-    gyro_axes,
-    gyro_bias0,
-    gyro_scale,
-    star_every,
-    star_noise,
-    star_bias,
-    dist_noise,
-    dist_walk,
-    engine_torque,
-    engine_growth,
-    burn0,
-    burn1,
-    noise,
-    prbs,
-    setpoint,
-    fail_att,
-    fail_rate,
-    fail_rate_burn,
-    fail_rate_persist,
-    fail_duty,
-    fail_window,
-    f_comp,
-    f_idx,
-    f_mode,
-    k_fault,
-    drift_rate,
-    off,
-    data,
-    q_hist,
-    w_hist,
-    n_valid,
-    crit,
-    fail_t,
-    max_dep,
-    max_rate,
-    k_start,
-    state_in,
-    k_save,
-    state_out,
+    plant, thrusters, controller, sensors, criteria, fault, out, states
 ):  # pragma: no cover - compiled; exercised through simulate()
     """Simulate runs ``0…R−1`` of a batch in place (inputs as prepared by ``simulate``).
 
-    Shapes: ``J``, ``Jinv`` (R, 3, 3); ``delta`` (3, m); ``alloc_pos``/``alloc_neg`` (3, 8);
-    ``tau_nom`` (8, 3) nominal and ``tau_on`` (R, 8, 3) true thruster torques (N·m);
-    ``gyro_bias0``/``gyro_scale`` (R, 6); ``star_bias`` (R, 3); ``engine_torque`` (R, 3) at
-    the burn start and ``engine_growth`` (R, 3) its change over the burn (linear in time);
-    ``noise`` (R, N, 21); ``prbs`` (R, N, 3); ``setpoint`` (R, N, 4); ``off`` (8,) group
-    offsets in the telemetry row. Outputs: ``data`` (R, N, 51), ``q_hist`` (R, N, 4),
-    ``w_hist`` (R, N, 3), and per run ``n_valid``, ``crit``, ``fail_t``, ``max_dep``,
-    ``max_rate``. SI units throughout except the telemetry row (deg, deg/s as catalogued).
-    ``saturation`` is a code of ``params.SATURATION_MODES``; ``fail_window`` the Torque
-    monitor's window in samples.
-
-    Checkpoints: run ``r`` starts at sample ``k_start[r]``, from its initial state at 0 and
-    from the state ``state_in[r]`` after it (the state saved before that sample of a run of
-    the same draws), or is left alone where ``k_start[r] < 0``; its outputs before the start
-    are the caller's. Its state before each sample of ``k_save`` (sorted, distinct) that it
-    reaches is saved to ``state_out[r, i]``. State rows are :func:`state_size` long; a resumed
-    run is the uninterrupted run bit for bit, since it carries the same numbers into the same
-    operations.
+    Its arguments are records (named tuples, unpacked here in their fields' order): the
+    model's ``simulate._Plant``, ``_Thrusters``, ``_Controller`` and ``_Sensors``, the
+    :class:`Criteria` and :class:`FaultCodes`, the arrays ``out`` it fills
+    (``simulate._Outputs``) and the :class:`States` of checkpointed runs. SI units throughout
+    except the telemetry row (deg, deg/s as catalogued). A resumed run is the uninterrupted
+    run bit for bit, since it carries the same numbers into the same operations.
     """
+    ts, substeps, J, Jinv, delta, c1, c0, engine_torque, engine_growth, burn0, burn1 = plant
+    alloc_pos, alloc_neg, min_on, tau_nom, tau_on = thrusters
+    kp, kd, ki, feedforward, st_gain, rate_src, est_src, saturation, prbs, setpoint = controller
+    (arw, bias_step, quantum, gyro_axes, gyro_bias0, gyro_scale, star_every, star_noise,
+     star_bias, dist_noise, dist_walk, noise) = sensors
+    fail_att, fail_rate, fail_rate_burn, fail_rate_persist, fail_duty, fail_window = criteria
+    f_comp, f_idx, f_mode, k_fault, drift_rate = fault
+    off, data, q_hist, w_hist, n_valid, crit, fail_t, max_dep, max_rate = out
+    k_start, state_in, k_save, state_out = states
     R, N = noise.shape[0], noise.shape[1]
     m = c1.size
     tau_sq = np.zeros(8)  # b_jᵀ b_j of the least-squares allocation

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -200,11 +200,8 @@ def simulate(
     d = draws if draws is not None else draw(sc, scenario, root_seed, runs)
     out = _Outputs.empty(len(runs), N)
     state_out = np.full((len(runs), k_save.size, size), np.nan)
-    kernel.run_batch(
-        *_model_arguments(sc, scenario, d, fault),
-        out.data, out.q_hist, out.w_hist, out.n_valid, out.crit, out.fail_t,
-        out.max_dep, out.max_rate, k_start, state_in, k_save, state_out,
-    )
+    kernel.run_batch(*_model(sc, scenario, d, fault), out,
+                     kernel.States(k_start, state_in, k_save, state_out))
     if resume is not None:
         out.take_before(resume.checkpoints.outputs, rows, k_start, k0)
     ck = (Checkpoints(scenario.name, int(root_seed), runs, tuple(int(k) for k in k_save),
@@ -218,12 +215,12 @@ def _torque_window(sc: Spacecraft) -> int:
     return round(sc.failure.torque_window_s / sc.ts)
 
 
-def _model_arguments(
+def _model(
     sc: Spacecraft, scenario: Scenario, d: Draws, fault: Fault | None
-) -> tuple[Any, ...]:
-    """The arguments of :func:`mexfdi.spacecraft.kernel.run_batch` before its output arrays:
-    plant, thrusters, controller, sensors, disturbances, failure criteria and fault of the
-    runs drawn as ``d``, in the kernel's order and units."""
+) -> tuple[_Plant, _Thrusters, _Controller, _Sensors, kernel.Criteria, kernel.FaultCodes]:
+    """The records of :func:`mexfdi.spacecraft.kernel.run_batch` before its outputs: plant,
+    thrusters, controller, sensors, failure criteria and fault of the runs drawn as ``d``,
+    in the kernel's units."""
     ts, fl = sc.ts, sc.flexible
     body = Body(d.J, fl.delta, fl.omega, fl.zeta)
     tau_nom, table, tau_on = _thruster_torques(sc, d)
@@ -236,17 +233,26 @@ def _model_arguments(
     )
     burn0, burn1 = (round(t / ts) for t in scenario.burn)
     return (
-        ts, sc.substeps, d.J, body.J_eff_inv, fl.delta, body._c1, body._c0,
-        table.positive, table.negative, sc.thrusters.min_on_time_s, tau_nom, tau_on,
-        ctrl.kp, ctrl.kd, ctrl.ki, ctrl.feedforward, ctrl.star_tracker_gain,
-        ctrl.rate_source, ctrl.estimator_source, ctrl.saturation,
-        gy.arw, bias_walk_step(gy, ts), gy.quantum, GYRO_AXES, d.gyro_bias, d.gyro_scale,
-        max(1, round(st.period_s / ts)), st.noise, d.star_bias,
-        de.noise, de.bias_walk, d.engine_torque, d.engine_growth, burn0, burn1,
-        d.noise, d.prbs, d.setpoint,
-        fa.attitude, fa.burn_rate if scenario.manoeuvres else fa.rate, fa.burn_rate,
-        round(fa.rate_persistence_s / ts), fa.torque_duty, _torque_window(sc),
-        *_fault_codes(fault, ts, sc.n_samples), sc.gyro_drift_rate, _OFFSETS,
+        _Plant(ts=ts, substeps=sc.substeps, J=d.J, Jinv=body.J_eff_inv, delta=fl.delta,
+               c1=body._c1, c0=body._c0, engine_torque=d.engine_torque,
+               engine_growth=d.engine_growth, burn0=burn0, burn1=burn1),
+        _Thrusters(alloc_pos=table.positive, alloc_neg=table.negative,
+                   min_on=sc.thrusters.min_on_time_s, tau_nom=tau_nom, tau_on=tau_on),
+        _Controller(kp=ctrl.kp, kd=ctrl.kd, ki=ctrl.ki, feedforward=ctrl.feedforward,
+                    st_gain=ctrl.star_tracker_gain, rate_src=ctrl.rate_source,
+                    est_src=ctrl.estimator_source, saturation=ctrl.saturation, prbs=d.prbs,
+                    setpoint=d.setpoint),
+        _Sensors(arw=gy.arw, bias_step=bias_walk_step(gy, ts), quantum=gy.quantum,
+                 gyro_axes=GYRO_AXES, gyro_bias0=d.gyro_bias, gyro_scale=d.gyro_scale,
+                 star_every=max(1, round(st.period_s / ts)), star_noise=st.noise,
+                 star_bias=d.star_bias, dist_noise=de.noise, dist_walk=de.bias_walk,
+                 noise=d.noise),
+        kernel.Criteria(fail_att=fa.attitude,
+                        fail_rate=fa.burn_rate if scenario.manoeuvres else fa.rate,
+                        fail_rate_burn=fa.burn_rate,
+                        fail_rate_persist=round(fa.rate_persistence_s / ts),
+                        fail_duty=fa.torque_duty, fail_window=_torque_window(sc)),
+        kernel.FaultCodes(*_fault_codes(fault, ts, sc.n_samples), sc.gyro_drift_rate),
     )
 
 
@@ -334,19 +340,159 @@ def _thruster_torques(sc: Spacecraft, d: Draws) -> tuple[Array, Allocation, Arra
 
 
 def _fault_codes(fault: Fault | None, ts: float, N: int) -> tuple[int, int, int, int]:
-    """The kernel's fault arguments: component, index, mode and onset sample (``N``: never)."""
+    """The kernel's fault codes: component, index, mode and onset sample (``N``: never)."""
     if fault is None:
         return kernel.NO_FAULT, 0, 0, N
     comp = kernel.THRUSTER_FAULT if fault.component == "thruster" else kernel.GYRO_FAULT
     return comp, fault.index, _FAULT_MODES[fault.mode], fault.onset_sample(ts)
 
 
-@dataclass(frozen=True)
-class _Outputs:
-    """The arrays the kernel fills in place for ``R`` runs of ``N`` samples.
+# The kernel's records: run_batch unpacks each in the order of its fields, which numba's
+# cache (keyed by kernel.py) does not see; a change of order is a change of both files.
+class _Plant(NamedTuple):
+    """The runs' plant (:mod:`~mexfdi.spacecraft.dynamics`), its integration and the main
+    engine's torque on it: a record of :func:`~mexfdi.spacecraft.kernel.run_batch`.
 
     Attributes
     ----------
+    ts : float
+        Control cycle (sample period), s.
+    substeps : int
+        RK4 steps per cycle.
+    J, Jinv : ndarray, shape (R, 3, 3)
+        Each run's inertia, kg·m², and the inverse of its J − ΔΔᵀ, 1/(kg·m²).
+    delta : ndarray, shape (3, m)
+        Rotational coupling of the flexible modes, kg^0.5·m.
+    c1, c0 : ndarray, shape (m,)
+        2ζΩ, rad/s, and Ω², rad²/s², of each mode.
+    engine_torque, engine_growth : ndarray, shape (R, 3)
+        Each run's engine torque at the burn start and its change over the burn (linear in
+        time), N·m.
+    burn0, burn1 : int
+        The burn's first sample and the sample after its last.
+    """
+
+    ts: float
+    substeps: int
+    J: Array
+    Jinv: Array
+    delta: Array
+    c1: Array
+    c0: Array
+    engine_torque: Array
+    engine_growth: Array
+    burn0: int
+    burn1: int
+
+
+class _Thrusters(NamedTuple):
+    """The thrusters: the flight computer's allocation and the runs' true torques (a record
+    of :func:`~mexfdi.spacecraft.kernel.run_batch`).
+
+    Attributes
+    ----------
+    alloc_pos, alloc_neg : ndarray, shape (3, 8)
+        On-time fractions of the cycle for +1 and −1 N·m about each axis, 1/(N·m).
+    min_on : float
+        The shortest on-time a valve opens for (minimum impulse bit), s.
+    tau_nom : ndarray, shape (8, 3)
+        Torque of each thruster at full thrust with the nominal geometry, N·m.
+    tau_on : ndarray, shape (R, 8, 3)
+        Each run's own torque of each thruster at full thrust, N·m.
+    """
+
+    alloc_pos: Array
+    alloc_neg: Array
+    min_on: float
+    tau_nom: Array
+    tau_on: Array
+
+
+class _Controller(NamedTuple):
+    """The attitude controller (:class:`~mexfdi.spacecraft.params.Controller`) and its
+    commands: a record of :func:`~mexfdi.spacecraft.kernel.run_batch`.
+
+    Attributes
+    ----------
+    kp, kd, ki : ndarray, shape (3,)
+        PID gains per axis, N·m/rad, N·m·s/rad and N·m/(rad·s).
+    feedforward : bool
+        Whether the disturbance estimate is subtracted from the demand.
+    st_gain : float
+        The estimator's star-tracker correction gain, –.
+    rate_src, est_src : int
+        Gyros of the rate loop and of the estimator, codes of ``params.GYRO_SOURCES``.
+    saturation : int
+        Cut of a demand that does not fit in the cycle, a code of
+        ``params.SATURATION_MODES``.
+    prbs : ndarray, shape (R, N, 3)
+        Dither torque added to the demand, N·m.
+    setpoint : ndarray, shape (R, N, 4)
+        Commanded attitude quaternion (body→inertial, scalar first).
+    """
+
+    kp: Array
+    kd: Array
+    ki: Array
+    feedforward: bool
+    st_gain: float
+    rate_src: int
+    est_src: int
+    saturation: int
+    prbs: Array
+    setpoint: Array
+
+
+class _Sensors(NamedTuple):
+    """Gyros, star tracker and disturbance estimate (:mod:`~mexfdi.spacecraft.sensors`): a
+    record of :func:`~mexfdi.spacecraft.kernel.run_batch`.
+
+    Attributes
+    ----------
+    arw : float
+        Gyro angle random walk, rad/√s.
+    bias_step : float
+        1σ of the gyro bias walk's increment per sample, rad/s.
+    quantum : float
+        Gyro angle quantum, rad (0: none).
+    gyro_axes : ndarray of int, shape (6,)
+        Body axis of each gyro channel.
+    gyro_bias0, gyro_scale : ndarray, shape (R, 6)
+        Each run's turn-on gyro bias, rad/s, and scale-factor error, –.
+    star_every : int
+        Samples between star-tracker fixes.
+    star_noise : ndarray, shape (3,)
+        Star-tracker noise 1σ per body axis, rad.
+    star_bias : ndarray, shape (R, 3)
+        Each run's star-tracker bias, rad.
+    dist_noise, dist_walk : float
+        Disturbance-estimate noise 1σ, N·m, and error random walk, N·m/√s.
+    noise : ndarray, shape (R, N, 21)
+        Standard normals, columns in ``scenario.NOISE_COLUMNS``.
+    """
+
+    arw: float
+    bias_step: float
+    quantum: float
+    gyro_axes: NDArray[np.int64]
+    gyro_bias0: Array
+    gyro_scale: Array
+    star_every: int
+    star_noise: Array
+    star_bias: Array
+    dist_noise: float
+    dist_walk: float
+    noise: Array
+
+
+class _Outputs(NamedTuple):
+    """The arrays the kernel fills in place for ``R`` runs of ``N`` samples (the record
+    ``out`` of :func:`~mexfdi.spacecraft.kernel.run_batch`).
+
+    Attributes
+    ----------
+    off : ndarray of int, shape (8,)
+        Where each group of the telemetry row starts, in the order of :data:`_GROUP_ORDER`.
     data : ndarray, shape (R, N, signals)
         Telemetry, NaN after a run stops.
     q_hist, w_hist : ndarray, shape (R, N, 4) and (R, N, 3)
@@ -357,6 +503,7 @@ class _Outputs:
         Failure time (s), largest depointing (rad) and body rate (rad/s).
     """
 
+    off: NDArray[np.int64]
     data: Array
     q_hist: Array
     w_hist: Array
@@ -371,6 +518,7 @@ class _Outputs:
         # Not NaN-filled: the kernel writes every column of every sample a run reaches, and
         # result() NaNs what follows a stop (a fill of the whole batch is the cost of a copy).
         return cls(
+            off=_OFFSETS,
             data=np.empty((R, N, len(signals.COLUMNS))),
             q_hist=np.empty((R, N, 4)),
             w_hist=np.empty((R, N, 3)),
