@@ -158,6 +158,10 @@ tuning:
   fault_free_runs: 100        # fault-free plants: the thresholds of the matched test come from them
   validation_runs: 10         # second held-out set, stream "tune-validation"
   false_alarm_target: 0.0
+  # The fault tests' thresholds (matched, fault_cusum) scaled so that a fault-free run of a
+  # new plant alarms with probability <= alpha: split-conformal over calibration_runs
+  # fault-free plants of their own seed stream (needs calibration_runs >= 1/alpha - 1).
+  false_alarm: {alpha: 0.001, calibration_runs: 1000}
   persistence: 1              # samples outside the band before an alarm
   sigma_grid: [1.0, 6.0, 0.1] # start, stop, step
   th_grid: [0.0, 1.0, 0.05]
@@ -187,7 +191,8 @@ tuning:
 campaign:
   faults: [Thruster2Open, Thruster2Closed, Thruster4Open, Thruster4Closed, Gyro1Null, Gyro1Drift, Gyro1Const]
   fault_times: [100.0, 300.0, 500.0, 750.0]
-  runs: 100
+  runs: 100                   # per fault case and fault time
+  fault_free_runs: 2000       # the fault-free cell: no alarm in 2000 bounds the rate by 0.18 %
   shard_size: 100             # runs per shard (an outcome file): one cell per shard here
   shards_per_job: 15          # shards per Snakemake job: few, fat jobs on a small machine
                               # (two here: a job's shards share its start-up and each batch's

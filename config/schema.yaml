@@ -31,7 +31,7 @@ definitions:
         maxItems: 2
       prbs_torque_nm: {$ref: "#/definitions/nonneg"}
       prbs_hold_s: {$ref: "#/definitions/positive"}
-      setpoint_deg: {$ref: "#/definitions/nonneg"}
+      setpoint_deg: {type: number, minimum: 0, maximum: 180, description: "half-range of the set-point manoeuvres per axis, deg"}
       setpoint_period_s: {$ref: "#/definitions/positive"}
 properties:
   seed: {type: integer, minimum: 0, description: root seed of every random number}
@@ -92,7 +92,7 @@ properties:
           thrust_n: {$ref: "#/definitions/nonneg"}
           position: {$ref: "#/definitions/vec3"}
           direction: {$ref: "#/definitions/vec3"}
-          tilt_3sigma_deg: {$ref: "#/definitions/nonneg"}
+          tilt_3sigma_deg: {type: number, minimum: 0, maximum: 180}
           offset_3sigma_m: {$ref: "#/definitions/nonneg"}
           com_drift_m: {$ref: "#/definitions/vec3"}
       integrator:
@@ -158,14 +158,14 @@ properties:
       inertia_pct: {type: number, minimum: 0, maximum: 30}
       products_nm2: {$ref: "#/definitions/nonneg"}
       thrust_pct: {type: number, minimum: 0, maximum: 30}
-      thruster_misalignment_deg: {$ref: "#/definitions/nonneg"}
+      thruster_misalignment_deg: {type: number, minimum: 0, maximum: 180}
       center_of_mass_m: {$ref: "#/definitions/nonneg"}
   failure:
     type: object
     additionalProperties: false
     required: [attitude_deg, rate_deg_s, burn_rate_deg_s, rate_persistence_s, torque_duty, torque_window_s]
     properties:
-      attitude_deg: {$ref: "#/definitions/positive"}
+      attitude_deg: {type: number, exclusiveMinimum: 0, maximum: 180, description: "depointing limit, deg"}
       rate_deg_s: {$ref: "#/definitions/positive"}
       burn_rate_deg_s: {$ref: "#/definitions/positive"}
       rate_persistence_s: {$ref: "#/definitions/nonneg"}
@@ -195,7 +195,7 @@ properties:
       eiv_orders: {type: array, items: {type: integer, minimum: 1, maximum: 200}, minItems: 1}
       block_rows: {type: integer, minimum: 2, maximum: 200}
       select_by: {enum: [ppcre, vaf]}
-      tolerance_pct: {type: number, minimum: 0}
+      tolerance_pct: {type: number, minimum: 0, maximum: 100}
       pem_iterations: {type: integer, minimum: 0}
       models:
         type: array
@@ -254,13 +254,21 @@ properties:
   tuning:
     type: object
     additionalProperties: false
-    required: [first_run, runs, fault_free_runs, validation_runs, false_alarm_target, persistence, sigma_grid, th_grid, cusum, chi2, adaptive, matched, fault_cusum, fixed]
+    required: [first_run, runs, fault_free_runs, validation_runs, false_alarm_target, false_alarm, persistence, sigma_grid, th_grid, cusum, chi2, adaptive, matched, fault_cusum, fixed]
     properties:
       first_run: {type: integer, minimum: 0}
       runs: {type: integer, minimum: 1}
       fault_free_runs: {type: integer, minimum: 1}
       validation_runs: {type: integer, minimum: 1}
       false_alarm_target: {type: number, minimum: 0, maximum: 1}
+      false_alarm:
+        type: object
+        additionalProperties: false
+        required: [alpha, calibration_runs]
+        description: "the fault tests' thresholds set for a per-run false alarm <= alpha (split-conformal); calibration_runs >= 1/alpha - 1"
+        properties:
+          alpha: {type: number, exclusiveMinimum: 0, maximum: 0.5}
+          calibration_runs: {type: integer, minimum: 1, maximum: 1000000}
       persistence: {type: integer, minimum: 1}
       sigma_grid: {$ref: "#/definitions/grid", description: "[start, stop, step], stop included: start ≤ stop, step ≥ 1e-6, at most 10000 points"}
       th_grid: {$ref: "#/definitions/grid", description: "[start, stop, step], stop included: start ≤ stop, step ≥ 1e-6, at most 10000 points"}
@@ -355,7 +363,7 @@ properties:
   campaign:
     type: object
     additionalProperties: false
-    required: [faults, fault_times, runs, shard_size, shards_per_job, batch_runs]
+    required: [faults, fault_times, runs, fault_free_runs, shard_size, shards_per_job, batch_runs]
     properties:
       shard_size: {type: integer, minimum: 1}
       shards_per_job: {type: integer, minimum: 1}
@@ -373,3 +381,4 @@ properties:
         items: {type: number, minimum: 0}
         description: "s, inside the horizon; distinct in six significant digits (the shard ids) and on distinct samples"
       runs: {type: integer, minimum: 1}
+      fault_free_runs: {type: integer, minimum: 1, description: "the fault-free cell's runs, at least runs (its first runs are the faulty cells' plants)"}

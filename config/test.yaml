@@ -9,6 +9,7 @@ campaign:
   faults: [Thruster2Open, Gyro1Null]
   fault_times: [50.0, 100.0]
   runs: 2
+  fault_free_runs: 3
   shard_size: 1
 ident:
   orders: [1, 8]
@@ -24,5 +25,6 @@ tuning:
   runs: 2
   fault_free_runs: 2
   validation_runs: 2
+  false_alarm: {alpha: 0.05, calibration_runs: 19}
   sigma_grid: [2.0, 4.0, 1.0]
   th_grid: [0.0, 0.4, 0.2]

@@ -117,11 +117,14 @@ def test_jobs_deal_every_shard_once_in_jobs_of_at_most_shards_per_job() -> None:
         assert len(js) == -(-len(every) // per)
         # The fault-free shards are judged by both detectors (twice the weight of a faulty
         # one): dealt heaviest first, the jobs' weights differ by at most one shard's.
-        assert sum(j.weight for j in js) == 100 * (len(every) + 1)
+        free = sum(i.startswith("None_") for i in every)
+        assert sum(j.weight for j in js) == 100 * (len(every) + free)
         if len(js) > 1:
             assert max(j.weight for j in js) - min(j.weight for j in js) <= 200
-            # ... and each job mixes the faults: no job holds one fault's four cells.
-            assert all(len({s.case for s in j.shards}) > 1 for j in js if len(j.shards) > 1)
+            # ... and no job holds one fault's four cells.
+            for j in js:
+                cases = [s.case for s in j.shards if s.case != "None"]
+                assert all(cases.count(c) < 4 for c in cases)
 
 
 def test_a_job_with_a_bad_shard_writes_none_of_its_files(tmp_path, capsys) -> None:
@@ -309,3 +312,19 @@ def test_an_interrupted_job_resumes_from_its_finished_batches(study, tmp_path,
     assert other.load((0,), ids) is None
     store.clear()
     assert not (tmp_path / "resume").exists()
+
+
+def test_the_fault_free_cell_has_its_own_run_count() -> None:
+    from mexfdi.campaign.shards import FAULT_FREE, jobs, shards
+
+    cfg = copy.deepcopy(config.load("config/config.yaml", "config/test.yaml"))
+    cfg["campaign"].update(runs=2, fault_free_runs=5, shard_size=2)
+    every = shards(cfg)
+    free = [s.runs for s in every if s.case == FAULT_FREE]
+    assert free == [(0, 1), (2, 3), (4,)]
+    assert {s.runs for s in every if s.case != FAULT_FREE} == {(0, 1)}
+    # every shard in exactly one job
+    dealt = sorted(s.id for j in jobs(cfg) for s in j.shards)
+    assert dealt == sorted(s.id for s in every)
+    assert config.campaign_runs(cfg) == 5 + 2 * len(cfg["campaign"]["faults"]) * len(
+        cfg["campaign"]["fault_times"])

@@ -477,7 +477,8 @@ def test_a_large_shard_is_accepted_in_batches_a_machine_can_hold() -> None:
     # Memory grows with campaign.batch_runs, not with the shard: 10⁶ runs in one shard are
     # judged 25 at a time.
     def mutate(cfg: dict[str, Any]) -> None:
-        cfg["campaign"]["runs"] = cfg["campaign"]["shard_size"] = 10**6
+        c = cfg["campaign"]
+        c["runs"] = c["fault_free_runs"] = c["shard_size"] = 10**6
 
     config.validate(cfg_with(mutate))
 
@@ -525,9 +526,26 @@ def test_a_dataset_that_cannot_fit_its_job_is_refused_with_its_estimate() -> Non
 
 
 def test_the_campaign_estimate_counts_every_cell() -> None:
-    cfg = cfg_with(lambda c: c["campaign"].__setitem__("runs", 100000))
+    cfg = cfg_with(lambda c: c["campaign"].update(runs=100000, fault_free_runs=250000))
     c = cfg["campaign"]
-    runs = 100000 * (len(c["faults"]) * len(c["fault_times"]) + 1)
+    runs = 100000 * len(c["faults"]) * len(c["fault_times"]) + 250000
     assert config.campaign_runs(cfg) == runs
     assert config.campaign_cpu_hours(cfg) == pytest.approx(runs * 0.015 / 3600)
     assert f"{runs} Monte-Carlo runs" in config.campaign_estimate(cfg)
+
+
+def test_too_few_calibration_runs_for_the_false_alarm_alpha_are_refused() -> None:
+    # ⌈(n + 1)(1 − α)⌉ ≤ n needs n ≥ 1/α − 1: 999 runs for α = 0.1 %.
+    def few(c: dict[str, Any]) -> None:
+        c["tuning"]["false_alarm"] = {"alpha": 0.001, "calibration_runs": 998}
+
+    rejects(few, "'tuning.false_alarm.calibration_runs'", "998", "at least 999")
+    config.validate(cfg_with(lambda c: c["tuning"].update(
+        false_alarm={"alpha": 0.001, "calibration_runs": 999})))
+    rejects(lambda c: c["tuning"]["false_alarm"].update(alpha=0.0),
+            "'tuning.false_alarm.alpha'")
+
+
+def test_a_fault_free_cell_smaller_than_the_faulty_cells_is_refused() -> None:
+    rejects(lambda c: c["campaign"].update(runs=5, fault_free_runs=4),
+            "'campaign.fault_free_runs'", "campaign.runs 5")

@@ -10,7 +10,7 @@ from mexfdi import config
 from mexfdi.config import Study
 from mexfdi.spacecraft import Spacecraft, draw
 from mexfdi.spacecraft.scenario import run_seed
-from mexfdi.stages.thresholds import choose, grid
+from mexfdi.stages.thresholds import CALIBRATION_STREAM, choose, grid
 
 
 def _row(p, fa, miss, wrong, delay):
@@ -46,11 +46,12 @@ def test_tuning_seed_sets_are_disjoint_from_every_other() -> None:
     names = ["ident", "valid", "tune", "campaign"]
     streams = {n: st.scenario(n).name for n in names}
     streams["tune-validation"] = st.scenario("tune", "tune-validation").name
+    streams[CALIBRATION_STREAM] = st.scenario("tune", CALIBRATION_STREAM).name
     keys = {n: zlib.crc32(s.encode()) for n, s in streams.items()}
     assert len(set(keys.values())) == len(keys)  # one SeedSequence key per set
     # Different keys give different numbers: no two sets share a run's noise.
     sc = Spacecraft.from_config(cfg)
-    first = {n: draw(sc, st.scenario(*((n,) if n != "tune-validation" else ("tune", n))),
+    first = {n: draw(sc, st.scenario(*((n,) if n in names else ("tune", n))),
                      cfg["seed"], [0]).noise[0, 0, 0] for n in streams}
     assert len(set(first.values())) == len(first)
     # And the tuning runs (first_run on) never coincide with the tune dataset's runs.

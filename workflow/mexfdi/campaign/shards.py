@@ -64,14 +64,21 @@ class Shard:
 
 
 def shards(cfg: Mapping[str, Any]) -> list[Shard]:
-    """Every shard of the campaign, fault-free ones first."""
+    """Every shard of the campaign, fault-free ones first: ``campaign.fault_free_runs``
+    fault-free runs (enough to bound a small false-alarm rate), ``campaign.runs`` of each
+    fault case; a faulty cell's runs are the first fault-free runs, fault added."""
     c = cfg["campaign"]
-    n, size = int(c["runs"]), int(c["shard_size"])
-    chunks = [tuple(range(i, min(i + size, n))) for i in range(0, n, size)]
-    out = [Shard(FAULT_FREE, 0.0, k, runs) for k, runs in enumerate(chunks)]
+    size = int(c["shard_size"])
+
+    def chunks(n: int) -> list[tuple[int, ...]]:
+        return [tuple(range(i, min(i + size, n))) for i in range(0, n, size)]
+
+    out = [Shard(FAULT_FREE, 0.0, k, runs) for k, runs in enumerate(chunks(int(
+        c["fault_free_runs"])))]
+    faulty = chunks(int(c["runs"]))
     for f in c["faults"]:
         for t in c["fault_times"]:
-            out += [Shard(f, float(t), k, runs) for k, runs in enumerate(chunks)]
+            out += [Shard(f, float(t), k, runs) for k, runs in enumerate(faulty)]
     return out
 
 

@@ -22,18 +22,16 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from mexfdi.config.plant import check_simulation, fastest_mode_rad_s, loop_spectral_radius
-from mexfdi.config.rules import (
+from mexfdi.config.costs import (
     DATASETS_MEM_MB,
     MS_PER_RUN,
-    _key,
     campaign_cpu_hours,
     campaign_estimate,
     campaign_runs,
-    check,
     dataset_memory_mb,
-    lecture_tables,
 )
+from mexfdi.config.plant import check_simulation, fastest_mode_rad_s, loop_spectral_radius
+from mexfdi.config.rules import _key, check, lecture_tables
 from mexfdi.config.study import Study, canonical, config_hash
 from mexfdi.errors import ConfigError
 from mexfdi.fileio import write_text
@@ -170,7 +168,7 @@ def validation_digest(cfg: Mapping[str, Any]) -> str:
     package (the validator): a stamp of it vouches for this content under these checks only."""
     h = hashlib.sha256()
     sources = [Path(__file__).with_name(n).read_bytes()
-               for n in ("__init__.py", "plant.py", "rules.py")]
+               for n in ("__init__.py", "plant.py", "rules.py", "costs.py")]
     for part in (SCHEMA_PATH.read_bytes(), *sources, canonical(cfg).encode()):
         h.update(hashlib.sha256(part).digest())
     return h.hexdigest()

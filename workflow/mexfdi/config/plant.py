@@ -5,6 +5,7 @@ a simulation that still diverged."""
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -55,14 +56,74 @@ def _check_inertia(cfg: Mapping[str, Any]) -> None:
         )
 
 
+def _check_direction(key: str, value: Any) -> None:
+    """A direction the plant can normalise (as :mod:`mexfdi.spacecraft.params` does): its norm
+    neither zero (nor so small that it underflows) nor so large that it overflows, either of
+    which leaves the unit vector NaN or zero."""
+    with np.errstate(all="ignore"):
+        norm = float(np.linalg.norm(np.asarray(value, dtype=float)))
+    if norm == 0.0:
+        short = " (too short to normalise: its norm underflows)" if any(value) else ""
+        raise ConfigError(f"config key {key!r}: value {value} is zero{short}")
+    if not math.isfinite(norm):
+        raise ConfigError(f"config key {key!r}: value {value} is too long to normalise (its "
+                          "norm overflows); give the direction with components near 1")
+
+
+#: How far out a scattered plant must stay physical, σ: a standard normal draw beyond it is
+#: about one in 10⁹, against a study's thousands of plants.
+SCATTER_SIGMA = 6.0
+
+
+def _scattered_margin(J: np.ndarray, delta: np.ndarray, inertia: float,
+                      products: float) -> float:
+    """Smallest eigenvalue of ``J − ΔΔᵀ`` over the scattered plants :data:`SCATTER_SIGMA` out:
+    every principal moment scaled by ``√max(1 ± kσ, 0.5)`` on each side and every product
+    shifted by ``±kσ``, as :mod:`mexfdi.spacecraft.scenario` draws them (the corners: the
+    smallest eigenvalue is concave in the products)."""
+    k, worst = SCATTER_SIGMA, math.inf
+    coupled = delta @ delta.T if delta.size else np.zeros((3, 3))
+    for signs in itertools.product((-1.0, 1.0), repeat=3):
+        s = np.sqrt(np.maximum(1.0 + k * inertia * np.array(signs), 0.5))
+        Js = s[:, None] * J * s[None, :]
+        for shifts in itertools.product((-1.0, 1.0), repeat=3):
+            P = np.zeros((3, 3))
+            for (i, j), d in zip(((0, 1), (0, 2), (1, 2)), shifts, strict=True):
+                P[i, j] = P[j, i] = k * products * d
+            worst = min(worst, float(_eigvalsh(Js + P - coupled).min()))
+    return worst
+
+
+def _check_scatter(cfg: Mapping[str, Any]) -> None:
+    """The scattered plants (``uncertainty``) stay physical out to :data:`SCATTER_SIGMA`: the
+    simulator stops at a draw whose ``J − ΔΔᵀ`` is not positive definite."""
+    scattered = sorted(n for n, s in cfg["scenarios"].items() if s["plant"] == "scattered")
+    if not scattered:
+        return
+    un = cfg["uncertainty"]
+    J = np.asarray(cfg["spacecraft"]["inertia"], dtype=float)
+    delta = Flexible.from_config(cfg["spacecraft"]["flexible"]).delta
+    inertia, products = float(un["inertia_pct"]) / 100.0, float(un["products_nm2"])
+    worst = _scattered_margin(J, delta, inertia, products)
+    if worst > 0.0:
+        return
+    key = ("uncertainty.products_nm2" if not _scattered_margin(J, delta, 0.0, products) > 0.0
+           else "uncertainty.inertia_pct")
+    other = ("uncertainty.inertia_pct", "uncertainty.products_nm2")[key.endswith("pct")]
+    raise ConfigError(
+        f"config key {key!r}: value {un[key.split('.')[1]]!r} with {other} "
+        f"{un[other.split('.')[1]]!r} scatters the plants of scenarios {', '.join(scattered)} "
+        f"out of physics: {SCATTER_SIGMA:g}σ out, J − ΔΔᵀ (spacecraft.inertia less "
+        f"spacecraft.flexible.modes' couplings) is not positive definite (smallest eigenvalue "
+        f"{worst:.3g} kg·m²) and the simulation of such a draw stops; lower the scatter"
+    )
+
+
 def _check_thrusters(cfg: Mapping[str, Any]) -> None:
-    """Thruster directions not zero, and a layout that can produce every torque."""
+    """Thruster and engine directions not zero, and a layout that can produce every torque."""
     for i, u in enumerate(cfg["spacecraft"]["thrusters"]["units"]):
-        if np.linalg.norm(u["direction"]) == 0.0:
-            raise ConfigError(
-                f"config key 'spacecraft.thrusters.units.{i}.direction': "
-                f"value {u['direction']} is zero"
-            )
+        _check_direction(f"spacecraft.thrusters.units.{i}.direction", u["direction"])
+    _check_direction("spacecraft.engine.direction", cfg["spacecraft"]["engine"]["direction"])
     th = cfg["spacecraft"]["thrusters"]
     thrusters = Thrusters.from_config(th)
     try:

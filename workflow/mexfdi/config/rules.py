@@ -2,11 +2,12 @@
 :mod:`mexfdi.config.plant` included): windows of at least one sample, bounded grids, names
 that are whole file names, a CUSUM whose threshold reaches its ARL, models that do not feed
 their outputs back, detectors that cover the campaign's faults, the lecture's tables'
-settings, and jobs that fit their memory; and the campaign's cost."""
+settings; and the study's costs (:mod:`mexfdi.config.costs`)."""
 
 from __future__ import annotations
 
 import itertools
+import math
 import re
 from collections.abc import Mapping
 from typing import Any
@@ -14,12 +15,14 @@ from typing import Any
 import numpy as np
 
 from mexfdi import signals
+from mexfdi.config.costs import _check_batches, _check_dataset_memory, _check_job_memory
 from mexfdi.config.plant import (
     _check_burns,
     _check_fault_times,
     _check_faults,
     _check_inertia,
     _check_sample_time,
+    _check_scatter,
     _check_thrusters,
 )
 from mexfdi.errors import ConfigError
@@ -87,6 +90,50 @@ def _check_windows(cfg: Mapping[str, Any]) -> None:
     for i, d in enumerate(cfg["design"]["detectors"]):
         for w in d.get("redundancy_windows_s", []):
             _window(f"design.detectors.{i}.redundancy_windows_s", w, ts, horizon)
+
+
+#: Most samples a time of the plant or a scenario may span: the simulator counts samples in
+#: 64-bit integers (10¹² samples is 3000 years at the default ts; a time past the run acts as
+#: the run's end).
+MAX_TIME_SAMPLES = 10**12
+
+
+#: Longest dither hold or set-point period, in runs: past the run either acts as the run's
+#: length, but the simulator lays its levels out over the whole of it, for every run.
+MAX_HOLD_RUNS = 10
+
+
+def _check_durations(cfg: Mapping[str, Any]) -> None:
+    """Times that become sample counts in the simulator, bounded where a typo makes them
+    huge: the burns, the rate persistence and the star tracker's period at most
+    :data:`MAX_TIME_SAMPLES` samples, the dither hold and the set-point period at most
+    :data:`MAX_HOLD_RUNS` runs."""
+    ts, n = float(cfg["ts"]), int(cfg["n_samples"])
+    rate = float(cfg["sensors"]["star_tracker"]["rate_hz"])
+    persistence = float(cfg["failure"]["rate_persistence_s"])
+    times = [("failure.rate_persistence_s", persistence, persistence, " is"),
+             ("sensors.star_tracker.rate_hz", rate, 1.0 / rate,
+              f": its period 1/rate_hz, {1.0 / rate:.3g} s, is")]
+    for name, sc in cfg["scenarios"].items():
+        times += [(f"scenarios.{name}.burn", sc["burn"], float(b), f": its {b!r} s is")
+                  for b in sc["burn"]]
+    for key, value, t, what in times:
+        if not t / ts <= MAX_TIME_SAMPLES:
+            raise ConfigError(
+                f"config key {key!r}: value {value!r}{what} {t / ts:.3g} samples (ts = {ts!r} "
+                f"s), more than {MAX_TIME_SAMPLES:.0e}: the simulator counts samples in 64-bit "
+                "integers"
+            )
+    for name, sc in cfg["scenarios"].items():
+        for k in ("prbs_hold_s", "setpoint_period_s"):
+            if not float(sc[k]) <= MAX_HOLD_RUNS * ts * n:
+                raise ConfigError(
+                    f"config key 'scenarios.{name}.{k}': value {sc[k]!r} is longer than "
+                    f"{MAX_HOLD_RUNS} runs (n_samples × ts = {ts * n:g} s): past the run it acts "
+                    f"as the run's length, and the simulator would lay it out over "
+                    f"{float(sc[k]) / ts:.3g} samples of every run; at most "
+                    f"{MAX_HOLD_RUNS * ts * n:g} s"
+                )
 
 
 def _check_grid(key: str, spec: Any) -> None:
@@ -182,93 +229,27 @@ def lecture_tables(cfg: Mapping[str, Any]) -> bool:
     return bool((cfg.get("tables") or {}).get("lecture", True))
 
 
-#: Telemetry one simulated batch (a cell, a shard) may hold, GiB: a stage holds a batch's
-#: telemetry and its residuals at once, and a few times this fits a workstation's memory.
-MAX_BATCH_GIB = 4.0
-
-
-#: Campaign shards: each is a file (and under the SLURM profile a Snakemake job); beyond this
-#: the DAG alone takes minutes and gigabytes to build.
-MAX_SHARDS = 100_000
-
-
-def _check_batches(cfg: Mapping[str, Any]) -> None:
-    n = int(cfg["n_samples"])
-    per_run = n * len(signals.COLUMNS) * 8 / 2**30
-    c, t = cfg["campaign"], cfg["tuning"]
-    for key, runs in (("campaign.batch_runs",
-                       min(int(c["batch_runs"]), int(c["shard_size"]), int(c["runs"]))),
-                      ("tuning.runs", int(t["runs"])),
-                      ("tuning.fault_free_runs", int(t["fault_free_runs"])),
-                      ("tuning.validation_runs", int(t["validation_runs"])),
-                      ("design.runs", int(cfg["design"]["runs"]))):
-        if runs * per_run > MAX_BATCH_GIB:
-            raise ConfigError(
-                f"config key {key!r}: value {runs} runs of n_samples {n} is "
-                f"{runs * per_run:.1f} GiB of telemetry in one batch (at most "
-                f"{MAX_BATCH_GIB:g} GiB; fewer runs, or for the campaign a smaller batch_runs)"
-            )
-    chunks = -(-int(c["runs"]) // int(c["shard_size"]))
-    count = chunks * (1 + len(c["faults"]) * len(c["fault_times"]))
-    if count > MAX_SHARDS:
-        raise ConfigError(
-            f"config key 'campaign.runs': value {c['runs']} in shards of campaign.shard_size "
-            f"{c['shard_size']} makes {count} shards (at most {MAX_SHARDS}; a larger "
-            "shard_size)"
-        )
-
-
 #: A name that becomes file names: the whole of it (the schema's ``^…$`` also lets a name
 #: end in a newline, since Python's ``$`` matches before one).
 _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
-#: Memory of a datasets job (the rule's ``mem_mb``), MB, and what it takes: the interpreter
-#: and libraries, and per sample of a run its telemetry and the simulator's and the files'
-#: copies of it (measured on the tune scenario: 24 runs × 10 000 samples took 318 MB more
-#: than 8 runs).
-DATASETS_MEM_MB = 2000
-_DATASETS_BASE_MB, _BYTES_PER_SAMPLE = 260.0, 1400.0
-
-
-def dataset_memory_mb(runs: int, n_samples: int) -> float:
-    """Estimated peak memory of the datasets job of a scenario, MB."""
-    return _DATASETS_BASE_MB + runs * n_samples * _BYTES_PER_SAMPLE / 1e6
-
-
-def _check_dataset_memory(cfg: Mapping[str, Any]) -> None:
-    n = int(cfg["n_samples"])
-    for name, scen in cfg["scenarios"].items():
-        runs = int(scen.get("runs", 1))
-        need = dataset_memory_mb(runs, n)
-        if need > DATASETS_MEM_MB:
-            fit = int((DATASETS_MEM_MB - _DATASETS_BASE_MB) * 1e6 / (n * _BYTES_PER_SAMPLE))
-            raise ConfigError(
-                f"config key 'scenarios.{name}.runs': value {runs} needs about {need / 1e3:.1f} "
-                f"GB in one datasets job ({runs} runs × {n} samples), more than its "
-                f"{DATASETS_MEM_MB} MB: at most {fit} runs of {n} samples fit")
-
-
-#: CPU of one Monte-Carlo run, simulated and judged under every setting, ms
-#: (``benchmarks/bench_campaign.py --jobs`` on the default study).
-MS_PER_RUN = 15.0
-
-
-def campaign_runs(cfg: Mapping[str, Any]) -> int:
-    """Monte-Carlo runs of the campaign: every faulty cell's and the fault-free cell's."""
+def _check_false_alarm(cfg: Mapping[str, Any]) -> None:
+    # The conformal scale is the ⌈(n + 1)(1 − α)⌉-th of n levels (detection.calibration).
+    fa = cfg["tuning"]["false_alarm"]
+    inv = 1.0 / float(fa["alpha"])  # infinite for a subnormal alpha
+    need = math.ceil(inv - 1e-9) - 1 if math.isfinite(inv) else math.inf
+    if int(fa["calibration_runs"]) < need:
+        raise ConfigError(
+            f"config key 'tuning.false_alarm.calibration_runs': value {fa['calibration_runs']} "
+            f"cannot bound a per-run false alarm of tuning.false_alarm.alpha {fa['alpha']!r}: "
+            f"it needs at least {need} fault-free calibration runs")
     c = cfg["campaign"]
-    return int(c["runs"]) * (len(c["faults"]) * len(c["fault_times"]) + 1)
-
-
-def campaign_cpu_hours(cfg: Mapping[str, Any]) -> float:
-    """The campaign's CPU at :data:`MS_PER_RUN`, hours."""
-    return campaign_runs(cfg) * MS_PER_RUN / 3.6e6
-
-
-def campaign_estimate(cfg: Mapping[str, Any]) -> str:
-    """The campaign's size in a line: its runs and their CPU."""
-    return (f"campaign: {campaign_runs(cfg)} Monte-Carlo runs, about "
-            f"{campaign_cpu_hours(cfg):.3g} CPU-hours at {MS_PER_RUN:g} ms a run")
+    if int(c["fault_free_runs"]) < int(c["runs"]):
+        raise ConfigError(
+            f"config key 'campaign.fault_free_runs': value {c['fault_free_runs']} is below "
+            f"campaign.runs {c['runs']} (the faulty cells' plants are the first fault-free "
+            "runs)")
 
 
 def _check_names(cfg: Mapping[str, Any]) -> None:
@@ -293,6 +274,12 @@ def _check_cusum(cusum: Mapping[str, Any]) -> None:
 
 
 def _check_ident(ident: Mapping[str, Any]) -> None:
+    # The schema's integers include 2.0; the order sweep counts with them (range()).
+    for key in ("orders", "pem_orders", "eiv_orders"):
+        for v in ident[key]:
+            if not isinstance(v, int):
+                raise ConfigError(f"config key 'ident.{key}': value {list(ident[key])} holds "
+                                  f"{v!r}, not an integer (write {int(v)})")
     lo, hi = ident["orders"]
     if lo > hi:
         raise ConfigError(f"config key 'ident.orders': value {[lo, hi]} is not [min, max]")
@@ -433,11 +420,14 @@ def check(cfg: Mapping[str, Any]) -> None:
     with np.errstate(all="ignore"):
         _check_inertia(cfg)
         _check_thrusters(cfg)
+        _check_scatter(cfg)
         _check_sample_time(cfg)
         _check_faults(cfg)
         _check_fault_times(cfg)
         _check_batches(cfg)
+        _check_false_alarm(cfg)
         _check_windows(cfg)
+        _check_durations(cfg)
         for key in ("sigma_grid", "th_grid"):
             _check_grid(f"tuning.{key}", cfg["tuning"][key])
         _check_names(cfg)
@@ -445,6 +435,7 @@ def check(cfg: Mapping[str, Any]) -> None:
         _check_ident(cfg["ident"])
         _check_cusum(cfg["tuning"]["cusum"])
         _check_design(cfg)
+        _check_job_memory(cfg)
         _check_coverage(cfg)
         _check_fixed(cfg)
         if lecture_tables(cfg):

@@ -64,6 +64,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from mexfdi.detection.actuator_signature import SignatureSystem, input_change
+from mexfdi.detection.calibration import Calibration
 from mexfdi.detection.evaluation import Arr
 from mexfdi.detection.phase_whitening import bins, fit_bins, whiten_by_bin
 from mexfdi.detection.schedule import ModeSchedule
@@ -340,6 +341,7 @@ class FaultCusum(FaultTest, Resumable):
     margin: float = json_field("num")
     floor: float = json_field("num")
     isolation: int = json_field("int", default=10)
+    calibration: Calibration | None = json_field("calibration", default=None)
 
     def __post_init__(self) -> None:
         nb = len(self.modes) * len(self.edges) + 1
@@ -551,4 +553,5 @@ class FaultCusum(FaultTest, Resumable):
                 f"flight mode and time in it ({len(self.edges)} bins), bias removed over "
                 f"{self.bias_window:g} samples; thresholds {self.margin:g} × the fault-free "
                 f"envelope, at least ln ARL₀ = {self.floor:.1f} ({per_mode}); decision over "
-                f"the first {self.isolation} samples of each alarm episode.")
+                f"the first {self.isolation} samples of each alarm episode."
+                f"{self.calibration_note()}")

@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi.detection.calibration import Calibration
 from mexfdi.detection.evaluation import Arr, EvaluationError, fault_free_samples
 from mexfdi.detection.schedule import ModeSchedule
 from mexfdi.detection.setting import FaultTest, Inputs, Tuning
@@ -125,6 +126,7 @@ class Matched(FaultTest):
     schedule: ModeSchedule = json_field("schedule")
     margin: float = json_field("num")
     isolation: int = json_field("int", default=10)
+    calibration: Calibration | None = json_field("calibration", default=None)
 
     @property
     def lam(self) -> float:
@@ -263,7 +265,7 @@ class Matched(FaultTest):
         return (f"Signature-matched test: weighted mean over {self.window:g} samples, "
                 f"thresholds {self.margin:g} × the fault-free envelope by flight mode and "
                 f"time in it, σ ({per_mode}); decision over the first {self.isolation} samples "
-                f"of each alarm episode{clip}.")
+                f"of each alarm episode{clip}.{self.calibration_note()}")
 
 
 def _fault_directions(

@@ -195,6 +195,12 @@ class ModeSchedule:
             for m, h in zip(self.modes, self.h, strict=True)
         )
 
+    def scaled(self, c: float) -> ModeSchedule:
+        """The same schedule with every threshold × ``c`` (> 0)."""
+        if not c > 0.0:
+            raise ScheduleError(f"schedule: scale {c!r} must be > 0")
+        return ModeSchedule(self.modes, self.starts, tuple(h * c for h in self.h))
+
     def floored(self, floor: float) -> ModeSchedule:
         """The same schedule with every threshold at least ``floor`` (> 0)."""
         return ModeSchedule(self.modes, self.starts, tuple(np.maximum(h, floor) for h in self.h))

@@ -16,6 +16,7 @@ itself from a :class:`Tuning` (:meth:`SettingKind.tune`) and is registered by on
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mexfdi.detection.calibration import Calibration
 from mexfdi.detection.setting_fields import JsonSetting
 from mexfdi.telemetry import Telemetry
 
@@ -158,12 +160,25 @@ class ChannelSetting(SettingKind):
 class FaultTest(SettingKind):
     """A kind with one statistic per fault, which decides the fault itself.
 
-    Attributes ``faults`` (the detector's) and ``isolation`` (samples of the decision at the
-    start of an alarm episode) are fields of the subclass.
+    Attributes ``faults`` (the detector's), ``isolation`` (samples of the decision at the
+    start of an alarm episode), ``schedule`` (its thresholds) and ``calibration`` (how they
+    were scaled, or None) are fields of the subclass.
     """
 
     faults: tuple[str, ...]
     isolation: int
+    calibration: Calibration | None
+
+    def calibrated(self, calibration: Calibration) -> Self:
+        """The test with its thresholds × ``calibration.scale``, the calibration recorded
+        (:mod:`mexfdi.detection.calibration`)."""
+        schedule = self.schedule.scaled(calibration.scale)  # type: ignore[attr-defined]
+        return dataclasses.replace(self, schedule=schedule,  # type: ignore[type-var]
+                                   calibration=calibration)
+
+    def calibration_note(self) -> str:
+        """`` Thresholds scaled × c for …`` where the thresholds were calibrated, else ``""``."""
+        return "" if self.calibration is None else f" Thresholds {self.calibration.describe()}."
 
     @abstractmethod
     def fault_statistics(

@@ -5,11 +5,11 @@ A field spec maps each field name to its type: "num" a finite number, "int" an i
 "count" an integer ≥ 0, "ints" a non-empty list of integers, "array" a rectangular nested
 list of numbers (its shape checked by the setting), "str" a string, "optnum" a positive
 number or null (∞), "schedule" the object of a :class:`~mexfdi.detection.schedule.ModeSchedule`
-(checked when it is built), "strs" / "bools" a
-non-empty list of strings / booleans, "fbools" booleans one per entry of the setting's
-``faults`` (their number checked after every other field), "vec" numbers per residual
-component (k,), "mat" a (k, k) matrix, "fmat" a (faults, k) matrix. Numbers in lists may be
-infinite, never NaN. The field ``text`` is the setting's :meth:`describe`.
+(checked when it is built), "calibration" a :class:`~mexfdi.detection.calibration.Calibration`
+object or null, "strs" / "bools" a non-empty list of strings / booleans, "fbools" booleans one
+per entry of the setting's ``faults`` (their number checked after every other field), "vec"
+numbers per residual component (k,), "mat" a (k, k) matrix, "fmat" a (faults, k) matrix.
+Numbers in lists may be infinite, never NaN. The field ``text`` is the setting's :meth:`describe`.
 
 A setting declares each field once, as a dataclass field with its type
 (``mean: Arr = json_field("vec")``); :attr:`JsonSetting.FIELDS` reads them off in declaration
@@ -26,6 +26,7 @@ from typing import Any, Self
 
 import numpy as np
 
+from mexfdi.detection.calibration import Calibration
 from mexfdi.detection.schedule import ModeSchedule
 from mexfdi.errors import SettingFieldError
 
@@ -119,6 +120,11 @@ def check_fields(d: Mapping[str, Any], fields: Mapping[str, str], k: int | None 
             raise SettingFieldError(f"{at} is {v!r}, expected a positive number or null")
         if ftype == "schedule" and not isinstance(v, dict):
             raise SettingFieldError(f"{at} is {str(v)[:60]!r}, expected an object")
+        if ftype == "calibration" and v is not None:
+            try:
+                Calibration.from_dict(v)
+            except ValueError as exc:
+                raise SettingFieldError(f"{at}: {exc}") from exc
         if ftype in ("strs", "bools", "fbools"):
             want = str if ftype == "strs" else bool
             if not (isinstance(v, list) and v and all(isinstance(x, want) for x in v)):
@@ -141,8 +147,8 @@ def _encode(v: Any, ftype: str) -> Any:
         return list(v)
     if ftype == "optnum":
         return v if np.isfinite(v) else None
-    if ftype == "schedule":
-        return v.to_dict()
+    if ftype in ("schedule", "calibration"):
+        return None if v is None else v.to_dict()
     return v
 
 
@@ -159,6 +165,8 @@ def _decode(v: Any, ftype: str) -> Any:
         return np.inf if v is None else float(v)
     if ftype == "schedule":
         return ModeSchedule.from_dict(v)
+    if ftype == "calibration":
+        return None if v is None else Calibration.from_dict(v)
     if ftype == "num":
         return float(v)
     if ftype in ("int", "count"):

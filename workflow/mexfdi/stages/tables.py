@@ -43,6 +43,13 @@ MC_EXTRA = (
     "detection_time_p50", "detection_time_p90", "fault_free_runs",
     "detected_before_failure_rate", "dormant_rate", "median_detection_time",
 )
+#: A headline table's columns: the false-alarm rate with its 95 % upper bound and the
+#: fault-free runs it rests on side by side, then the rest.
+_BESIDE_FA = ("false_alarm_rate_hi", "fault_free_runs")
+HEADLINE_COLUMNS = (
+    *MC_COLUMNS[:3], *_BESIDE_FA, *MC_COLUMNS[3:],
+    *(c for c in MC_EXTRA if c not in _BESIDE_FA),
+)
 SINGLE_COLUMNS = (
     "fault_case", "fault_time", "failure_criterion", "max_disturbance_time", "max_depointing",
     "max_rate", "min_detection_delay", "fault_detection", "fault_isolation",
@@ -261,7 +268,7 @@ def _write_headline(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any],
                      math.nan, setting_key=setting)
     cells = _cells(cfg, faults)
     body = monte_carlo_rows(rows, detector, setting, cells, spec)
-    cols = (*MC_COLUMNS, *MC_EXTRA)
+    cols = HEADLINE_COLUMNS
     notes = [thresholds[detector]["settings"][setting]["text"],
              "Headline: the detector's best setting on the held-out tuning runs (false alarm, "
              "then missed, then wrong isolation, then detection time).", *extra, CPU_NOTE]

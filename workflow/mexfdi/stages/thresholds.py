@@ -5,8 +5,10 @@ The candidate bands are computed from the fault-free residuals of the tuning dat
 (``results/data/tune.parquet``); they are scored on *other* runs of the tuning stream
 (fault-free and with every fault at every fault time, run indices from
 ``tuning.first_run``), and the chosen value is validated on a second held-out set drawn
-from its own stream (``tune-validation``). No seed of the identification, validation or
-campaign data is used.
+from its own stream (``tune-validation``). The fault tests' thresholds are then scaled for a
+stated per-run false-alarm probability on fault-free plants of a third stream
+(``tune-calibration``, :func:`calibrated_tests`). No seed of the identification, validation
+or campaign data is used.
 
 Cost (lexicographic, smaller is better): false-alarm rate, clipped at its target
 (``tuning.false_alarm_target``: any value at or under the target is as good as the target);
@@ -39,8 +41,10 @@ from mexfdi.campaign.metrics import Rates, rates
 from mexfdi.config import Study
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection import kinds
+from mexfdi.detection.calibration import Calibration, conformal_scale, run_levels
 from mexfdi.detection.detector import Detector
-from mexfdi.detection.setting import SettingKind, Tuning
+from mexfdi.detection.directional import components
+from mexfdi.detection.setting import FaultTest, Inputs, SettingKind, Tuning
 from mexfdi.fileio import write_text
 from mexfdi.files import plots
 from mexfdi.residuals.generation import residuals
@@ -48,6 +52,10 @@ from mexfdi.spacecraft import Scenario, nominal_torques
 from mexfdi.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
+
+#: Seed stream of the fault-free plants that set the fault tests' false-alarm scale: a
+#: stream of its own, so neither the tuning's other runs nor the campaign's share one.
+CALIBRATION_STREAM = "tune-calibration"
 
 #: Columns of a trade-off table.
 TRADEOFF_COLUMNS = (
@@ -304,7 +312,7 @@ def tune_detector(
                        out_dir / f"{det.name}_{kind}.png")
         tuned[kind] = res
     sets: dict[str, SettingKind] = {f"tuned_{kind}": res.band for kind, res in tuned.items()}
-    sets.update(fitted_settings(study, det, tune_tel, r_ff, held))
+    sets.update(calibrated_tests(study, det, fitted_settings(study, det, tune_tel, r_ff, held)))
     # The headline setting, chosen on the held-out tuning runs like the bands, and its rates
     # on the second held-out set.
     scores = score_settings(det, _with_statistics(det, held, sets, ts), sets, ts, persistence)
@@ -314,6 +322,40 @@ def tune_detector(
                          persistence)[name]
     log.info("%s: headline setting %s", det.name, name)
     return DetectorThresholds(tuned, sets, Headline(name, scores[name], val))
+
+
+def calibrated_tests(
+    study: Study, det: Detector, sets: Mapping[str, SettingKind]
+) -> dict[str, SettingKind]:
+    """``sets`` with every fault test's thresholds scaled for a per-run false alarm of at
+    most ``tuning.false_alarm.alpha`` (:mod:`mexfdi.detection.calibration`), from
+    ``calibration_runs`` fault-free runs of the tuning scenario on their own seed stream
+    (:data:`CALIBRATION_STREAM`), simulated and judged ``campaign.batch_runs`` at a time."""
+    tests = {name: s for name, s in sets.items() if isinstance(s, FaultTest)}
+    if not tests:
+        return dict(sets)
+    spec, tc = study.cfg["tuning"]["false_alarm"], study.cfg["tuning"]
+    alpha, n = float(spec["alpha"]), int(spec["calibration_runs"])
+    size, persistence = int(study.cfg["campaign"]["batch_runs"]), int(tc["persistence"])
+    scen = study.scenario("tune", CALIBRATION_STREAM)
+    levels: dict[str, list[np.ndarray]] = {name: [] for name in tests}
+    for first in range(0, n, size):
+        res = cell_residuals(det, simulate_cell(study, scen, None, None,
+                                                range(first, min(first + size, n))))
+        r, inputs = components(res.channels), Inputs(mode=res.mode, data=res.data)
+        for name, test in tests.items():
+            g, _ = test.fault_statistics(det.bank, r, inputs, study.ts)
+            h = test.thresholds(res.mode, g.shape[:2])
+            levels[name].append(run_levels(g, h, persistence, det.burn_in))
+        log.info("%s: judged calibration runs %d-%d of %d", det.name, first,
+                 min(first + size, n) - 1, n)
+    out = dict(sets)
+    for name, test in tests.items():
+        c = conformal_scale(np.concatenate(levels[name]), alpha)
+        out[name] = test.calibrated(Calibration(alpha, n, c))
+        log.info("%s: %s thresholds × %.3f for a per-run false alarm <= %g (%d runs)",
+                 det.name, name, c, alpha, n)
+    return out
 
 
 def fitted_settings(
