@@ -36,10 +36,8 @@ FUZZ = settings(max_examples=1500, deadline=None, derandomize=True, database=Non
 
 @functools.cache
 def _base() -> dict[str, Any]:
-    cfg: dict[str, Any] = {}
-    for p in FILES:
-        cfg = config.merge(cfg, config.read(p))
-    return cfg
+    """config/test.yaml merged over config/config.yaml, as the workflow merges them."""
+    return config.merged(*FILES)
 
 
 def _paths(node: Any, path: Path_ = ()) -> Iterator[Path_]:

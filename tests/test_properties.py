@@ -89,10 +89,7 @@ LINEAGE = pytest.mark.xfail(
 @functools.cache
 def _base() -> dict[str, Any]:
     """config/test.yaml merged over config/config.yaml, as the workflow merges them."""
-    cfg: dict[str, Any] = {}
-    for p in FILES:
-        cfg = config.merge(cfg, config.read(p))
-    return cfg
+    return config.merged(*FILES)
 
 
 @functools.cache

@@ -55,6 +55,7 @@ __all__ = [
     "load",
     "loop_spectral_radius",
     "merge",
+    "merged",
     "read",
     "stamp_path",
     "study",
@@ -141,14 +142,26 @@ def load(*paths: str | os.PathLike[str]) -> dict[str, Any]:
     ------
     ConfigError
     """
+    cfg = merged(*paths)
+    if not (len(paths) == 1 and _stamped(paths[0], cfg)):
+        validate(cfg)
+    return cfg
+
+
+def merged(*paths: str | os.PathLike[str]) -> dict[str, Any]:
+    """Config files read and merged (later files override), not validated.
+
+    Raises
+    ------
+    ConfigError
+        A file that cannot be read or does not hold a mapping.
+    """
     cfg: dict[str, Any] = {}
     for p in paths:
         part = read(p)
         if not isinstance(part, dict):
             raise ConfigError(f"config file {os.fspath(p)!r} must hold a mapping, got {part!r}")
         cfg = merge(cfg, part)
-    if not (len(paths) == 1 and _stamped(paths[0], cfg)):
-        validate(cfg)
     return cfg
 
 
