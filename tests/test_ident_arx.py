@@ -133,7 +133,8 @@ def test_canonical_form_same_response_as_arx() -> None:
     np.testing.assert_allclose(ss.markov(20), _impulse(M, 20), atol=1e-11)
     u = rng.normal(size=(200, 2))
     y = _arx_sim(M, u, rng.normal(size=(200, 3)))
-    np.testing.assert_allclose(ss.predict(u, y), M.predict(u, y), atol=1e-10)
+    # zero pre-sample values of the ARX predictor are the canonical form's zero state
+    np.testing.assert_allclose(ss.predict(u, y, ss.x0), M.predict(u, y), atol=1e-10)
     np.testing.assert_allclose(ss.simulate(u), _arx_sim(M, u, np.zeros((200, 3))), atol=1e-10)
     # python-control sees the same system
     assert np.allclose(np.sort_complex(M.to_statespace().poles()), np.sort_complex(M.poles()))
@@ -212,4 +213,4 @@ def test_canonical_form_property(nl, m, na, nb_extra, nk, seed) -> None:
     np.testing.assert_allclose(ss.markov(12), _impulse(M, 12), atol=1e-8)
     u = rng.normal(size=(40, m))
     y = rng.normal(size=(40, nl))
-    np.testing.assert_allclose(ss.predict(u, y), M.predict(u, y), atol=1e-8)
+    np.testing.assert_allclose(ss.predict(u, y, ss.x0), M.predict(u, y), atol=1e-8)

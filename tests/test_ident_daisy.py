@@ -59,7 +59,7 @@ def dryer():
 def test_dryer_order4_arx_and_n4sid(dryer) -> None:
     ui, yi, uv, yv = dryer
     a = mi.arx(ui, yi, 4)
-    s = mi.n4sid(ui, yi, 4, block_rows=20)
+    s = mi.n4sid(ui, yi, 4, block_rows=20, weighting="N4SID")
     # measured: ARX sim 99.31, N4SID sim 99.24, both predictors 99.80
     assert _sim(a.to_statespace_model(), uv, yv)[0] > 98.0
     assert _sim(s, uv, yv)[0] > 98.0
@@ -69,7 +69,7 @@ def test_dryer_order4_arx_and_n4sid(dryer) -> None:
 
 def test_dryer_pem_keeps_quality(dryer) -> None:
     ui, yi, uv, yv = dryer
-    s = mi.n4sid(ui, yi, 4, block_rows=20)
+    s = mi.n4sid(ui, yi, 4, block_rows=20, weighting="N4SID")
     p = mi.pem(ui, yi, s)
     assert p.meta["cost"] <= p.meta["initial_cost"]
     assert _pred(p, uv, yv)[0] > 99.5  # measured 99.80
@@ -87,16 +87,25 @@ def test_robot_arm_orders_4_and_6(robot) -> None:
     # order 6 slightly better. measured: MOESP-4 sim 98.35; N4SID-4 sim 79.4,
     # N4SID-6 sim 96.4 (the unweighted N4SID needs the extra pair of states here).
     m4 = mi.n4sid(ui, yi, 4, block_rows=20, weighting="MOESP")
-    n4 = mi.n4sid(ui, yi, 4, block_rows=20)
-    n6 = mi.n4sid(ui, yi, 6, block_rows=20)
+    n4 = mi.n4sid(ui, yi, 4, block_rows=20, weighting="N4SID")
+    n6 = mi.n4sid(ui, yi, 6, block_rows=20, weighting="N4SID")
     assert _sim(m4, uv, yv)[0] > 96.0
     assert _sim(n6, uv, yv)[0] > 94.0
     assert _sim(n6, uv, yv)[0] > _sim(n4, uv, yv)[0] + 10.0
 
 
+def test_robot_arm_default_weighting_needs_no_extra_states(robot) -> None:
+    # The default weighting (CVA, docs/identification.md "Default weighting") reaches at
+    # order 4 what the unweighted N4SID needs order 6 for. measured: CVA-4 sim 98.35.
+    ui, yi, uv, yv = robot
+    c4 = mi.n4sid(ui, yi, 4, block_rows=20)
+    assert c4.meta["weighting"] == "CVA"
+    assert _sim(c4, uv, yv)[0] > 96.0
+
+
 def test_robot_arm_pem_refines_n4sid(robot) -> None:
     ui, yi, uv, yv = robot
-    s = mi.n4sid(ui, yi, 4, block_rows=20)
+    s = mi.n4sid(ui, yi, 4, block_rows=20, weighting="N4SID")
     # Run to the minimum: at the default 20 iterations the search may still be moving, and
     # where it stops then depends on the machine's rounding.
     p = mi.pem(ui, yi, s, max_iter=50)
@@ -123,7 +132,7 @@ def test_cd_player_arm_closed_loop(cd_player) -> None:
     # repairs most of it. measured (outputs 1, 2): ARX-4 prediction 99.15 / 98.31;
     # N4SID-4 prediction 95.5 / 93.5, simulation 86.9 / 90.9; PEM prediction 98.8 / 97.8.
     a = mi.arx(ui, yi, 4).to_statespace_model()
-    s = mi.n4sid(ui, yi, 4, block_rows=20)
+    s = mi.n4sid(ui, yi, 4, block_rows=20, weighting="N4SID")
     p = mi.pem(ui, yi, s)
     assert np.all(_pred(a, uv, yv) > 97.0)
     assert np.all(_pred(s, uv, yv) > 91.0)

@@ -45,7 +45,8 @@ def test_simulate_matches_python_control(model) -> None:
     sys = model.to_statespace()
     assert sys.dt == pytest.approx(0.1)
     resp = control.forced_response(sys, U=u.T, X0=np.asarray(model.x0))
-    np.testing.assert_allclose(resp.outputs.T, model.simulate(u), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(resp.outputs.T, model.simulate(u, model.x0), rtol=1e-10,
+                               atol=1e-10)
 
 
 def test_noise_inputs_statespace_reproduces_innovation_model(model, innovation_data) -> None:
@@ -57,7 +58,7 @@ def test_noise_inputs_statespace_reproduces_innovation_model(model, innovation_d
     resp = control.forced_response(sys, U=np.hstack([u, e]).T, X0=np.asarray(model.x0))
     np.testing.assert_allclose(resp.outputs.T, y, atol=1e-9)
     # and the one-step predictor returns the innovations
-    np.testing.assert_allclose(y - model.predict(u, y), e, atol=1e-9)
+    np.testing.assert_allclose(y - model.predict(u, y, model.x0), e, atol=1e-9)
 
 
 def test_markov_matches_impulse_response(model) -> None:
@@ -71,13 +72,13 @@ def test_explicit_initial_state(model) -> None:
     u = np.zeros((50, 2))
     y0 = model.simulate(u, x0=np.zeros(4))
     assert np.all(y0 == 0)
-    np.testing.assert_allclose(model.simulate(u)[1], model.C @ model.A @ model.x0)
+    np.testing.assert_allclose(model.simulate(u, model.x0)[1], model.C @ model.A @ model.x0)
 
 
 def test_estimate_initial_state_recovers_x0(model) -> None:
     rng = np.random.default_rng(2)
     u = rng.normal(size=(300, 2))
-    y = model.simulate(u)
+    y = model.simulate(u, model.x0)
     np.testing.assert_allclose(model.estimate_initial_state(u, y, mode="simulate"),
                                model.x0, atol=1e-8)
     np.testing.assert_allclose(model.estimate_initial_state(u, y, mode="predict"),

@@ -78,7 +78,8 @@ def test_exact_recovery_noise_free(exact_case, weighting, bd, poles_close, marko
 
 def test_singular_values_reveal_order_noise_free(exact_case) -> None:
     _, u, y = exact_case
-    sw = n4sid_sweep(u, y, [2, 3, 4, 5], block_rows=8)
+    # Unweighted: CVA's singular values are canonical correlations, all near 1 without noise.
+    sw = n4sid_sweep(u, y, [2, 3, 4, 5], block_rows=8, weighting="N4SID")
     sv = sw.singular_values
     assert sv[3] > 1e-3 * sv[0]
     # The correlation route squares the data, so the "zero" singular values sit at the
@@ -155,6 +156,8 @@ def test_hankel_correlation_property(extra, d, r, seed) -> None:
     np.testing.assert_allclose(hankel_correlation(z, r), Hk @ Hk.T / j, atol=1e-12)
 
 
+# Orders far above the true one fit noise, and some come out unstable: expected here.
+@pytest.mark.filterwarnings("ignore::mexfdi.ident.errors.UnstableModelWarning")
 @pytest.mark.parametrize(("weighting", "feedthrough"), [("N4SID", False), ("MOESP", True),
                                                         ("CVA", False)])
 def test_sweep_entries_equal_single_order_models_tightly(noisy_case, weighting,

@@ -27,7 +27,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from .canonical import arx_observability_form
-from .errors import IdentificationError, as_io_data, check_order
+from .errors import IdentificationError, as_io_data, check_order, sweep_index
 from .model import StateSpaceModel
 
 __all__ = ["ArxModel", "ArxSweep", "arx", "arx_sweep"]
@@ -185,9 +185,12 @@ class ArxModel:
                 yhat[lag:] += d.u[: N - lag] @ self.beta[:, :, k].T
         return yhat
 
-    def simulate(self, u: ArrayLike, x0: ArrayLike | None = None) -> NDArray[np.float64]:
-        """Free-run response (zero initial conditions unless ``x0`` is given), shape (N, l)."""
-        return self._ss.simulate(u, x0)
+    def simulate(self, u: ArrayLike, x0: ArrayLike | None = None, *,
+                 y: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Free-run response of the canonical form, shape (N, l): from ``x0``, or from the
+        initial state estimated on ``(u, y)`` if ``y`` is given, else from rest
+        (:meth:`StateSpaceModel.simulate`)."""
+        return self._ss.simulate(u, x0, y=y)
 
 
 @dataclass(frozen=True, eq=False)
@@ -212,7 +215,7 @@ class ArxSweep:
     n_used: int
 
     def __getitem__(self, order: int) -> ArxModel:
-        return self.models[self.orders.index(order)]
+        return self.models[sweep_index(self.orders, order)]
 
 
 def _regressor(
@@ -276,7 +279,9 @@ def arx_sweep(
     orders : iterable of int or int
         Orders to return; an int ``n_max`` means ``1 .. n_max``.
     nk : int
-        Input delay (0 = feedthrough).
+        Input delay (0 = feedthrough). **Set** ``nk=0`` **on real data with a direct
+        term**: the default 1 suits zero-order-hold sampled plants, as the study's; compare
+        both on validation data.
     ts : float
         Sample time, s.
 
@@ -347,6 +352,9 @@ def arx(
         Number of output lags (1 .. na) and input lags (nk .. nk+nb-1).
     nk : int
         Input delay in samples; 0 estimates a direct feedthrough ``D = beta[:, :, 0]``.
+        **Set** ``nk=0`` **on real data with a direct term**: the default 1 (no
+        feedthrough) suits zero-order-hold sampled plants, as the study's, and costs many
+        validation VAF points where the output responds within its sample.
     ts : float
         Sample time, s.
 

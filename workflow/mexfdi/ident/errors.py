@@ -1,8 +1,9 @@
 """Typed errors and input validation for :mod:`mexfdi.ident`.
 
-Every public estimator funnels its data through :func:`as_io_data` so that a bad call stops
-with a message naming the argument and the offending value instead of a LinAlgError deep
-inside a factorisation.
+Every public estimator funnels its data through :func:`as_io_data` and its settings through
+:func:`check_order`, :func:`check_flag` and :func:`check_choice`, so that a bad call stops
+with a message naming the argument, the offending value and what was expected instead of a
+LinAlgError deep inside a factorisation (or a truthy string silently taken for ``True``).
 """
 
 from __future__ import annotations
@@ -19,9 +20,22 @@ __all__ = [
     "IoData",
     "ModelFileError",
     "SweepFileError",
+    "UnstableModelError",
+    "UnstableModelWarning",
     "as_io_data",
+    "check_choice",
+    "check_flag",
     "check_order",
+    "sweep_index",
 ]
+
+
+class UnstableModelWarning(UserWarning):
+    """An estimator returned a model with ``ρ(A) >= 1`` from output data that do not grow."""
+
+
+class UnstableModelError(IdentificationError):
+    """The same as :class:`UnstableModelWarning`, raised where the caller asked to refuse."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,6 +122,15 @@ def as_io_data(
     """
     ua = _as_2d("u", u)
     ya = _as_2d("y", y)
+    for name, a, what in (("u", ua, "inputs"), ("y", ya, "outputs")):
+        # A record with more channels than samples cannot be identified; it is nearly
+        # always an array passed as (channels, samples).
+        if a.shape[1] > a.shape[0]:
+            raise IdentificationError(
+                f"{name}: shape {a.shape} has more channels ({a.shape[1]}) than samples "
+                f"({a.shape[0]}); expected (samples, {what}): pass {name}.T if it is "
+                "transposed"
+            )
     if ua.shape[0] != ya.shape[0]:
         raise IdentificationError(
             f"u and y: mismatched lengths, u has {ua.shape[0]} samples, y has {ya.shape[0]}"
@@ -128,9 +151,46 @@ def as_io_data(
 
 
 def check_order(name: str, value: object, *, minimum: int = 1) -> int:
-    """Return ``value`` as an int ``>= minimum`` or raise :class:`IdentificationError`."""
+    """Return ``value`` as an int ``>= minimum`` or raise :class:`IdentificationError`.
+
+    An integral float (``7.0``, e.g. read from a table or computed) is that integer; a
+    fractional one, a bool or a string is refused.
+    """
+    if isinstance(value, float | np.floating) and np.isfinite(value) and float(value).is_integer():
+        value = int(value)
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise IdentificationError(f"{name}: expected an integer, got {value!r}")
+        raise IdentificationError(
+            f"{name}: expected an integer >= {minimum} (or an integral float such as 7.0), "
+            f"got {value!r}"
+        )
     if int(value) < minimum:
         raise IdentificationError(f"{name}: must be >= {minimum}, got {value!r}")
     return int(value)
+
+
+def check_flag(name: str, value: object) -> bool:
+    """Return ``value`` if it is a bool (Python or numpy), else raise
+    :class:`IdentificationError`: a string such as ``"no"`` is truthy and would otherwise
+    switch the option on."""
+    if not isinstance(value, bool | np.bool_):
+        raise IdentificationError(f"{name}: expected True or False, got {value!r}")
+    return bool(value)
+
+
+def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
+    """Return ``value`` if it is one of ``choices`` (case-sensitive), else raise
+    :class:`IdentificationError` naming them."""
+    if not isinstance(value, str) or value not in choices:
+        raise IdentificationError(f"{name}: expected one of {choices}, got {value!r}")
+    return value
+
+
+def sweep_index(orders: tuple[int, ...], order: object) -> int:
+    """Position of ``order`` in a sweep's ``orders``, or an :class:`IdentificationError`
+    naming the order asked for and the orders fitted."""
+    n = check_order("order", order)
+    if n not in orders:
+        raise IdentificationError(
+            f"order: {n} was not fitted by this sweep; expected one of {orders}"
+        )
+    return orders.index(n)

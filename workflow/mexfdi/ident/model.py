@@ -178,7 +178,8 @@ class StateSpaceModel(Dimensions):
     H : ndarray, shape (n, l)
         Innovation (Kalman) gain.
     x0 : ndarray, shape (n,)
-        Initial state of the record the model was estimated on.
+        Initial state of the record the model was estimated on (not used by default on
+        other records: :meth:`predict` and :meth:`simulate` estimate it on the data given).
     ts : float
         Sample time in seconds.
     meta : mapping
@@ -283,29 +284,48 @@ class StateSpaceModel(Dimensions):
             )
         return ya
 
-    def _x0(self, x0: ArrayLike | None) -> NDArray[np.float64]:
-        if x0 is None:
-            return np.asarray(self.x0)
+    def _x0(self, x0: ArrayLike) -> NDArray[np.float64]:
         xa = np.asarray(x0, dtype=np.float64).reshape(-1)
         if xa.shape != (self.n_states,):
             raise IdentificationError(f"x0: expected shape ({self.n_states},), got {xa.shape}")
         return xa
 
-    def simulate(self, u: ArrayLike, x0: ArrayLike | None = None) -> NDArray[np.float64]:
+    def simulate(self, u: ArrayLike, x0: ArrayLike | None = None, *,
+                 y: ArrayLike | None = None) -> NDArray[np.float64]:
         """Free-run (noise-free) response.
 
         Parameters
         ----------
         u : array_like, shape (samples, inputs)
         x0 : array_like, shape (n,), optional
-            Initial state; defaults to ``self.x0``.
+            Initial state. Default: the least-squares initial state of the free run on
+            ``(u, y)`` if ``y`` is given (:meth:`estimate_initial_state`, ``mode="simulate"``),
+            else zero. The model's own ``x0`` belongs to the record it was estimated on;
+            pass ``x0=model.x0`` to simulate that record from it.
+        y : array_like, shape (samples, outputs), optional
+            Measured output of the same record, only to estimate ``x0`` from.
 
         Returns
         -------
         ndarray, shape (samples, outputs)
+
+        Raises
+        ------
+        IdentificationError
+            Wrong shapes, or both ``x0`` and ``y`` given.
         """
         ua = self._check_u(u)
-        X = run_state_recursion(self.A, ua @ self.B.T, self._x0(x0))
+        if x0 is not None and y is not None:
+            raise IdentificationError(
+                "x0, y: expected at most one (y is only used to estimate x0), got both"
+            )
+        if x0 is not None:
+            start = self._x0(x0)
+        elif y is not None:
+            start = self.estimate_initial_state(ua, y, mode="simulate")
+        else:
+            start = np.zeros(self.n_states)
+        X = run_state_recursion(self.A, ua @ self.B.T, start)
         return X @ self.C.T + ua @ self.D.T
 
     def predict(
@@ -318,7 +338,10 @@ class StateSpaceModel(Dimensions):
         u : array_like, shape (samples, inputs)
         y : array_like, shape (samples, outputs)
         x0 : array_like, shape (n,), optional
-            Initial predictor state; defaults to ``self.x0``.
+            Initial predictor state. Default: its least-squares estimate on ``(u, y)``
+            (:meth:`estimate_initial_state`, ``mode="predict"``), so that validation data are
+            not predicted from the estimation record's state; pass ``x0=model.x0`` on the
+            estimation record itself.
 
         Returns
         -------
@@ -326,10 +349,12 @@ class StateSpaceModel(Dimensions):
         """
         ua = self._check_u(u)
         ya = self._check_y(y, ua.shape[0])
+        start = (self.estimate_initial_state(ua, ya, mode="predict") if x0 is None
+                 else self._x0(x0))
         K = self.H
         F = self.A - K @ self.C
         W = ua @ (self.B - K @ self.D).T + ya @ K.T
-        X = run_state_recursion(F, W, self._x0(x0))
+        X = run_state_recursion(F, W, start)
         return X @ self.C.T + ua @ self.D.T
 
     def estimate_initial_state(

@@ -39,6 +39,7 @@ Automatica 40(9), 2004.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import pairwise
@@ -52,11 +53,13 @@ from numpy.typing import ArrayLike, NDArray
 from mexfdi import blas
 
 from .equation_error import ArxModel
-from .errors import IdentificationError, IoData, as_io_data, check_order
+from .errors import IdentificationError, IoData, as_io_data, check_flag, check_order
 from .linalg import modal_form, spectral_radius
 from .model import StateSpaceModel, run_state_recursion
 
 __all__ = ["pem", "pem_cost"]
+
+log = logging.getLogger(__name__)
 
 #: Samples per update of the normal equations' sums (one ``syrk`` of ``ψ W^{1/2}``).
 _CHUNK = 512
@@ -490,7 +493,9 @@ def pem(
     -------
     StateSpaceModel
         ``meta`` holds ``initial_cost``, ``cost``, ``iterations``, ``stop`` (reason),
-        ``n_params`` (free parameters of the DDLC chart) and ``cost_history``.
+        ``n_params`` (free parameters of the DDLC chart) and ``cost_history``. A stop at
+        ``max_iter`` before convergence is also logged as a warning (logger
+        ``mexfdi.ident.prediction_error``).
 
     Raises
     ------
@@ -499,7 +504,8 @@ def pem(
     """
     max_iter = check_order("max_iter", max_iter, minimum=0)
     M0, d = _start_model(init, u, y)
-    with_d = bool(np.any(M0.D != 0)) if estimate_d is None else bool(estimate_d)
+    with_d = (bool(np.any(M0.D != 0)) if estimate_d is None
+              else check_flag("estimate_d", estimate_d))
     n = M0.n_states
     layout = _Layout(n, M0.n_inputs, M0.n_outputs, with_d)
     D_fixed = np.array(M0.D)
@@ -510,6 +516,13 @@ def pem(
     run = _minimise(layout, p, D_fixed, d, start, max_iter, tol)
     # Steps are only accepted when the cost decreases, so this is an invariant.
     assert run.cost <= start.cost, (run.cost, start.cost)
+    if max_iter and run.stop == "max_iter":
+        # Not an error (the cost did decrease), but the model is not at the minimum.
+        log.warning("pem: stopped at max_iter=%d before converging (last relative decrease "
+                    "%.3g >= tol=%.3g, cost %.6g from %.6g, order %d); raise max_iter to "
+                    "reach the minimum", max_iter,
+                    (run.history[-2] - run.history[-1]) / run.history[-2], tol, run.cost,
+                    start.cost, n)
     A, B, C, D, H, x0 = layout.unpack(run.p, D_fixed)
     meta: dict[str, Any] = dict(M0.meta)
     meta.update(

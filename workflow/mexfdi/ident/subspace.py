@@ -22,7 +22,8 @@ ch. 9.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import warnings
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,16 +31,31 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import IdentificationError, IoData, as_io_data, check_order
+from .errors import (
+    IdentificationError,
+    IoData,
+    UnstableModelError,
+    UnstableModelWarning,
+    as_io_data,
+    check_choice,
+    check_flag,
+    check_order,
+    sweep_index,
+)
 from .initial_state import initial_state_predict
 from .linalg import RCOND, RowBasis, lstsq, oblique, perp, solve_triangular, spectral_radius
 from .model import StateSpaceModel
 from .riccati import dare_doubling_batch, kalman_gain_joint, riccati_problem
 
-__all__ = ["N4sidSweep", "hankel_correlation", "n4sid", "n4sid_sweep"]
+__all__ = ["N4sidSweep", "hankel_correlation", "n4sid", "n4sid_sweep", "output_grows",
+           "stability_guard"]
 
 Arr = NDArray[np.float64]
-_WEIGHTINGS = ("N4SID", "MOESP", "CVA")
+_WEIGHTINGS = ("CVA", "MOESP", "N4SID")
+_UNSTABLE = ("warn", "raise", "ignore")
+#: Growth of the output's RMS (last quarter of the record over its first half) above which
+#: the data are taken to come from an unstable plant (:func:`output_grows`).
+GROWTH_RATIO = 10.0
 
 
 def hankel_correlation(z: NDArray[np.float64], rows: int) -> NDArray[np.float64]:
@@ -139,7 +155,65 @@ class N4sidSweep:
     singular_values: NDArray[np.float64]
 
     def __getitem__(self, order: int) -> StateSpaceModel:
-        return self.models[self.orders.index(order)]
+        return self.models[sweep_index(self.orders, order)]
+
+
+def output_grows(y: NDArray[np.float64]) -> bool:
+    """Whether the record looks like an unstable plant's: for some output the RMS of the last
+    quarter exceeds :data:`GROWTH_RATIO` times the RMS of the first half.
+
+    Parameters
+    ----------
+    y : ndarray, shape (samples, outputs)
+
+    Notes
+    -----
+    A stable plant driven by a stationary input gives a ratio near 1; an unstable one in
+    open loop grows like ``ρ(A)^t``. Closed-loop data of an unstable plant do not grow
+    although its model is rightly unstable: that is what ``unstable="ignore"`` is for.
+    """
+    N = y.shape[0]
+    if N < 4:
+        return False
+    head = np.sqrt(np.mean(y[: N // 2] ** 2, axis=0))
+    tail = np.sqrt(np.mean(y[N - N // 4 :] ** 2, axis=0))
+    return bool(np.any(tail > GROWTH_RATIO * head))
+
+
+def stability_guard(models: Sequence[StateSpaceModel], y: NDArray[np.float64],
+                    unstable: str) -> None:
+    """Warn about, or refuse, models with ``ρ(A) >= 1`` estimated from output data that do
+    not grow (:func:`output_grows`): their free run diverges although the plant does not.
+
+    Parameters
+    ----------
+    models : sequence of StateSpaceModel
+        One sweep's models; ``meta`` may name the method, weighting and block rows.
+    y : ndarray, shape (samples, outputs)
+        The output record they were estimated on.
+    unstable : {"warn", "raise", "ignore"}
+        ``"warn"``: one :class:`~mexfdi.ident.errors.UnstableModelWarning` naming every
+        unstable order; ``"raise"``: :class:`~mexfdi.ident.errors.UnstableModelError`;
+        ``"ignore"``: nothing.
+    """
+    unstable = check_choice("unstable", unstable, _UNSTABLE)
+    if unstable == "ignore" or not models:
+        return
+    radii = [(int(M.n_states), spectral_radius(M.A)) for M in models]
+    bad = [(n, r) for n, r in radii if not r < 1.0]
+    if not bad or output_grows(y):
+        return
+    meta = models[0].meta
+    where = ", ".join(f"{k} {meta[k]!r}" for k in ("method", "weighting", "block_rows")
+                      if k in meta)
+    orders = ", ".join(f"order {n}: ρ(A) = {r:.6g}" for n, r in bad)
+    others = " or ".join(repr(w) for w in _WEIGHTINGS if w != meta.get("weighting"))
+    msg = (f"unstable model from output data that do not grow ({where}; {orders}): its "
+           f"free run diverges. Try weighting={others}, other block_rows or another order; "
+           "for an unstable plant (closed-loop data) pass unstable='ignore'")
+    if unstable == "raise":
+        raise UnstableModelError(msg)
+    warnings.warn(msg, UnstableModelWarning, stacklevel=3)
 
 
 def n4sid_sweep(
@@ -148,11 +222,12 @@ def n4sid_sweep(
     orders: Iterable[int] | int,
     *,
     block_rows: int = 20,
-    weighting: str = "N4SID",
+    weighting: str = "CVA",
     feedthrough: bool = False,
     estimate_x0: bool = True,
     bd: str = "moesp",
     ts: float = 1.0,
+    unstable: str = "warn",
 ) -> N4sidSweep:
     """Subspace models for many orders from one factorisation and one SVD.
 
@@ -165,13 +240,21 @@ def n4sid_sweep(
         ``<= l·(block_rows - 1)``.
     block_rows : int
         Block rows ``i`` of the past/future Hankel matrices (Van Overschee & De Moor ``i``).
-    weighting : {"N4SID", "MOESP", "CVA"}
+    weighting : {"CVA", "MOESP", "N4SID"}
         Weighting of the oblique projection before the SVD (VODM 1996, Theorem 4.4 /
-        sec. 4.3.4).
+        sec. 4.3.4). CVA by default: on the DaISy records it gave the fewest unstable models
+        (or as few as MOESP) on four of five and the best or equal-best median validation
+        VAF on all, free run and one step; on the study's closed-loop gyro
+        data the unweighted N4SID predicts better, so the models stage pins it
+        (``docs/identification.md``, "Default weighting"; ``benchmarks/ident_weighting.py``).
+        CVA's singular values are canonical correlations (at most 1).
     feedthrough : bool
-        Estimate ``D``; otherwise ``D = 0``.
+        Estimate ``D``; otherwise ``D = 0``. **Set it on real data with a direct term**
+        (an output that responds within its sample, e.g. a slowly sampled process): the
+        default suits zero-order-hold sampled plants, as the study's, and leaving it off
+        on such data costs many validation VAF points. Only ``True`` or ``False``.
     estimate_x0 : bool
-        Fit the initial state; otherwise ``x0 = 0``.
+        Fit the initial state; otherwise ``x0 = 0``. Only ``True`` or ``False``.
     bd : {"moesp", "data"}
         How ``B`` (and ``D``) are found once ``A, C`` are fixed. ``"moesp"``: least squares
         of ``Γ^⊥ᵀ (Y_f/[U_f; W_p]) = Γ^⊥ᵀ 𝒯(B, D) U_f`` over the data columns (cost
@@ -181,6 +264,11 @@ def n4sid_sweep(
         pass over the data per order; most robust for lightly damped plants).
     ts : float
         Sample time, s.
+    unstable : {"warn", "raise", "ignore"}
+        What to do about models with ``ρ(A) >= 1`` from output data that do not grow
+        (:func:`stability_guard`): warn (:class:`~mexfdi.ident.errors.UnstableModelWarning`),
+        refuse (:class:`~mexfdi.ident.errors.UnstableModelError`) or nothing (closed-loop
+        data of an unstable plant).
 
     Returns
     -------
@@ -190,7 +278,9 @@ def n4sid_sweep(
     ------
     IdentificationError
         Bad data, too few samples for ``block_rows``, an order the Hankel size cannot
-        support, or an unknown weighting.
+        support, an unknown weighting, a flag that is not a bool.
+    UnstableModelError
+        With ``unstable="raise"``, see above.
     """
     ords = tuple(range(1, orders + 1)) if isinstance(orders, int | np.integer) else tuple(orders)
     if not ords:
@@ -203,6 +293,9 @@ def n4sid_sweep(
     bd_name = str(bd).lower()
     if bd_name not in ("moesp", "data"):
         raise IdentificationError(f"bd: expected 'moesp' or 'data', got {bd!r}")
+    feedthrough = check_flag("feedthrough", feedthrough)
+    estimate_x0 = check_flag("estimate_x0", estimate_x0)
+    check_choice("unstable", unstable, _UNSTABLE)
     d = as_io_data(u, y)
     m, nl, N = d.n_inputs, d.n_outputs, d.n_samples
     dim = 2 * i * (m + nl)
@@ -220,8 +313,10 @@ def n4sid_sweep(
 
     Rz = hankel_correlation(np.hstack([d.u, d.y]), 2 * i)
     F_full, factor_path = _factor(Rz)
-    return _sweep_from_factor(F_full, factor_path, d, i, ords, w_name, feedthrough,
-                              estimate_x0, bd_name, ts)
+    sweep = _sweep_from_factor(F_full, factor_path, d, i, ords, w_name, feedthrough,
+                               estimate_x0, bd_name, ts)
+    stability_guard(sweep.models, d.y, unstable)
+    return sweep
 
 
 def _sweep_from_factor(F_full: Arr, factor_path: str, d: IoData, i: int,
@@ -571,11 +666,12 @@ def n4sid(
     order: int,
     *,
     block_rows: int = 20,
-    weighting: str = "N4SID",
+    weighting: str = "CVA",
     feedthrough: bool = False,
     estimate_x0: bool = True,
     bd: str = "moesp",
     ts: float = 1.0,
+    unstable: str = "warn",
 ) -> StateSpaceModel:
     """Innovation-form model of one order by subspace identification.
 
@@ -586,4 +682,4 @@ def n4sid(
     order = check_order("order", order)
     return n4sid_sweep(u, y, [order], block_rows=block_rows, weighting=weighting,
                        feedthrough=feedthrough, estimate_x0=estimate_x0, bd=bd,
-                       ts=ts).models[0]
+                       ts=ts, unstable=unstable).models[0]

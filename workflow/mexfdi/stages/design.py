@@ -124,10 +124,15 @@ def identifier(method: str, ts: float) -> Callable[[np.ndarray, np.ndarray, int]
     """The identification callable of a model method, for structured banks."""
     if method == "arx":
         return lambda u, y, n: arx(u, y, n, ts=ts).to_statespace_model()
+    # The models stage's subspace options (stages/models.py), so a structured bank's models
+    # are fitted as the order sweep's are.
+    def subspace(u: np.ndarray, y: np.ndarray, n: int) -> StateSpaceModel:
+        return n4sid(u, y, n, ts=ts, weighting="N4SID", feedthrough=False, unstable="ignore")
+
     if method == "pem":
-        return lambda u, y, n: pem(u, y, n4sid(u, y, n, ts=ts), max_iter=5)
+        return lambda u, y, n: pem(u, y, subspace(u, y, n), max_iter=5)
     # n4sid, and eiv (whose predictor is not the point of an EIV model): subspace
-    return lambda u, y, n: n4sid(u, y, n, ts=ts)
+    return subspace
 
 
 def build_bank(

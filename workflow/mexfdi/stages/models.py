@@ -193,7 +193,10 @@ def _fit_orders(
     sv = np.zeros(0)
     models: dict[int, StateSpaceModel | ArxModel] = {}
     if spec.method in ("n4sid", "pem"):
-        sw = n4sid_sweep(rid.u, rid.y, orders, block_rows=block_rows, ts=ts)
+        # The unweighted N4SID predicts these data best (docs/identification.md, "Default
+        # weighting"); the plant integrates torque into rate, so free runs drift: no warning.
+        sw = n4sid_sweep(rid.u, rid.y, orders, block_rows=block_rows, weighting="N4SID",
+                         feedthrough=False, ts=ts, unstable="ignore")
         sv = sw.singular_values
         for n in orders:
             if spec.method == "pem":
@@ -203,7 +206,7 @@ def _fit_orders(
             else:
                 models[n] = sw[n]
     elif spec.method == "arx":
-        asw = arx_sweep(rid.u, rid.y, orders, ts=ts)
+        asw = arx_sweep(rid.u, rid.y, orders, nk=1, ts=ts)
         models = {n: asw[n] for n in orders}
     elif spec.method == "eiv":
         models = {n: frisch(rid.u, rid.y, n, ts=ts) for n in orders}
@@ -221,7 +224,7 @@ def _sweep_row(
     p_id, s_id = _scores(m, rid, skip)
     p_va, s_va = _scores(m, rva, skip)
     ss = m if isinstance(m, StateSpaceModel) else m.to_statespace_model()
-    e = rid.y - ss.predict(rid.u, rid.y)
+    e = rid.y - ss.predict(rid.u, rid.y, ss.x0)  # the estimation record's own initial state
     e_va = rva.y - ss.predict(rva.u, rva.y, ss.estimate_initial_state(rva.u, rva.y))
     return {
         "model": spec.name, "method": spec.method, "type": TYPES[spec.method],
