@@ -31,4 +31,5 @@ rule all:
         rules.thresholds.output,
         rules.tables.output,
         rules.recordings.output,
+        rules.notable_recordings.output,
         rules.provenance.output,

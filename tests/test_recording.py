@@ -18,10 +18,10 @@ from mexfdi.config import Study
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection.detector import Detector
 from mexfdi.detection.judging import judge
+from mexfdi.files import recording as rf
 from mexfdi.residuals.bankfile import save_bank
 from mexfdi.residuals.structured import dedicated_output_bank
 from mexfdi.spacecraft import Spacecraft
-from mexfdi.stages import recordings as rec
 
 ROOT = Path(__file__).resolve().parents[1]
 N_SAMPLES = 900  # 90 s: the fault of config/test.yaml is at 50 s
@@ -86,7 +86,8 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> dict:
     free = simulate_scenario(st, "tune")
     band = ev.sigma_band(det.channels(free)[:, det.burn_in :, :k], 3.0)
     (work / "thresholds.json").write_text(
-        json.dumps({"thruster": {"settings": {"tuned_sigma": band.to_dict()}}})
+        json.dumps({"thruster": {"settings": {"tuned_sigma": band.to_dict()},
+                                 "headline": {"setting": "tuned_sigma"}}})
     )
     (work / "config.json").write_text(json.dumps(cfg))
     out = work / "rerun"
@@ -131,8 +132,15 @@ def test_series_equal_the_arrays_that_made_them(study: dict) -> None:
     np.testing.assert_array_equal(th[0], [band.upper[0], -band.lower[0]])
     names = series["/residuals/thruster/selected"]["SeriesLines:names"][1][0]
     assert names == list(det.residual_names)
+    # The headline here is the band itself: its ratio view is the selected residuals over
+    # their one-sided thresholds, with the line at 1.
+    t, ratio = _scalars(series, "fdi/thruster/ratio")
+    np.testing.assert_allclose(t, cell.sim.time[:n], atol=1e-9)
+    np.testing.assert_allclose(ratio, ch[:, list(det.selected)] / th[0], rtol=1e-12)
+    _, one = _scalars(series, "fdi/thruster/ratio/threshold")
+    np.testing.assert_array_equal(one, [[1.0], [1.0]])
 
-    for group in rec.TELEMETRY_GROUPS:
+    for group in rf.TELEMETRY_GROUPS:
         t, v = _scalars(series, f"telemetry/{group}")
         assert v.shape == (n, len(signals.GROUPS[group])), group
         np.testing.assert_array_equal(v, data[:, signals.indices(group)])
@@ -146,7 +154,7 @@ def test_series_equal_the_arrays_that_made_them(study: dict) -> None:
     np.testing.assert_allclose(q, cell.sim.q_true[0, :n][:, [1, 2, 3, 0]], rtol=0, atol=1e-7)
     _, colors = series["/world/spacecraft/thrusters"]["Points3D:colors"]
     assert len(colors) == n and all(len(c) == 8 for c in colors)
-    red = np.array([[c == rec.rgba(*rec.THRUSTER_ON) for c in row] for row in colors])
+    red = np.array([[c == rf.rgba(*rf.THRUSTER_ON) for c in row] for row in colors])
     np.testing.assert_array_equal(red, data[:, signals.indices("thruster")] > 0.5)
     sc = Spacecraft.from_config(cfg)
     _, pos = series["/world/spacecraft/thrusters"]["Points3D:positions"]
@@ -169,7 +177,7 @@ def test_recording_ids_are_unique_and_deterministic(study: dict) -> None:
            for p in study["out"].glob("*.rrd")}
     assert len(set(ids.values())) == len(ids)
     h = config.config_hash(study["cfg"])
-    assert ids["FaultFree.rrd"] == rec.recording_id(h, "FaultFree", 0)
+    assert ids["FaultFree.rrd"] == rf.recording_id(h, "FaultFree", 0)
     bp = RrdReader(study["out"] / "FaultFree.rrd").blueprints()
     assert len(bp) == 1
 

@@ -129,12 +129,30 @@ def cmd_calibration(args: argparse.Namespace) -> None:
 
 
 def cmd_recordings(args: argparse.Namespace) -> None:
-    """Rerun recordings (.rrd) of run 0 of every fault case and a fault-free run, and a PNG of
-    each detector's residuals with their bands."""
+    """Rerun recordings (.rrd) of run 0 of every fault case and a fault-free run, judged under
+    each detector's headline setting, and a PNG of each detector's residuals with a band."""
     from mexfdi.stages.recordings import write_recordings
 
-    write_recordings(_study(args), args.detectors, args.thresholds, args.setting,
+    write_recordings(_study(args), args.detectors, args.thresholds, args.band,
                      Path(args.out_dir))
+
+
+def cmd_recording_run(args: argparse.Namespace) -> None:
+    """A Rerun recording of any one campaign run, {fault_case}_{fault_time}_run{k}, judged
+    under each detector's headline setting: the campaign's outcome for that run."""
+    from mexfdi.stages.recordings import write_run
+
+    write_run(_study(args), args.detectors, args.thresholds, args.run, Path(args.out),
+              args.band)
+
+
+def cmd_notable_recordings(args: argparse.Namespace) -> None:
+    """Rerun recordings of every campaign run the headline settings got wrong (false alarms,
+    misses, wrong isolations) and their index notable.md."""
+    from mexfdi.stages.recordings import write_notable
+
+    write_notable(_study(args), args.detectors, args.thresholds, args.outcomes,
+                  Path(args.out_dir), args.band)
 
 
 def cmd_provenance(args: argparse.Namespace) -> None:
@@ -201,6 +219,8 @@ _MANY = {"nargs": "+", "required": True}
 _IN = {"_input": True}
 _DETECTORS = _a("--detectors", **_MANY, **_IN, help="design/*.json")
 _THRESHOLDS = _a("--thresholds", **_REQ, **_IN, help="tuning/thresholds.json")
+_BAND = _a("--band", default="tuned_sigma",
+           help="the band drawn on the residual tabs (tuned_sigma)")
 #: Subcommands that write no pipeline results, so no lineage records.
 _UNRECORDED = frozenset({"calibration", "checksums", "summary"})
 
@@ -254,10 +274,17 @@ _COMMANDS: tuple[tuple[str, Callable[..., Any], str, bool, tuple, tuple], ...] =
      (_a("--runs", type=int, default=20, help="runs per cell (20)"),
       _a("--stream", default="calibration",
          help="seed stream of the plants (calibration; not the campaign's)")), ()),
-    ("recordings", cmd_recordings, "Rerun recordings of residual traces per fault case", True,
-     (_THRESHOLDS, _DETECTORS,
-      _a("--setting", default="tuned_sigma", help="threshold setting (tuned_sigma)"),
-      _a("--out-dir", **_REQ, help="results/rerun")), ()),
+    ("recordings", cmd_recordings, "Rerun recordings of run 0 of every fault case", True,
+     (_THRESHOLDS, _DETECTORS, _BAND, _a("--out-dir", **_REQ, help="results/rerun")), ()),
+    ("recording-run", cmd_recording_run, "a Rerun recording of any one campaign run", True,
+     (_THRESHOLDS, _DETECTORS, _BAND,
+      _a("--run", **_REQ, help="{fault_case}_{fault_time}_run{k}, e.g. Thruster2Open_100_run3"),
+      _a("--out", **_REQ, help="results/rerun/RUN.rrd")), ()),
+    ("notable-recordings", cmd_notable_recordings,
+     "Rerun recordings of the campaign runs the headline settings got wrong", True,
+     (_THRESHOLDS, _DETECTORS, _BAND,
+      _a("--outcomes", **_MANY, **_IN, help="campaign shard Parquet files"),
+      _a("--out-dir", **_REQ, help="results/rerun/notable")), ()),
     ("provenance", cmd_provenance, "record what computed the study", False,
      (_a("--config", **_REQ, **_IN, help="the resolved config, results/config.json"),
       _a("--out", **_REQ, help="results/provenance.json"),

@@ -112,8 +112,8 @@ def judge(
     inputs = Inputs() if inputs is None else inputs
     valid = ~np.isnan(channels[..., 0]) if inputs.valid is None else inputs.valid
     if isinstance(setting, FaultTest):
-        alarms, decisions = _test_decisions(det, setting, channels, persistence, inputs, ts)
-        return _outcome(alarms, decisions, valid, onset, truth, ts)
+        tr = fault_trace(det, setting, channels, persistence, inputs, ts)
+        return _outcome(tr.alarms, tr.decisions, valid, onset, truth, ts)
     sel = list(det.selected)
     raw = setting.channel_alarms(channels, sel, inputs)
     table = det.signature_table
@@ -132,22 +132,59 @@ def judge(
     return _outcome(alarms, decisions, valid, onset, truth, ts)
 
 
-def _test_decisions(
+@dataclass(frozen=True)
+class FaultTrace:
+    """A fault test's per-sample chain on a batch of runs, the arrays :func:`judge` reads
+    its outcome from (the recordings draw them).
+
+    Attributes
+    ----------
+    statistic : ndarray, shape (runs, samples, faults)
+        ``g``, the test's statistic per fault.
+    threshold : ndarray, shape (runs, samples, faults)
+        Its scheduled threshold along the runs' flight modes.
+    alarms : ndarray of bool, shape (runs, samples, faults)
+        ``g > threshold`` held for the persistence, none in the burn-in.
+    decisions : ndarray of int64, shape (runs, samples)
+        Row of the decided fault in the detector's faults, −1 for none, latched per alarm
+        episode (:func:`latch`).
+    """
+
+    statistic: Arr
+    threshold: Arr
+    alarms: NDArray[np.bool_]
+    decisions: NDArray[np.int64]
+
+
+def fault_trace(
     det: Detector, test: FaultTest, channels: Arr, persistence: int, inputs: Inputs, ts: float,
-) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
-    """Per-fault alarms (runs, samples, faults) and per-sample decisions of a fault test:
+) -> FaultTrace:
+    """Per-fault statistics, thresholds and alarms, and per-sample decisions of a fault test:
     the alarming fault of the best score, −1 where none alarms, latched per alarm episode
-    (:func:`latch`, the release ``det.window``)."""
+    (:func:`latch`, the release ``det.window``).
+
+    Parameters
+    ----------
+    det : Detector
+    test : FaultTest
+    channels : ndarray, shape (runs, samples, 2·components)
+    persistence : int
+        Consecutive samples beyond the threshold before an alarm.
+    inputs : Inputs
+    ts : float
+        Sample time, s.
+    """
     if test.faults != det.faults:
         raise DetectorError(
             f"{test.kind} test: faults {list(test.faults)} are not the detector's "
             f"{list(det.faults)}"
         )
     g, score = test.fault_statistics(det.bank, components(channels), inputs, ts)
-    alarms = ev.persistent(g > test.thresholds(inputs.mode, g.shape[:2]), persistence)
+    h = test.thresholds(inputs.mode, g.shape[:2])
+    alarms = ev.persistent(g > h, persistence)
     alarms[:, : det.burn_in] = False
     decisions = _best_alarming(alarms, np.asarray(score, dtype=np.float64))
-    return alarms, latch(decisions, test.isolation, det.window)
+    return FaultTrace(g, h, alarms, latch(decisions, test.isolation, det.window))
 
 
 @njit(cache=True)

@@ -96,7 +96,6 @@ def read_thresholds(
     path: str | os.PathLike[str],
     required: Mapping[str, Sequence[str]] | None = None,
     components: Mapping[str, int] | None = None,
-    headline: bool = True,
 ) -> dict[str, Any]:
     """Read and validate ``thresholds.json``.
 
@@ -109,8 +108,6 @@ def read_thresholds(
     components : mapping of str to int, optional
         Detector name → residual components of its bank: every per-component list of its
         settings must have this length.
-    headline : bool, default True
-        Require each detector's ``headline.setting`` (the recordings need only their setting).
 
     Returns
     -------
@@ -151,7 +148,7 @@ def read_thresholds(
                                   "non-empty object")
         head = entry.get("headline")
         name = head.get("setting") if isinstance(head, dict) else None
-        if (headline or head is not None) and (not isinstance(name, str) or name not in sets):
+        if not isinstance(name, str) or name not in sets:
             raise ThresholdsError(f"{where}: field 'headline.setting' is {name!r}, expected one "
                                   f"of its settings ({', '.join(sets)})")
         for need in (required or {}).get(det, ()):

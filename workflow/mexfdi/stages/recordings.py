@@ -1,568 +1,494 @@
-"""Rerun recordings of one run of one fault case: residuals against their bands, the FDI
-events, telemetry, and the spacecraft's attitude in 3D.
+"""The recordings stage: Rerun recordings of campaign runs judged under each detector's
+headline setting, the same outcome the campaign finds for those runs.
 
-A :class:`Recording` holds plain numpy arrays; :func:`write` logs them to a ``.rrd`` file in
-batches (``send_columns``, one call per entity) on a ``time`` timeline (a duration, s), with a
-blueprint (:func:`blueprint`) that puts the residuals on top, the telemetry below and the 3D
-view beside them.
+A run is named ``{fault_case}_{fault_time}_run{k}`` (:class:`RunId`): a campaign fault or
+``FaultFree`` (fault time 0), the fault time as the campaign's shard ids print it, the run's
+index in its cell. Its plant and noise are the campaign's run ``k`` (a run's random draws
+depend on the seed, the campaign stream and ``k`` alone, :func:`mexfdi.campaign.cells.
+cell_draws`), simulated, its residuals generated and judged by
+:func:`mexfdi.campaign.cells.judge_cell` and its row made by
+:func:`mexfdi.campaign.cells.outcome_rows`, the campaign's own code; a fault test's
+statistics, thresholds and per-sample decisions are the same chain's arrays
+(:func:`mexfdi.detection.judging.fault_trace`). So the decision and the times a recording
+shows are the campaign's for that run, from the config, the seed and the thresholds alone.
 
-Entity layout (one wide entity per signal group, several series each)::
-
-    residuals/<detector>/selected            Scalars (samples, s)  selected directional residuals
-    residuals/<detector>/selected/threshold  Scalars (2, s)        their one-sided thresholds
-    residuals/<detector>/signed              Scalars (samples, k)  signed residual components
-    residuals/<detector>/signed/upper        Scalars (2, k)        two-sided band, upper bound
-    residuals/<detector>/signed/lower        Scalars (2, k)        two-sided band, lower bound
-    telemetry/<group>                        Scalars (samples, m)  gyro, quaternion, thruster, …
-    events                                   TextLog               onset, alarms, decisions
-    world/spacecraft                         Transform3D           true attitude (body → inertial)
-    world/spacecraft/{bus,wings,thrusters}   Boxes3D, Points3D, Arrows3D in the body frame
-
-Bands are constant over a run, so each band series has two rows: the first and the last time.
-
-The recordings stage (:func:`write_recordings`) simulates run 0 of every fault case and a
-fault-free run, judges it with each detector under one threshold setting, and writes one
-recording per case and a PNG of each detector's residual traces.
+Three entry points: :func:`write_recordings` (run 0 of every fault case and a fault-free
+run, with a PNG of each detector's residuals), :func:`write_run` (any one run, on demand) and
+:func:`write_notable` (every run the headline setting got wrong in the campaign: false alarms,
+misses, wrong isolations, with an index ``notable.md``). How a recording is drawn is
+:mod:`mexfdi.files.recording`.
 """
 
 from __future__ import annotations
 
 import logging
-import os
-import uuid
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+import re
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from mexfdi import signals
-from mexfdi.campaign.cells import simulate_cell
+from mexfdi.campaign.cells import (
+    activity_windows,
+    cell_residuals,
+    judge_cell,
+    outcome_rows,
+    simulate_cell,
+)
+from mexfdi.campaign.outcomes import read_outcomes
 from mexfdi.config import Study
 from mexfdi.detection.detector import Detector
-from mexfdi.detection.judging import judge
-from mexfdi.detection.setting import Inputs
-from mexfdi.fileio import atomic_path
+from mexfdi.detection.evaluation import Band
+from mexfdi.detection.judging import FaultTrace, fault_trace
+from mexfdi.detection.setting import FaultTest, Inputs, SettingKind
+from mexfdi.errors import ConfigError, ThresholdsError
+from mexfdi.fileio import write_text
 from mexfdi.files import plots
+from mexfdi.files.recording import (
+    Event,
+    Geometry,
+    HeadlinePanel,
+    Recording,
+    ResidualPanel,
+    recording_id,
+    residual_panel,
+    telemetry_groups,
+    write,
+)
 from mexfdi.files.thresholds import read_thresholds, settings
 from mexfdi.spacecraft import Fault
 
-Arr = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
-#: Telemetry groups a recording shows, in panel order.
-TELEMETRY_GROUPS = ("gyro", "quaternion", "thruster", "disturbance", "attitude")
-#: Name of the timeline (a duration in seconds from the start of the run).
-TIMELINE = "time"
-APPLICATION_ID = "mexfdi"
-_PALETTE = np.array([
-    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
-    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
-], dtype=np.uint8)
+#: The run of every fault case that :func:`write_recordings` shows.
+RUN = 0
+#: The case name of a fault-free run.
+FAULT_FREE = "FaultFree"
+#: The band drawn on the residual tabs (a setting of every detector's thresholds).
+RESIDUAL_BAND = "tuned_sigma"
+_NAME = re.compile(r"(?P<case>[A-Za-z0-9]+)_(?P<time>[0-9.e+-]+)_run(?P<run>[0-9]+)")
 
 
 @dataclass(frozen=True)
-class SignalGroup:
-    """Several series logged as one entity.
+class RunId:
+    """One campaign run: ``case`` (a campaign fault or :data:`FAULT_FREE`), ``fault_time``
+    (s; 0 for fault-free) and ``run``, its index in the cell."""
 
-    Attributes
-    ----------
-    entity : str
-        Entity path, e.g. ``telemetry/gyro``.
-    values : ndarray, shape (samples, m)
-        One column per series, in the unit ``unit``.
-    names : tuple of str, length m
-        Legend names.
-    unit : str
-    """
+    case: str
+    fault_time: float
+    run: int
 
-    entity: str
-    values: Arr
-    names: tuple[str, ...]
-    unit: str = ""
+    @property
+    def fault(self) -> str | None:
+        return None if self.case == FAULT_FREE else self.case
 
-    def __post_init__(self) -> None:
-        v = np.asarray(self.values, dtype=np.float64)
-        if v.ndim != 2 or v.shape[1] != len(self.names):
-            raise ValueError(
-                f"{self.entity}: values of shape {v.shape} do not match {len(self.names)} names"
-            )
-        object.__setattr__(self, "values", v)
-        object.__setattr__(self, "names", tuple(self.names))
-
-
-@dataclass(frozen=True)
-class ResidualPanel:
-    """Residuals of one detector with their bands.
-
-    Attributes
-    ----------
-    detector : str
-    selected : SignalGroup
-        The selected directional residuals, (samples, s); they alarm above ``threshold``.
-    threshold : ndarray, shape (s,)
-        One-sided thresholds of the selected directional residuals, residual units.
-    signed : SignalGroup
-        Every signed residual component of the bank, (samples, k).
-    lower, upper : ndarray, shape (k,)
-        The two-sided band of the signed components.
-    band_text : str
-        Which band (e.g. the lecture's sentence for a σ band).
-    """
-
-    detector: str
-    selected: SignalGroup
-    threshold: Arr
-    signed: SignalGroup
-    lower: Arr
-    upper: Arr
-    band_text: str = ""
-
-
-@dataclass(frozen=True)
-class Event:
-    """A point event on the timeline: ``time_s`` (s), ``text``, ``level`` (a Rerun
-    ``TextLogLevel``: ``INFO``, ``WARN``, ``ERROR``, …)."""
-
-    time_s: float
-    text: str
-    level: str = "INFO"
-
-
-@dataclass(frozen=True)
-class Geometry:
-    """What the 3D view draws, body frame, m.
-
-    Attributes
-    ----------
-    thruster_positions : ndarray, shape (8, 3)
-    thruster_directions : ndarray, shape (8, 3)
-        Unit direction of each thruster's force on the spacecraft.
-    bus_half_size : ndarray, shape (3,)
-    wing_span_m, wing_chord_m : float
-        Each solar wing is a flat box along ±y from the bus side (display only).
-    """
-
-    thruster_positions: Arr
-    thruster_directions: Arr
-    bus_half_size: Arr
-    wing_span_m: float = 5.0
-    wing_chord_m: float = 2.2
+    @property
+    def name(self) -> str:
+        """``{case}_{fault_time}_run{k}``, the fault time printed as the shard ids print it."""
+        return f"{self.case}_{self.fault_time:g}_run{self.run}"
 
     @classmethod
-    def from_spacecraft(cls, sc: Any, wing_span_m: float = 5.0, wing_chord_m: float = 2.2
-                        ) -> Geometry:
-        """From a :class:`mexfdi.spacecraft.Spacecraft`: thrusters as configured, the bus the
-        bounding box of the thrusters (they sit on its corners). The wings' size is not part of
-        the simulator's parameters: the defaults give two 11 m² wings (docs/spacecraft.md)."""
-        pos = np.asarray(sc.thrusters.positions, dtype=np.float64)
-        return cls(pos, np.asarray(sc.thrusters.directions, dtype=np.float64),
-                   np.abs(pos).max(axis=0), wing_span_m, wing_chord_m)
+    def parse(cls, name: str, cfg: Mapping[str, Any]) -> RunId:
+        """The run of ``name`` (:attr:`name`), checked against the configured campaign.
 
-    def wings(self) -> tuple[Arr, Arr]:
-        """Centres (2, 3) and half sizes (2, 3) of the +y and −y wing boxes."""
-        hy = float(self.bus_half_size[1]) + 0.5 * self.wing_span_m
-        centres = np.array([[0.0, hy, 0.0], [0.0, -hy, 0.0]])
-        half = np.tile([0.5 * self.wing_chord_m, 0.5 * self.wing_span_m, 0.02], (2, 1))
-        return centres, half
+        Raises
+        ------
+        ConfigError
+            A name not of that form, a case not a campaign fault, a fault time not one of
+            ``campaign.fault_times`` (fault-free: not 0), a run beyond the cell's runs.
+        """
+        c = cfg["campaign"]
+        m = _NAME.fullmatch(name)
+        if m is None:
+            raise ConfigError(f"run {name!r}: expected {{fault_case}}_{{fault_time}}_run{{k}}, "
+                              f"e.g. {FAULT_FREE}_0_run0")
+        case, k = m["case"], int(m["run"])
+        if case == FAULT_FREE:
+            times, n = ["0"], int(c["fault_free_runs"])
+        elif case in c["faults"]:
+            times, n = [f"{float(t):g}" for t in c["fault_times"]], int(c["runs"])
+        else:
+            raise ConfigError(f"run {name!r}: case {case!r} is not {FAULT_FREE} nor one of "
+                              f"campaign.faults {list(c['faults'])}")
+        if m["time"] not in times:
+            raise ConfigError(f"run {name!r}: fault time {m['time']!r} is not one of {times} "
+                              "(campaign.fault_times)")
+        if k >= n:
+            raise ConfigError(f"run {name!r}: run {k} is beyond the cell's {n} runs "
+                              f"(campaign.{'fault_free_runs' if case == FAULT_FREE else 'runs'})")
+        return cls(case, float(m["time"]), k)
+
+    @classmethod
+    def of_row(cls, row: Mapping[str, Any]) -> RunId:
+        """The run of a campaign outcome row."""
+        if row["fault_case"] == "None":
+            return cls(FAULT_FREE, 0.0, int(row["run"]))
+        return cls(str(row["fault_case"]), float(row["fault_time"]), int(row["run"]))
 
 
 @dataclass(frozen=True)
-class Recording:
-    """Everything one ``.rrd`` file shows.
+class Headlines:
+    """Every detector with the settings a recording judges and draws.
 
     Attributes
     ----------
-    title : str
-        Recording name shown by the viewer.
-    time : ndarray, shape (samples,)
-        s from the start of the run.
-    residuals : tuple of ResidualPanel
-    telemetry : tuple of SignalGroup
-        Each (samples, m).
-    q_true : ndarray, shape (samples, 4)
-        True attitude quaternion, scalar first, body → inertial.
-    thruster_on : ndarray, shape (samples, 8)
-        1 where the valve is driven open (the thrusters turn red in the 3D view).
-    geometry : Geometry
-    events : tuple of Event
-    properties : mapping of str to str
-        Extra recording properties (config hash, case, run, …).
+    detectors : tuple of Detector
+    headline : mapping of str to str
+        Detector → its headline setting's name (``thresholds.json``).
+    settings : mapping of str to mapping of str to SettingKind
+        Detector → its headline setting and the residual band, by name.
+    band : str
+        The residual band's setting name.
     """
 
-    title: str
-    time: Arr
-    residuals: tuple[ResidualPanel, ...]
-    telemetry: tuple[SignalGroup, ...]
-    q_true: Arr
-    thruster_on: Arr
-    geometry: Geometry
-    events: tuple[Event, ...] = ()
-    properties: Mapping[str, str] = field(default_factory=dict)
+    detectors: tuple[Detector, ...]
+    headline: Mapping[str, str]
+    settings: Mapping[str, Mapping[str, SettingKind]]
+    band: str
 
-    def __post_init__(self) -> None:
-        n = np.asarray(self.time).shape[0]
-        groups = [*self.telemetry] + [g for p in self.residuals for g in (p.selected, p.signed)]
-        for g in groups:
-            if g.values.shape[0] != n:
-                raise ValueError(f"{g.entity}: {g.values.shape[0]} samples, time has {n}")
-        for name, a, width in (("q_true", self.q_true, 4), ("thruster_on", self.thruster_on, 8)):
-            if np.shape(a) != (n, width):
-                raise ValueError(f"{name}: shape {np.shape(a)}, expected ({n}, {width})")
+    @classmethod
+    def read(cls, detector_paths: Sequence[str | Path], thresholds_path: str | Path,
+             band: str = RESIDUAL_BAND) -> Headlines:
+        """The detectors' files and ``thresholds.json`` (each headline required).
 
-
-#: Colours of a thruster in the 3D view, valve open / closed (RGB).
-THRUSTER_ON = (230, 40, 40)
-THRUSTER_OFF = (90, 90, 90)
-
-
-def rgba(r: int, g: int, b: int, a: int = 255) -> int:
-    """An RGB(A) colour as Rerun stores it: one ``0xRRGGBBAA`` integer."""
-    return (r << 24) | (g << 16) | (b << 8) | a
-
-
-def recording_id(*parts: object) -> str:
-    """A recording id derived from ``parts`` (e.g. config hash, case, run): a UUID5, so the
-    same study gives the same id and two files of one study never share one."""
-    return str(uuid.uuid5(uuid.NAMESPACE_URL, "mexfdi/" + "/".join(str(p) for p in parts)))
+        Raises
+        ------
+        ThresholdsError
+            A detector's headline or ``band`` missing, or ``band`` not a band.
+        """
+        dets = tuple(Detector.load(p) for p in detector_paths)
+        doc = read_thresholds(thresholds_path, {d.name: [band] for d in dets},
+                              {d.name: d.bank.n_components for d in dets})
+        heads, sets = {}, {}
+        for d in dets:
+            every = settings(doc[d.name])
+            name = doc[d.name]["headline"]["setting"]
+            if not isinstance(every[band], Band):
+                raise ThresholdsError(f"{thresholds_path}: detector {d.name!r}, setting "
+                                      f"{band!r} is a {every[band].kind}, not a band")
+            heads[d.name] = name
+            sets[d.name] = {name: every[name], band: every[band]}
+        return cls(dets, heads, sets, band)
 
 
-def time_index(time: Arr) -> NDArray[np.timedelta64]:
-    """Times in s → ``timedelta64[ns]`` (rounded to the nanosecond), the timeline's values."""
-    return (
-        np.round(np.asarray(time, dtype=np.float64) * 1e9)
-        .astype(np.int64)
-        .astype("timedelta64[ns]")
-    )
+@dataclass(frozen=True)
+class RecordedRun:
+    """A run recorded, and each detector's outcome row of it under its headline setting
+    (:data:`mexfdi.campaign.cells.OUTCOME_COLUMNS`; ``judged`` False for a detector the
+    campaign does not judge on this case: a fault not among its faults)."""
+
+    run: RunId
+    recording: Recording
+    rows: Mapping[str, Mapping[str, Any]]
 
 
-def telemetry_groups(
-    data: Arr, n_valid: int | None = None, groups: Sequence[str] = TELEMETRY_GROUPS
-) -> tuple[SignalGroup, ...]:
-    """Wide signal groups of one run's telemetry.
+def record_runs(study: Study, heads: Headlines, runs: Sequence[RunId]) -> Iterator[RecordedRun]:
+    """Simulate, judge and draw ``runs``: each cell's runs ``campaign.batch_runs`` at a time,
+    in the order given within a cell.
 
-    Parameters
-    ----------
-    data : ndarray, shape (samples, signals)
-        One run, in :data:`mexfdi.signals.COLUMNS` order and units.
-    n_valid : int, optional
-        Keep the first ``n_valid`` samples (all by default).
-    groups : sequence of str
-
-    Returns
-    -------
-    tuple of SignalGroup
-        Entity ``telemetry/<group>``, one series per signal, named by signal.
+    Each detector judges every run under its headline setting and the residual band with
+    :func:`mexfdi.campaign.cells.judge_cell`, the campaign's call; the residuals are generated
+    from sample 0, which the campaign's resumed ones equal bit for bit.
     """
-    n = data.shape[0] if n_valid is None else int(n_valid)
-    out = []
-    for g in groups:
-        idx = signals.indices(g)
-        sigs = [signals.signal(c) for c in signals.GROUPS[g]]
-        units = sorted({s.unit for s in sigs})
-        out.append(SignalGroup(f"telemetry/{g}", data[:n, idx], tuple(s.name for s in sigs),
-                               ", ".join(units)))
-    return tuple(out)
+    size = int(study.cfg["campaign"]["batch_runs"])
+    cells: dict[tuple[str, float], list[RunId]] = {}
+    for r in runs:
+        cells.setdefault((r.case, r.fault_time), []).append(r)
+    for todo in cells.values():
+        for i in range(0, len(todo), size):
+            yield from _record_batch(study, heads, todo[i : i + size])
 
 
-def residual_panel(
-    detector: str,
-    channels: Arr,
-    selected: Sequence[int],
-    selected_names: Sequence[str],
-    component_names: Sequence[str],
-    lower: Arr,
-    upper: Arr,
-    band_text: str = "",
-) -> ResidualPanel:
-    """The residual panel of one detector for one run.
+def _record_batch(study: Study, heads: Headlines, runs: Sequence[RunId]) -> Iterator[RecordedRun]:
+    ts, persistence = study.ts, int(study.cfg["tuning"]["persistence"])
+    first = runs[0]
+    fault = first.fault
+    cell = simulate_cell(study, study.scenario("campaign"), fault,
+                         first.fault_time if fault else None, [r.run for r in runs])
+    sim = cell.sim
+    onset = Fault(fault, first.fault_time).onset_sample(ts) if fault else None
+    judged = []
+    for det in heads.detectors:
+        sets = heads.settings[det.name]
+        name = heads.headline[det.name]
+        res = cell_residuals(det, cell, activity_windows(sets))
+        outcomes, _, _ = judge_cell(det, res, sets, ts, persistence)
+        rows = outcome_rows(det, cell, {name: outcomes[name]}, 0.0, ts)
+        test = sets[name]
+        trace = (fault_trace(det, test, res.channels, persistence,
+                             Inputs(res.activity, res.mode, res.data), ts)
+                 if isinstance(test, FaultTest) else None)
+        judged.append((det, res.channels, outcomes[name], rows, trace))
+    geometry = Geometry.from_spacecraft(study.spacecraft)
+    for i, rid in enumerate(runs):
+        n = int(sim.n_valid[i])
+        time = sim.time[:n]
+        events: list[Event] = []
+        if onset is not None:
+            events.append(Event(onset * ts, f"fault onset: {fault}", "WARN", "onset"))
+        if sim.criterion[i] != "None":
+            events.append(Event(float(sim.failure_time[i]),
+                                f"failure criterion met: {sim.criterion[i]}", "CRITICAL",
+                                "failure"))
+        heads_i, res_i, rows_i = [], [], {}
+        for det, channels, o, rows, trace in judged:
+            covered = fault is None or fault in det.faults
+            row = dict(rows[i], judged=covered)
+            rows_i[det.name] = row
+            panel, band = _headline_panel(det, heads, channels[i, :n],
+                                          None if trace is None else _run_trace(trace, i, n))
+            heads_i.append(panel)
+            res_i.append(band)
+            events += fdi_events(det.name, heads.headline[det.name], row, int(o.first_alarm[i]),
+                                 panel.diagnosis, onset, ts, float(time[-1]), covered)
+        props = {"mexfdi": {"config_hash": study.config_hash, "case": rid.case,
+                            "fault_time": f"{rid.fault_time:g}", "run": str(rid.run),
+                            "name": rid.name}}
+        for det_name, row in rows_i.items():
+            props[f"outcome_{det_name}"] = {k: _text(v) for k, v in row.items()}
+        data = sim.data[i]
+        rec = Recording(
+            title=f"mexfdi {rid.name}", time=time, headline=tuple(heads_i),
+            residuals=tuple(res_i), telemetry=telemetry_groups(data, n),
+            q_true=sim.q_true[i, :n], thruster_on=data[:n, signals.indices("thruster")],
+            geometry=geometry, events=tuple(events), properties=props,
+        )
+        yield RecordedRun(rid, rec, rows_i)
 
-    Parameters
-    ----------
-    detector : str
-    channels : ndarray, shape (samples, 2k)
-        Directional residuals ``[r, −r]`` (:meth:`mexfdi.detection.detector.Detector.channels` of
-        one run).
-    selected : sequence of int
-        Indices into ``channels`` of the detector's selected residuals.
-    selected_names, component_names : sequence of str
-        Names of the selected residuals (length s) and of the k signed components.
-    lower, upper : ndarray, shape (k,)
-        Two-sided band on the signed components, residual units.
-    band_text : str
 
-    Returns
-    -------
-    ResidualPanel
-        The selected residuals' thresholds are those of the directional band: ``upper`` for
-        ``r⁺``, ``−lower`` for ``r⁻``.
-    """
-    k = channels.shape[1] // 2
-    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    if lower.shape != (k,) or upper.shape != (k,):
-        raise ValueError(f"band of shape {lower.shape}/{upper.shape} for {k} components")
-    sel = list(selected)
-    threshold = np.concatenate((upper, -lower))[sel]
-    base = f"residuals/{detector}"
-    return ResidualPanel(
-        detector,
-        SignalGroup(f"{base}/selected", channels[:, sel], tuple(selected_names)),
-        threshold,
-        SignalGroup(f"{base}/signed", channels[:, :k], tuple(component_names)),
-        lower,
-        upper,
-        band_text,
-    )
+def _text(v: Any) -> str:
+    """A row's value as a property: floats by ``repr`` (they read back exactly)."""
+    return repr(float(v)) if isinstance(v, float | np.floating) else str(v)
+
+
+@dataclass(frozen=True)
+class _RunTrace:
+    statistic: np.ndarray
+    threshold: np.ndarray
+    decisions: np.ndarray
+
+
+def _run_trace(tr: FaultTrace, i: int, n: int) -> _RunTrace:
+    return _RunTrace(tr.statistic[i, :n], tr.threshold[i, :n], tr.decisions[i, :n])
+
+
+def _headline_panel(det: Detector, heads: Headlines, channels: np.ndarray,
+                    trace: _RunTrace | None) -> tuple[HeadlinePanel, ResidualPanel]:
+    """One run's headline panel (``channels``: its directional residuals, (samples, 2k)) and
+    its residual panel under the residual band. A fault test's statistic per fault against
+    its scheduled threshold with the per-sample decisions; a band's selected directional
+    residuals against their one-sided thresholds; any other channel setting draws the
+    residual band's (its name says so), its decisions in the events only."""
+    name = heads.headline[det.name]
+    band: Band = heads.settings[det.name][heads.band]  # type: ignore[assignment]
+    res = residual_panel(det.name, channels, det.selected, det.residual_names,
+                         det.bank.component_labels, band.lower, band.upper, band.describe(),
+                         heads.band)
+    setting = heads.settings[det.name][name]
+    if trace is not None:
+        panel = HeadlinePanel(det.name, name, det.faults, trace.statistic, trace.threshold,
+                              det.faults, trace.decisions, setting.describe())
+        return panel, res
+    drawn = setting if isinstance(setting, Band) else band
+    label = name if drawn is setting else f"{name} (drawn: the {heads.band} band)"
+    th = np.concatenate((drawn.upper, -drawn.lower))[list(det.selected)]
+    panel = HeadlinePanel(det.name, label, tuple(det.residual_names),
+                          channels[:, list(det.selected)],
+                          np.broadcast_to(th, (channels.shape[0], th.size)), det.faults, None,
+                          setting.describe())
+    return panel, res
 
 
 def fdi_events(
     detector: str,
-    faults: Sequence[str],
-    false_alarm: bool,
+    setting: str,
+    row: Mapping[str, Any],
     first_alarm: int,
-    detection_time: float,
-    decided: int,
-    isolation_time: float,
-    onset_s: float | None,
+    diagnosis: np.ndarray | None,
+    onset: int | None,
     ts: float,
-) -> tuple[Event, ...]:
-    """Timeline events of one detector's outcome on one run (one row of a
-    :class:`mexfdi.detection.judging.Outcome`).
+    t_end: float,
+    judged: bool = True,
+) -> list[Event]:
+    """The events of one detector's outcome on one run: its first alarm, the detection, the
+    isolation or the decision, at their times.
 
     Parameters
     ----------
-    detector : str
-    faults : sequence of str
-        The detector's fault names (``decided`` indexes them; −1 is no decision).
-    false_alarm : bool
+    detector, setting : str
+    row : mapping
+        The run's outcome row (:func:`mexfdi.campaign.cells.outcome_rows`).
     first_alarm : int
-        First alarm sample (−1: none).
-    detection_time, isolation_time : float
-        s from the onset; NaN if not detected / not isolated correctly.
-    decided : int
-    onset_s : float or None
-        Fault onset, s; None for a fault-free run.
+        First alarm sample (:attr:`mexfdi.detection.judging.Outcome.first_alarm`), −1: none.
+    diagnosis : ndarray of int64, shape (samples,), optional
+        The per-sample decisions, where traced: a wrong decision is marked where it is taken.
+    onset : int or None
+        Onset sample; None fault-free.
     ts : float
         Sample time, s.
+    t_end : float
+        The data's last sample, s: no event after it. The campaign's isolation time counts
+        from the sample after the last one whose decision is not the fault; where the last
+        valid sample itself names no fault (it alarms no more) while the run's last named
+        decision is the fault, that is one sample past the data, and the event is marked at
+        the last sample with the campaign's time in its text.
+    judged : bool
+        False for a detector the campaign does not judge on this fault.
 
     Returns
     -------
-    tuple of Event
+    list of Event
     """
+    who = f"{detector} ({setting})"
+    note = "" if judged else " [not one of its faults: the campaign does not judge it here]"
     out = []
-    if first_alarm >= 0 and (false_alarm or onset_s is None):
-        out.append(Event(first_alarm * ts, f"{detector}: false alarm", "WARN"))
-    if onset_s is not None and np.isfinite(detection_time):
-        out.append(Event(onset_s + detection_time, f"{detector}: fault detected "
-                         f"({detection_time:.1f} s after the onset)", "ERROR"))
-    name = faults[decided] if decided >= 0 else "None"
-    if onset_s is not None and np.isfinite(isolation_time):
-        out.append(Event(onset_s + isolation_time, f"{detector}: isolated {name} "
-                         f"({isolation_time:.1f} s after the onset)", "ERROR"))
-    elif decided >= 0:
-        text = f"{detector}: decided {name} (the run's last decision)"
-        out.append(Event(first_alarm * ts if first_alarm >= 0 else 0.0, text, "WARN"))
-    return tuple(out)
+    onset_s = None if onset is None else onset * ts
+    if first_alarm >= 0:
+        false = bool(row["false_alarm"]) or onset is None
+        out.append(Event(first_alarm * ts, f"{who}: {'false alarm' if false else 'first alarm'}"
+                         f"{note}", "WARN", "false_alarm" if false else "alarm", detector))
+    if onset_s is not None and bool(row["detected"]):
+        dt = float(row["detection_time"])
+        out.append(Event(onset_s + dt, f"{who}: fault detected {dt:.1f} s after the onset{note}",
+                         "ERROR", "detection", detector))
+    decided = str(row["decided_fault"])
+    iso = float(row["isolation_time"])
+    if onset_s is not None and np.isfinite(iso):
+        t = onset_s + iso
+        text = f"{who}: isolated {decided} {iso:.1f} s after the onset{note}"
+        if t > t_end + 1e-9:
+            text += (f" (the campaign's time is past the data's end, {t_end:.1f} s: the last "
+                     "sample names no fault; marked at the last sample)")
+            t = t_end
+        out.append(Event(t, text, "ERROR", "isolation", detector))
+    elif decided != "None":
+        wrong = "" if onset_s is None or decided == row["fault_case"] else " (wrong)"
+        out.append(Event(_decision_time(diagnosis, first_alarm, ts),
+                         f"{who}: decided {decided}{wrong}, the run's last decision{note}",
+                         "WARN", "decision", detector))
+    return out
 
 
-def _colors(m: int) -> NDArray[np.uint8]:
-    return _PALETTE[np.arange(m) % len(_PALETTE)]
+def _decision_time(diagnosis: np.ndarray | None, first_alarm: int, ts: float) -> float:
+    """When the run's last named decision was taken: after the last sample that names
+    another fault (from the trace), else the first alarm."""
+    if diagnosis is None or not (diagnosis >= 0).any():
+        return max(first_alarm, 0) * ts
+    d = np.asarray(diagnosis)
+    last = d[np.flatnonzero(d >= 0)[-1]]
+    other = np.flatnonzero((d >= 0) & (d != last))
+    start = other[-1] + 1 if other.size else np.flatnonzero(d == last)[0]
+    return float(np.flatnonzero(d[start:] == last)[0] + start) * ts
 
 
-def blueprint(rec: Recording) -> Any:
-    """Residuals with their bands on top (one tab pair per detector), the telemetry below,
-    the 3D attitude and the event log on the right."""
-    import rerun.blueprint as rrb
-
-    res = [
-        rrb.Tabs(
-            rrb.TimeSeriesView(origin=p.selected.entity, name=f"{p.detector}: selected residuals"),
-            rrb.TimeSeriesView(origin=p.signed.entity, name=f"{p.detector}: signed components"),
-        )
-        for p in rec.residuals
-    ]
-    tel = [rrb.TimeSeriesView(origin=g.entity, name=f"{g.entity.split('/')[-1]} [{g.unit}]")
-           for g in rec.telemetry]
-    left = rrb.Vertical(rrb.Horizontal(*res), rrb.Grid(*tel), row_shares=[3, 2])
-    right = rrb.Vertical(
-        rrb.Spatial3DView(origin="world", name="attitude (true)"),
-        rrb.TextLogView(origin="events", name="FDI events"),
-        row_shares=[3, 1],
-    )
-    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 1]), collapse_panels=False)
+def write_run(study: Study, detector_paths: Sequence[str], thresholds_path: str, name: str,
+              out: Path, band: str = RESIDUAL_BAND) -> RecordedRun:
+    """The on-demand stage: run ``name`` (:meth:`RunId.parse`) recorded to ``out``."""
+    rid = RunId.parse(name, study.cfg)
+    heads = Headlines.read(detector_paths, thresholds_path, band)
+    (done,) = record_runs(study, heads, [rid])
+    write(out, done.recording, recording_id(study.config_hash, rid.name))
+    log.info("%s: %d samples, %d events → %s", rid.name, done.recording.time.size,
+             len(done.recording.events), out)
+    return done
 
 
-def _series(stream: Any, t: NDArray[np.timedelta64], g: SignalGroup, width: float = 1.5,
-            colors: NDArray[np.uint8] | None = None) -> None:
-    import rerun as rr
-
-    m = len(g.names)
-    stream.log(g.entity, rr.SeriesLines(names=list(g.names), widths=[width] * m,
-                                        colors=_colors(m) if colors is None else colors),
-               static=True)
-    stream.send_columns(g.entity, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
-                        columns=rr.Scalars.columns(scalars=g.values))
-
-
-def band_groups(p: ResidualPanel) -> tuple[SignalGroup, ...]:
-    """The band series of a panel: two rows each (logged at the first and the last time)."""
-    th = np.tile(p.threshold, (2, 1))
-    up, lo = np.tile(p.upper, (2, 1)), np.tile(p.lower, (2, 1))
-    return (
-        SignalGroup(f"{p.selected.entity}/threshold", th,
-                    tuple(f"{n} threshold" for n in p.selected.names)),
-        SignalGroup(f"{p.signed.entity}/upper", up, tuple(f"{n} upper" for n in p.signed.names)),
-        SignalGroup(f"{p.signed.entity}/lower", lo, tuple(f"{n} lower" for n in p.signed.names)),
-    )
-
-
-def log_recording(stream: Any, rec: Recording) -> None:
-    """Log every entity of ``rec`` to a Rerun ``RecordingStream`` (batched, ``send_columns``)."""
-    import rerun as rr
-
-    t = time_index(rec.time)
-    ends = time_index(np.array([rec.time[0], rec.time[-1]]) if len(rec.time) else np.zeros(2))
-    for p in rec.residuals:
-        _series(stream, t, p.selected)
-        _series(stream, t, p.signed)
-        th, up, lo = band_groups(p)
-        _series(stream, ends, th, 1.0, _colors(len(p.selected.names)))
-        _series(stream, ends, up, 1.0, _colors(len(p.signed.names)))
-        _series(stream, ends, lo, 1.0, _colors(len(p.signed.names)))
-    for g in rec.telemetry:
-        _series(stream, t, g)
-    if rec.events:
-        ev = sorted(rec.events, key=lambda e: e.time_s)
-        stream.send_columns("events", indexes=[rr.TimeColumn(TIMELINE, duration=time_index(
-            np.array([e.time_s for e in ev])))], columns=rr.TextLog.columns(
-            text=[e.text for e in ev], level=[e.level for e in ev]))
-    # 3D: inertial frame, the body frame rotated by the true attitude, the bus, wings, thrusters.
-    g = rec.geometry
-    stream.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    stream.log("world", rr.TransformAxes3D(axis_length=4.0), static=True)
-    stream.log("world/spacecraft", rr.TransformAxes3D(axis_length=2.5), static=True)
-    q = np.asarray(rec.q_true, dtype=np.float64)[:, [1, 2, 3, 0]]  # scalar first → xyzw
-    stream.send_columns("world/spacecraft", indexes=[rr.TimeColumn(TIMELINE, duration=t)],
-                        columns=rr.Transform3D.columns(quaternion=q))
-    bus = rr.Boxes3D(
-        half_sizes=[g.bus_half_size], colors=[(200, 170, 60)], fill_mode="solid", labels=["bus"]
-    )
-    stream.log("world/spacecraft/bus", bus, static=True)
-    centres, half = g.wings()
-    stream.log("world/spacecraft/wings", rr.Boxes3D(centers=centres, half_sizes=half,
-               colors=[(40, 70, 160)] * 2, fill_mode="solid", labels=["+Y wing", "−Y wing"]),
-               static=True)
-    n_thr = g.thruster_positions.shape[0]
-    stream.log("world/spacecraft/thrusters", rr.Points3D(g.thruster_positions, radii=0.08,
-               labels=[f"T{i + 1}" for i in range(n_thr)]), static=True)
-    stream.log("world/spacecraft/thrusters/force", rr.Arrows3D(
-        origins=g.thruster_positions, vectors=0.4 * g.thruster_directions,
-        colors=[(120, 120, 120)] * n_thr), static=True)
-    on = np.nan_to_num(np.asarray(rec.thruster_on, dtype=np.float64)) > 0.5
-    colors = np.where(
-        on[..., None], np.array(THRUSTER_ON, np.uint8), np.array(THRUSTER_OFF, np.uint8)
-    ).reshape(-1, 3)
-    stream.send_columns(
-        "world/spacecraft/thrusters",
-        indexes=[rr.TimeColumn(TIMELINE, duration=t)],
-        columns=rr.Points3D.columns(colors=colors).partition([n_thr] * len(t)),
-    )
-
-
-def write(path: str | os.PathLike[str], rec: Recording, rec_id: str,
-          application_id: str = APPLICATION_ID) -> None:
-    """Write ``rec`` as a ``.rrd`` file (atomically: temporary file + rename) with its
-    blueprint as the default. No viewer is started."""
-    import rerun as rr
-
-    with atomic_path(path) as tmp:
-        stream = rr.RecordingStream(application_id, recording_id=rec_id)
-        stream.save(tmp, default_blueprint=blueprint(rec))
-        stream.send_recording_name(rec.title)
-        if rec.properties:
-            stream.send_property("mexfdi", rr.AnyValues(**{k: str(v) for k, v in
-                                                           rec.properties.items()}))
-        log_recording(stream, rec)
-        stream.flush()
-        stream.disconnect()
-        del stream
-
-
-#: The run of every fault case that the recordings show.
-RUN = 0
-
-
-def write_recordings(study: Study, detector_paths: Sequence[str],
-                     thresholds_path: str, setting: str, out: Path) -> None:
+def write_recordings(study: Study, detector_paths: Sequence[str], thresholds_path: str,
+                     band: str, out: Path) -> None:
     """The recordings stage: ``{case}.rrd`` for the fault-free run and run :data:`RUN` of
-    every campaign fault case (onset at the first campaign fault time), judged by every
-    detector under ``setting``, and ``{detector}_residuals.png`` of the selected residuals of
-    all cases, into ``out``."""
-    detectors = [Detector.load(p) for p in detector_paths]
-    thresholds = read_thresholds(thresholds_path, {d.name: [setting] for d in detectors},
-                                 {d.name: d.bank.n_components for d in detectors},
-                                 headline=False)
-    bands = {d.name: settings(thresholds[d.name])[setting] for d in detectors}
+    every campaign fault case (onset at the first campaign fault time), and
+    ``{detector}_residuals.png`` of the selected residuals of all cases against ``band``,
+    into ``out``."""
     cfg = study.cfg
-    geometry = Geometry.from_spacecraft(study.spacecraft)
-    times = cfg["campaign"].get("fault_times") or [cfg["design"]["onset_s"]]
-    traces: dict[str, dict[str, tuple]] = {d.name: {} for d in detectors}
-    ts = study.ts
-    for case in ["FaultFree", *cfg["campaign"]["faults"]]:
-        fault = None if case == "FaultFree" else case
-        rec = _case_recording(study, detectors, bands, setting, fault, float(times[0]), geometry)
-        t_onset = Fault(fault, float(times[0])).onset_sample(ts) * ts if fault else None
-        for det, panel in zip(detectors, rec.residuals, strict=True):
-            traces[det.name][case] = (rec.time, panel.selected.values, panel.threshold, t_onset)
+    heads = Headlines.read(detector_paths, thresholds_path, band)
+    t0 = float(cfg["campaign"]["fault_times"][0])
+    runs = [RunId(FAULT_FREE, 0.0, RUN)] + [RunId(f, t0, RUN) for f in cfg["campaign"]["faults"]]
+    traces: dict[str, dict[str, tuple]] = {d.name: {} for d in heads.detectors}
+    for done in record_runs(study, heads, runs):
+        rec, case = done.recording, done.run.case
+        t_onset = t0 if done.run.fault else None
+        for p in rec.residuals:
+            traces[p.detector][case] = (rec.time, p.selected.values, p.threshold, t_onset)
         write(out / f"{case}.rrd", rec, recording_id(study.config_hash, case, RUN))
         log.info("%s: %d samples, %d events → %s", case, rec.time.size, len(rec.events),
                  out / f"{case}.rrd")
-    for det in detectors:
+    for det in heads.detectors:
         plots.residual_traces(traces[det.name], det.residual_names,
-                              f"{det.name} detector: selected residuals, {setting} band",
+                              f"{det.name} detector: selected residuals, {band} band",
                               out / f"{det.name}_residuals.png")
 
 
-def _case_recording(study: Study, detectors: Sequence[Detector],
-                    bands: Mapping[str, Any], setting: str, fault: str | None, t_fault: float,
-                    geometry: Geometry) -> Recording:
-    """Simulate and judge run :data:`RUN` of one case (``fault`` None: fault-free); the
-    recording's residual panels are the detectors', in their order."""
-    ts = study.ts
-    case = fault or "FaultFree"
-    cell = simulate_cell(study, study.scenario("campaign"), fault,
-                         t_fault if fault else None, [RUN])
-    sim, n = cell.sim, int(cell.sim.n_valid[0])
-    tel = sim.to_telemetry({})
-    onset = Fault(fault, t_fault).onset_sample(ts) if fault else None
-    t_onset = onset * ts if onset is not None else None
-    panels, events = [], []
-    if fault:
-        events.append(Event(onset * ts, f"fault onset: {fault}", "WARN"))
-    if sim.criterion[0] != "None":
-        events.append(Event(float(sim.failure_time[0]),
-                            f"failure criterion met: {sim.criterion[0]}", "CRITICAL"))
-    for det in detectors:
-        band = bands[det.name]
-        ch = det.channels(tel)
-        truth = det.faults.index(fault) if fault in det.faults else None
-        o = judge(det, ch, band, onset, truth, ts, int(study.cfg["tuning"]["persistence"]),
-                  Inputs(mode=tel.flight_mode()))
-        panel = residual_panel(det.name, ch[0, :n], det.selected, det.residual_names,
-                               det.bank.component_labels, band.lower, band.upper,
-                               band.describe())
-        panels.append(panel)
-        events += fdi_events(det.name, det.faults, bool(o.false_alarm[0]),
-                             int(o.first_alarm[0]), float(o.detection_time[0]),
-                             int(o.decided[0]), float(o.isolation_time[0]), t_onset, ts)
-    data = sim.data[0]
-    return Recording(
-        title=f"mexfdi {case} (run {RUN})", time=sim.time[:n], residuals=tuple(panels),
-        telemetry=telemetry_groups(data, n), q_true=sim.q_true[0, :n],
-        thruster_on=data[:n, signals.indices("thruster")], geometry=geometry,
-        events=tuple(events),
-        properties={"config_hash": study.config_hash, "case": case, "run": str(RUN),
-                    "setting": setting},
-    )
+@dataclass(frozen=True)
+class Notable:
+    """A campaign run its headline setting got wrong: ``run`` and why (one line a detector)."""
+
+    run: RunId
+    reasons: tuple[str, ...]
+
+
+def notable_runs(rows: Sequence[Mapping[str, Any]], headline: Mapping[str, str]
+                 ) -> list[Notable]:
+    """The runs that the headline settings ``headline`` (detector → setting) got wrong in
+    the campaign outcome ``rows``: a fault-free run with a false alarm, a faulty run missed
+    or detected and not isolated as its fault; in the rows' order, a run once with every
+    detector's reason."""
+    found: dict[RunId, list[str]] = {}
+    for r in rows:
+        if headline.get(r["detector"]) != r["setting"]:
+            continue
+        who = f"{r['detector']} ({r['setting']})"
+        why = None
+        if r["fault_case"] == "None":
+            if r["false_alarm"]:
+                why = f"{who}: false alarm (decided {r['decided_fault']})"
+        elif not r["detected"]:
+            why = f"{who}: missed" + (" (dormant: the faulty valve is never commanded)"
+                                      if r.get("dormant") else "")
+        elif not r["correct_isolation"]:
+            why = (f"{who}: detected {float(r['detection_time']):.1f} s after the onset, "
+                   f"isolated as {r['decided_fault']}")
+        if why is not None:
+            found.setdefault(RunId.of_row(r), []).append(why)
+    return [Notable(k, tuple(v)) for k, v in found.items()]
+
+
+def notable_index(notable: Sequence[Notable], headline: Mapping[str, str]) -> str:
+    """``notable.md``: one row a notable run, its file and why it is there."""
+    settings_text = ", ".join(f"`{d}`: `{s}`" for d, s in headline.items())
+    lines = [
+        "# Notable campaign runs",
+        "",
+        f"Every campaign run the headline settings ({settings_text}) got wrong: a fault-free "
+        "run with a false alarm, a faulty run missed or not isolated as its fault. Each is "
+        "recorded beside this file; `snakemake results/rerun/<run>.rrd` records any other.",
+        "",
+    ]
+    if not notable:
+        lines.append("None: the headline settings raised no false alarm and missed or "
+                     "wrongly isolated no fault in the campaign.")
+        return "\n".join(lines) + "\n"
+    lines += ["| run | recording | why |", "| --- | --- | --- |"]
+    lines += [f"| `{n.run.name}` | [{n.run.name}.rrd]({n.run.name}.rrd) | "
+              f"{'; '.join(n.reasons)} |" for n in notable]
+    return "\n".join(lines) + "\n"
+
+
+def write_notable(study: Study, detector_paths: Sequence[str], thresholds_path: str,
+                  outcome_paths: Sequence[str], out: Path, band: str = RESIDUAL_BAND
+                  ) -> list[Notable]:
+    """The notable-runs stage: every run of :func:`notable_runs` in the campaign's outcome
+    files recorded as ``out/{run}.rrd``, and ``out/notable.md``."""
+    heads = Headlines.read(detector_paths, thresholds_path, band)
+    rows = read_outcomes(outcome_paths, study.cfg, read_thresholds(thresholds_path))
+    notable = notable_runs(rows, heads.headline)
+    out.mkdir(parents=True, exist_ok=True)
+    for done in record_runs(study, heads, [n.run for n in notable]):
+        write(out / f"{done.run.name}.rrd", done.recording,
+              recording_id(study.config_hash, done.run.name))
+    write_text(out / "notable.md", notable_index(notable, heads.headline))
+    log.info("%d notable runs → %s", len(notable), out)
+    return notable
+
