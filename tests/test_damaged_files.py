@@ -160,9 +160,12 @@ SHARD = "Thruster2Open_50_0.parquet"
         (lambda p: _rewrite(p, lambda t: t.set_column(
             t.schema.get_field_index("detection_time"), "detection_time",
             pc.multiply(t["detection_time"], 1e6))), "field 'detection_time' is"),
+        (lambda p: _rewrite(p, lambda t: t.set_column(
+            t.schema.get_field_index("diagnosis"), "diagnosis",
+            pa.array(["Thruster4Closed|Gyro1Null"] * t.num_rows))), "field 'diagnosis' is"),
     ],
     ids=["truncated", "garbage", "wrong-type", "zero-rows", "duplicated", "missing-run",
-         "scaled"],
+         "scaled", "foreign-diagnosis"],
 )
 def test_damaged_campaign_shard_stops_tables_naming_the_shard(res, capsys, damage, expected):
     path = res / "campaign" / SHARD

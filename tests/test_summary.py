@@ -14,7 +14,8 @@ from mexfdi.stages import summary
 
 ROOT = Path(__file__).resolve().parents[1]
 COLS = ("fault_case", "fault_time", "correct_isolation_rate", "median_detection_time",
-        "monte_carlo_runs", "fault_free_runs", "false_alarm_rate", "false_alarm_rate_hi")
+        "monte_carlo_runs", "fault_free_runs", "false_alarm_rate", "false_alarm_rate_hi",
+        "isolability_bound", "true_fault_in_set_rate")
 
 
 def _study(tmp_path: Path, gyro_const: str = "0.250") -> tuple[Path, Path]:
@@ -27,8 +28,11 @@ def _study(tmp_path: Path, gyro_const: str = "0.250") -> tuple[Path, Path]:
             "gyro": [("Gyro1Const", 100, gyro_const, "1.000"),
                      ("Gyro1Const", 300, "0.490", "1.600")]}
     for det, body in rows.items():
+        # A Const run frozen at 0 reads as a null gyro: bound below 1, the set holds both.
+        bound, in_set = ("0.410", "0.980") if det == "gyro" else ("1.000", "1.000")
         lines = ["\t".join(COLS)] + ["\t".join([c, str(t), ok, dt, "100", "100", "0.010",
-                                                "0.054"]) for c, t, ok, dt in body]
+                                                "0.054", bound, in_set])
+                                      for c, t, ok, dt in body]
         (tables / f"{det}_headline.tsv").write_text("\n".join(lines) + "\n")
     thresholds = tmp_path / "thresholds.json"
     thresholds.write_text(json.dumps({"thruster": {"headline": {"setting": "fault_cusum"}},
@@ -41,14 +45,16 @@ def test_the_figures_are_the_tables(tmp_path: Path) -> None:
     assert [s.detector for s in got] == ["thruster", "gyro"]  # the config's order
     th = got[0]
     assert (th.setting, th.runs, th.fault_free_runs) == ("fault_cusum", 100, 100)
-    case, ok, dt = th.cases[1]
-    assert (case, ok, dt[0]) == ("Thruster2Closed", (0.99, 1.0), 0.6) and dt[1] != dt[1]  # NaN
+    c = th.cases[1]
+    assert (c.case, c.correct, c.median_detection[0]) == ("Thruster2Closed", (0.99, 1.0), 0.6)
+    assert c.median_detection[1] != c.median_detection[1]  # NaN
     text = summary.render(got)
-    assert "| thruster (`fault_cusum`) | 0.010 (0.054) of 100 | Thruster2Open | 1.00 | 0.1 |" \
-        in text
+    assert ("| thruster (`fault_cusum`) | 0.010 (0.054) of 100 | Thruster2Open | 1.00 (1.00) | "
+            "1.00 | 0.1 |") in text
     # A range over the fault times; NaN (no detection) left out of the median's range.
-    assert "| Thruster2Closed | 0.99–1.00 | 0.6 |" in text
-    assert "| gyro (`matched`) | 0.010 (0.054) of 100 | Gyro1Const | 0.25–0.49 | 1.0–1.6 |" in text
+    assert "| Thruster2Closed | 0.99–1.00 (1.00) | 1.00 | 0.6 |" in text
+    assert ("| gyro (`matched`) | 0.010 (0.054) of 100 | Gyro1Const | 0.25–0.49 (0.41) | 0.98 | "
+            "1.0–1.6 |") in text
 
 
 def test_check_fails_on_a_figure_typed_by_hand(tmp_path: Path) -> None:

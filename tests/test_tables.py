@@ -21,7 +21,8 @@ def _o(case, t, run, *, fa=False, det=True, ok=True, dt=1.0, it=2.0, cpu=0.5, se
             "cpu_time_s": cpu, "decided_fault": case if ok else "Thruster4Open",
             "failure_criterion": crit, "failure_time": ft, "max_disturbance_time": 5.0,
             "max_depointing": 0.1, "max_rate": 0.01, "simulation_time": 99.9,
-            "dormant": dormant}
+            "dormant": dormant, "diagnosis": (case if ok else "Thruster4Open") if det else "None",
+            "distinguishable": True}
 
 
 SPEC = lecture.TableSpec("x", "monte_carlo", "thruster", "sigma", 3.0, "", math.nan)

@@ -20,6 +20,7 @@ from mexfdi import signals, telemetry
 from mexfdi.config import Study, check_simulation
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection.detector import Detector
+from mexfdi.detection.diagnosis import distinguishable, names
 from mexfdi.detection.directional import components
 from mexfdi.detection.judging import Outcome, judge
 from mexfdi.detection.setting import Inputs, Resumable, SavedStatistics, SettingKind
@@ -33,6 +34,7 @@ OUTCOME_COLUMNS = (
     "detector", "setting", "fault_case", "fault_time", "run", "false_alarm", "detected",
     "detection_time", "decided_fault", "correct_isolation", "isolation_time", "cpu_time_s",
     "failure_criterion", "failure_time", "max_depointing", "max_rate", "n_valid", "dormant",
+    "diagnosis", "distinguishable",
 )
 
 
@@ -313,10 +315,13 @@ def outcome_rows(
     rows = []
     sim = cell.sim
     asleep = dormant(cell, ts)
+    onset = Fault(cell.fault, float(cell.fault_time)).onset_sample(ts) if cell.fault else None
+    apart = distinguishable(det.faults, cell.fault, sim.data, onset)
     for name, o in outcomes.items():
         for i, run in enumerate(cell.runs):
             dec = int(o.decided[i])
             decided = det.faults[dec] if dec >= 0 else "None"
+            diagnosis = "|".join(names(det.faults, int(o.diagnosis[i]))) or "None"
             rows.append({
                 "detector": det.name, "setting": name,
                 "fault_case": cell.fault or "None",
@@ -329,7 +334,8 @@ def outcome_rows(
                 "failure_criterion": sim.criterion[i], "failure_time": float(sim.failure_time[i]),
                 "max_depointing": float(sim.max_depointing_deg[i]),
                 "max_rate": float(sim.max_rate_deg_s[i]), "n_valid": int(sim.n_valid[i]),
-                "dormant": bool(asleep[i]),
+                "dormant": bool(asleep[i]), "diagnosis": diagnosis,
+                "distinguishable": bool(apart[i]),
             })
     return rows
 

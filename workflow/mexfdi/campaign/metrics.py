@@ -15,6 +15,11 @@ Per-run decisions (alarm, false alarm, detection and isolation times) come from
 - a 95 % Clopper–Pearson interval of every rate (``*_lo``, ``*_hi``);
 - detected before failure rate: share of the runs detected strictly before the plant met a
   failure criterion (any detection of a run that never failed);
+- true fault in set rate: share of the cell's runs detected with the true fault in their
+  diagnosis set (:mod:`mexfdi.detection.diagnosis`); mean set size over the detected runs;
+- isolability bound: share of the cell's runs whose telemetry another fault of the detector
+  cannot give (:func:`mexfdi.detection.diagnosis.distinguishable`), the most the correct
+  isolation rate can reach;
 - dormant rate: share of the runs whose faulty actuator is never commanded from the onset on
   (:func:`mexfdi.campaign.cells.dormant`, from the truth; such runs stay counted as missed);
 - median detection time over the detected runs that are not dormant (s);
@@ -153,6 +158,10 @@ def cell_row(runs: Sequence[Mapping[str, Any]],
     r = cell_rates(det, ok, dt, col(runs, "isolation_time", float), fa)
     n, k_det, k_ok, detected = r.runs, int(det.sum()), int(ok.sum()), dt[det]
     asleep = col(runs, "dormant", bool)
+    sets = [o["diagnosis"].split("|") if o["diagnosis"] != "None" else [] for o in runs]
+    in_set = det & np.array([o["fault_case"] in m for o, m in zip(runs, sets, strict=True)],
+                            dtype=bool)
+    sizes = np.array([len(m) for m in sets], dtype=float)[det]
     row: dict[str, Any] = {
         "false_alarm_rate": r.false_alarm_rate,
         "correct_isolation_rate": r.correct_isolation_rate,
@@ -170,12 +179,17 @@ def cell_row(runs: Sequence[Mapping[str, Any]],
                                             if o["detected"]) / n,
         "dormant_rate": int(asleep.sum()) / n,
         "median_detection_time": _median(dt[det & ~asleep]),
+        "isolability_bound": float(col(runs, "distinguishable", bool).mean()) if n
+        else float("nan"),
+        "true_fault_in_set_rate": int(in_set.sum()) / n if n else float("nan"),
+        "mean_set_size": _mean(sizes),
     }
     for name, k, m in (
         ("false_alarm_rate", int(fa.sum()), fa.size),
         ("correct_isolation_rate", k_ok, n),
         ("wrong_isolation_rate", k_det - k_ok, n),
         ("missed_fault_rate", n - k_det, n),
+        ("true_fault_in_set_rate", int(in_set.sum()), n),
     ):
         row[f"{name}_lo"], row[f"{name}_hi"] = clopper_pearson(k, m)
     return row

@@ -41,7 +41,8 @@ def schema(columns: Sequence[str] = CAMPAIGN_COLUMNS) -> pa.Schema:
         "detector": pa.string(), "setting": pa.string(), "fault_case": pa.string(),
         "decided_fault": pa.string(), "failure_criterion": pa.string(), "run": pa.int64(),
         "n_valid": pa.int64(), "false_alarm": pa.bool_(), "detected": pa.bool_(),
-        "correct_isolation": pa.bool_(), "dormant": pa.bool_(),
+        "correct_isolation": pa.bool_(), "dormant": pa.bool_(), "diagnosis": pa.string(),
+        "distinguishable": pa.bool_(),
     }
     return pa.schema([(c, kinds.get(c, pa.float64())) for c in columns])
 
@@ -123,6 +124,7 @@ def _check_rows(p: Path, rows: Sequence[Mapping[str, Any]], shard: Shard,
         "max_depointing": (0.0, telemetry_checks.PHYSICAL_BOUNDS["attitude"]),
         "max_rate": (0.0, telemetry_checks.PHYSICAL_BOUNDS["gyro"]),
     }
+    dets = {d["name"]: d["faults"] for d in cfg["design"]["detectors"]}
     for i, r in enumerate(rows):
         key = (r["detector"], r["setting"], r["run"])
         if key in seen:
@@ -140,6 +142,7 @@ def _check_rows(p: Path, rows: Sequence[Mapping[str, Any]], shard: Shard,
                 shard.case != FAULT_FREE and ft != shard.fault_time):
             raise OutcomeError(f"{p}: row {i}: field 'fault_time' is {ft!r}, expected "
                                f"{shard.fault_time if shard.case != FAULT_FREE else math.nan}")
+        _check_diagnosis(p, i, r, dets[r["detector"]])
         if not 1 <= r["n_valid"] <= int(cfg["n_samples"]):
             raise OutcomeError(f"{p}: row {i}: field 'n_valid' is {r['n_valid']}, expected "
                                f"1..{cfg['n_samples']}")
@@ -154,6 +157,19 @@ def _check_rows(p: Path, rows: Sequence[Mapping[str, Any]], shard: Shard,
         raise OutcomeError(f"{p}: {len(missing)} of the {len(keys)} rows of shard {shard.id} "
                            f"are missing, e.g. detector {d!r}, setting {s!r}, run {r} "
                            f"(file has {len(rows)} rows)")
+
+
+def _check_diagnosis(p: Path, i: int, r: Mapping[str, Any], faults: Sequence[str]) -> None:
+    """A row's diagnosis set: ``None`` with no decision, else faults of its detector, in
+    their order, the decided one among them."""
+    got, dec = r["diagnosis"], r["decided_fault"]
+    members = [] if got == "None" else got.split("|")
+    ordered = [f for f in faults if f in members]
+    if (dec == "None") != (got == "None") or members != ordered or (
+            dec != "None" and dec not in members):
+        raise OutcomeError(f"{p}: row {i}: field 'diagnosis' is {got!r}, expected 'None' or "
+                           f"faults of detector {r['detector']!r} that hold the decided fault "
+                           f"{dec!r}")
 
 
 def _metadata(t: pa.Table) -> dict[str, str]:

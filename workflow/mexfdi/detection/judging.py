@@ -11,12 +11,14 @@ the decision is the signature row nearest to that pattern
 the best score, latched per alarm episode (:func:`latch`).
 
 The decided fault of a run is its last decision that names a fault; the isolation time is the
-time from the onset after which the decision is the true fault until the end of the run.
+time from the onset after which the decision is the true fault until the end of the run. Its
+diagnosis set is the decided fault and any fault the telemetry cannot tell from it
+(:mod:`mexfdi.detection.diagnosis`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -25,6 +27,7 @@ from numpy.typing import NDArray
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection import isolation as iso
 from mexfdi.detection.detector import Detector
+from mexfdi.detection.diagnosis import diagnosis_sets, singletons
 from mexfdi.detection.directional import components
 from mexfdi.detection.setting import ChannelSetting, FaultTest, Inputs
 from mexfdi.errors import DetectorError
@@ -36,7 +39,10 @@ Arr = NDArray[np.float64]
 class Outcome:
     """Per-run outcome of one (fault case, threshold setting).
 
-    All arrays have shape (runs,). Times in s; NaN where undefined.
+    All arrays have shape (runs,). Times in s; NaN where undefined. ``diagnosis``: the
+    faults consistent with the evidence, a bit mask over the detector's faults
+    (:mod:`mexfdi.detection.diagnosis`; the decided fault alone where the judging had no
+    telemetry).
     """
 
     false_alarm: NDArray[np.bool_]
@@ -45,6 +51,7 @@ class Outcome:
     decided: NDArray[np.int64]
     isolation_time: Arr
     first_alarm: NDArray[np.int64]
+    diagnosis: NDArray[np.int64]
 
 
 def latch(decisions: NDArray[np.int64], isolation: int, release: int) -> NDArray[np.int64]:
@@ -111,6 +118,20 @@ def judge(
     """
     inputs = Inputs() if inputs is None else inputs
     valid = ~np.isnan(channels[..., 0]) if inputs.valid is None else inputs.valid
+    o = _judge(det, channels, setting, onset, truth, ts, persistence, inputs, valid)
+    # The alarm the decision rests on: the first after the onset where there is one.
+    start = np.where(o.detected, -1 if onset is None else onset
+                     + np.round(np.nan_to_num(o.detection_time) / ts).astype(np.int64),
+                     o.first_alarm)
+    return replace(o, diagnosis=diagnosis_sets(det.faults, o.decided, start, inputs.data,
+                                               valid, det.window))
+
+
+def _judge(
+    det: Detector, channels: Arr, setting: ChannelSetting | FaultTest, onset: int | None,
+    truth: int | None, ts: float, persistence: int, inputs: Inputs, valid: NDArray[np.bool_],
+) -> Outcome:
+    """:func:`judge`'s outcome before its diagnosis sets."""
     if isinstance(setting, FaultTest):
         tr = fault_trace(det, setting, channels, persistence, inputs, ts)
         return _outcome(tr.alarms, tr.decisions, valid, onset, truth, ts)
@@ -343,7 +364,7 @@ def _read_outcome(
     d = ev.detection(first, None if onset is None else after, onset, ts)
     return Outcome(d.false_alarm, d.detected, d.detection_time, decided,
                    _isolation_time(decided, d.detected, last_wrong, onset, truth, ts),
-                   d.first_alarm)
+                   d.first_alarm, singletons(decided))
 
 
 @njit(cache=True)

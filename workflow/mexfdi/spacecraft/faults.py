@@ -78,6 +78,18 @@ class Fault:
         return m.group(2) or m.group(4)
 
     @property
+    def reading(self) -> str | None:
+        """What the faulty channel reads exactly, whatever the plant does: ``"zero"``
+        (``Null``), ``"frozen"`` (``Const``: its reading at the onset, held); None where the
+        reading still follows the plant (``Drift``) or the fault is an actuator's."""
+        return {"Null": "zero", "Const": "frozen"}.get(self.mode)
+
+    @property
+    def channel(self) -> str | None:
+        """The telemetry column a sensor fault acts on (``gyro.g<k>``); None for a thruster."""
+        return f"gyro.g{self.index + 1}" if self.component == "gyro" else None
+
+    @property
     def input_columns(self) -> tuple[str, ...]:
         """The flight computer's input columns whose meaning a thruster fault changes (the
         torque it expects, the valve's drive and command), empty for a sensor fault."""
@@ -106,3 +118,35 @@ def all_actuator(names: Sequence[str]) -> bool:
     """Whether every fault of ``names`` is a thruster (actuator) fault: it changes the
     plant's input from the commanded one, and leaves the sensors as they are."""
     return bool(names) and all(Fault(n, 0.0).component == "thruster" for n in names)
+
+
+@dataclass(frozen=True)
+class ReadingTwin:
+    """Two sensor faults whose telemetry is the same, bit for bit, while the sensor's channel
+    reads exactly 0: a channel frozen at its reading at the onset (``Const``) when that
+    reading was 0 (a quantised sensor at rest), and the same channel reading 0 (``Null``).
+    No residual can tell them apart then; any other reading tells them apart.
+
+    Attributes
+    ----------
+    const, null : str
+        ``Gyro<k>Const`` and ``Gyro<k>Null``.
+    channel : str
+        The telemetry column both act on, ``gyro.g<k>``.
+    """
+
+    const: str
+    null: str
+    channel: str
+
+
+def reading_twins(names: Sequence[str]) -> tuple[ReadingTwin, ...]:
+    """Every :class:`ReadingTwin` of which both faults are among ``names``, in their order."""
+    out = []
+    for name in names:
+        f = Fault(name, 0.0)
+        null = f"Gyro{f.index + 1}Null"
+        if f.mode == "Const" and null in names:
+            out.append(ReadingTwin(name, null, f"gyro.g{f.index + 1}"))
+    return tuple(out)
+

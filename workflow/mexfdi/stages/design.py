@@ -49,6 +49,7 @@ from mexfdi.residuals.observer import Observer, ResidualBank
 from mexfdi.residuals.structured import identify_bank, redundancy_observer
 from mexfdi.residuals.whitening import whiten_bank
 from mexfdi.spacecraft import Fault
+from mexfdi.spacecraft.faults import reading_twins
 
 log = logging.getLogger(__name__)
 
@@ -219,13 +220,9 @@ def identical_readings(
         runs of the first whose frozen reading is exactly 0, out of ``of``.
     """
     out = []
-    for f in faults:
-        fault = Fault(f, 0.0)
-        twin = f"Gyro{fault.index + 1}Null"
-        if fault.mode != "Const" or twin not in faults:
-            continue
-        frozen = data[f][:, onset, signals.index(f"gyro.g{fault.index + 1}")]
-        out.append((f, twin, int(np.sum(frozen == 0.0)), int(frozen.size)))
+    for twin in reading_twins(faults):
+        frozen = data[twin.const][:, onset, signals.index(twin.channel)]
+        out.append((twin.const, twin.null, int(np.sum(frozen == 0.0)), int(frozen.size)))
     return tuple(out)
 
 

@@ -6,8 +6,9 @@ writes it, ``--check README.md`` fails when it differs from what the study's tab
 runs it after the default study), so no figure there is typed by hand.
 
 Per detector: its headline setting, its false-alarm rate on the campaign's fault-free runs
-with the Clopper–Pearson 95 % upper bound, and per fault case the correct-isolation rate and
-the median detection time over the campaign's fault times (one value, or the range).
+with the Clopper–Pearson 95 % upper bound, and per fault case over the campaign's fault times
+(one value, or the range): the correct-isolation rate beside its isolability bound, the rate
+of runs with the true fault in their diagnosis set, and the median detection time.
 """
 
 from __future__ import annotations
@@ -22,11 +23,32 @@ from pathlib import Path
 from mexfdi import tsv
 from mexfdi.errors import SummaryError
 
-__all__ = ["BEGIN", "END", "DetectorSummary", "SummaryError", "check", "read", "render",
-           "replace_block"]
+__all__ = ["BEGIN", "END", "CaseFigures", "DetectorSummary", "SummaryError", "check", "read",
+           "render", "replace_block"]
 
 BEGIN = "<!-- headline figures: written by `python -m mexfdi summary --write`; do not edit -->"
 END = "<!-- end of headline figures -->"
+
+
+@dataclass(frozen=True)
+class CaseFigures:
+    """One fault case's headline figures, one value per fault time.
+
+    Attributes
+    ----------
+    case : str
+    correct, bound, in_set : tuple of float
+        Correct-isolation rate, its isolability bound, and the rate of runs detected with the
+        true fault in their diagnosis set.
+    median_detection : tuple of float
+        Median detection time, s (NaN: no detection).
+    """
+
+    case: str
+    correct: tuple[float, ...]
+    bound: tuple[float, ...]
+    in_set: tuple[float, ...]
+    median_detection: tuple[float, ...]
 
 
 @dataclass(frozen=True)
@@ -40,9 +62,8 @@ class DetectorSummary:
         Monte-Carlo runs per cell, and fault-free runs.
     false_alarm_rate, false_alarm_upper : float
         Per-run false-alarm rate on the fault-free runs and its 95 % upper bound.
-    cases : tuple of (str, tuple of float, tuple of float)
-        Per fault case, in the table's order: correct-isolation rates and median detection
-        times (s), one per fault time.
+    cases : tuple of CaseFigures
+        Per fault case, in the table's order.
     """
 
     detector: str
@@ -51,7 +72,7 @@ class DetectorSummary:
     fault_free_runs: int
     false_alarm_rate: float
     false_alarm_upper: float
-    cases: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...]
+    cases: tuple[CaseFigures, ...]
 
 
 def _number(path: Path, row: dict[str, str], col: str) -> float:
@@ -96,17 +117,19 @@ def read(tables: str | os.PathLike[str], thresholds: str | os.PathLike[str]
             raise SummaryError(f"{p}: cannot be read ({e})") from None
         if not rows:
             raise SummaryError(f"{p}: no rows")
-        cases: dict[str, tuple[list[float], list[float]]] = {}
+        cols = ("correct_isolation_rate", "isolability_bound", "true_fault_in_set_rate",
+                "median_detection_time")
+        cases: dict[str, list[list[float]]] = {}
         for r in rows:
-            ok, dt = cases.setdefault(r.get("fault_case", "?"), ([], []))
-            ok.append(_number(p, r, "correct_isolation_rate"))
-            dt.append(_number(p, r, "median_detection_time"))
+            for values, col in zip(cases.setdefault(r.get("fault_case", "?"), [[] for _ in cols]),
+                                   cols, strict=True):
+                values.append(_number(p, r, col))
         first = rows[0]
         out.append(DetectorSummary(
             det, setting, int(_number(p, first, "monte_carlo_runs")),
             int(_number(p, first, "fault_free_runs")), _number(p, first, "false_alarm_rate"),
             _number(p, first, "false_alarm_rate_hi"),
-            tuple((c, tuple(ok), tuple(dt)) for c, (ok, dt) in cases.items())))
+            tuple(CaseFigures(c, *(tuple(v) for v in vs)) for c, vs in cases.items())))
     return out
 
 
@@ -124,13 +147,16 @@ def render(summaries: Sequence[DetectorSummary]) -> str:
     :data:`BEGIN` and :data:`END`."""
     lines = [BEGIN, "",
              "| detector (headline setting) | false alarm (95 % upper bound) | fault case | "
-             "correct isolation | median detection time, s |",
-             "| --- | --- | --- | --- | --- |"]
+             "correct isolation (isolability bound) | true fault in diagnosis set | "
+             "median detection time, s |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for s in summaries:
         head = [f"{s.detector} (`{s.setting}`)",
                 f"{s.false_alarm_rate:.3f} ({s.false_alarm_upper:.3f}) of {s.fault_free_runs}"]
-        for case, ok, dt in s.cases:
-            lines.append(f"| {head[0]} | {head[1]} | {case} | {_span(ok, 2)} | {_span(dt, 1)} |")
+        for c in s.cases:
+            lines.append(f"| {head[0]} | {head[1]} | {c.case} | {_span(c.correct, 2)} "
+                         f"({_span(c.bound, 2)}) | {_span(c.in_set, 2)} | "
+                         f"{_span(c.median_detection, 1)} |")
             head = ["", ""]
     runs = sorted({s.runs for s in summaries})
     lines += ["", f"Runs per cell: {', '.join(map(str, runs))}; ranges are over the campaign's "

@@ -42,13 +42,17 @@ MC_EXTRA = (
     "missed_fault_rate_lo", "missed_fault_rate_hi",
     "detection_time_p50", "detection_time_p90", "fault_free_runs",
     "detected_before_failure_rate", "dormant_rate", "median_detection_time",
+    "isolability_bound", "true_fault_in_set_rate", "true_fault_in_set_rate_lo",
+    "true_fault_in_set_rate_hi", "mean_set_size",
 )
 #: A headline table's columns: the false-alarm rate with its 95 % upper bound and the
-#: fault-free runs it rests on side by side, then the rest.
+#: fault-free runs it rests on side by side, the correct isolation with the bound it can
+#: reach and the diagnosis sets', then the rest.
 _BESIDE_FA = ("false_alarm_rate_hi", "fault_free_runs")
+_BESIDE_ISO = ("isolability_bound", "true_fault_in_set_rate", "mean_set_size")
 HEADLINE_COLUMNS = (
-    *MC_COLUMNS[:3], *_BESIDE_FA, *MC_COLUMNS[3:],
-    *(c for c in MC_EXTRA if c not in _BESIDE_FA),
+    *MC_COLUMNS[:3], *_BESIDE_FA, MC_COLUMNS[3], *_BESIDE_ISO, *MC_COLUMNS[4:],
+    *(c for c in MC_EXTRA if c not in _BESIDE_FA + _BESIDE_ISO),
 )
 SINGLE_COLUMNS = (
     "fault_case", "fault_time", "failure_criterion", "max_disturbance_time", "max_depointing",
