@@ -6,6 +6,7 @@ Usage (from the project root, with the project's environment active)::
     python benchmarks/bench_study.py --run -c 2 --configfile config/test.yaml
     python benchmarks/bench_study.py --results results  # summarise a finished study
     python benchmarks/bench_study.py --numerics 2     # pinned numerics against the host's
+    python benchmarks/bench_study.py --against REV --pairs 2  # the tree against commit REV
     python benchmarks/bench_study.py --run --record   # also into docs/benchmarks.md
 
 With ``--run`` the workflow runs from an empty ``results/`` in a temporary folder (``-d``), so
@@ -22,8 +23,13 @@ numerics (``mexfdi.jobenv``) and with every choice left to the host (``MEXFDI_NU
 after one unmeasured run of each to compile both targets' kernels; it prints every wall time
 and the ratio of the medians, pinned / host: what the pinning costs.
 
+With ``--against REV --pairs K`` the study of the working tree and that of commit ``REV``
+(exported with ``git archive``, its library put first on ``PYTHONPATH``) run K times each,
+alternated in the same way; it prints the ratio of the medians, tree / ``REV``: what the
+changes since ``REV`` cost.
+
 With ``--record`` the printed figures also go into section ``study`` (``study-numerics`` with
-``--numerics``) of ``docs/benchmarks.md`` (``record.py``).
+``--numerics``, ``study-against`` with ``--against``) of ``docs/benchmarks.md`` (``record.py``).
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 
 import record
@@ -88,49 +95,92 @@ def startup_s(module: str, repeat: int = 3) -> float:
     return statistics.median(times)
 
 
-def run_study(cores: int, extra: list[str], env: dict[str, str] | None = None
-              ) -> tuple[Path, float]:
-    """Run the workflow from an empty results folder in a scratch directory; its wall time."""
+def run_study(cores: int, extra: list[str], env: dict[str, str] | None = None,
+              root: Path = ROOT) -> tuple[Path, float]:
+    """Run the workflow of the tree at ``root`` from an empty results folder in a scratch
+    directory; its wall time."""
     work = Path(tempfile.mkdtemp(prefix="mexfdi-study-"))
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(work),
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(root / "Snakefile"), "-d", str(work),
            f"-c{cores}", "-q", *extra]
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, cwd=ROOT, env=env)
+    subprocess.run(cmd, check=True, cwd=root, env=env)
     return work / "results", time.perf_counter() - t0
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One side of an alternated comparison: a tree of the project and its environment."""
+
+    root: Path
+    env: dict[str, str]
+
+
+def alternate(cores: int, extra: list[str], variants: dict[str, Variant], pairs: int
+              ) -> dict[str, list[float]]:
+    """Wall times of ``pairs`` studies of each variant, alternated (ABBA…), after one
+    unmeasured run of each that compiles its kernels into numba's cache."""
+    for v in variants.values():
+        run_study(cores, extra, v.env, v.root)
+    names = list(variants)
+    secs: dict[str, list[float]] = {k: [] for k in names}
+    for i in range(pairs):
+        for name in (names if i % 2 == 0 else names[::-1]):
+            wall = run_study(cores, extra, variants[name].env, variants[name].root)[1]
+            secs[name].append(wall)
+            print(f"{name:<10} run {len(secs[name])}: {wall:.1f} s", flush=True)
+    return secs
+
+
+def report_ratio(secs: dict[str, list[float]], note: str, rec: record.Recording | None
+                 ) -> None:
+    """Print the medians of the two variants of ``secs`` and their ratio, first / second;
+    into ``rec`` too when given."""
+    (a, sa), (b, sb) = secs.items()
+    med = {k: f"{statistics.median(v):.1f}" for k, v in secs.items()}
+    ratio = f"{statistics.median(sa) / statistics.median(sb):.3f}"
+    print(f"median wall, {a} {med[a]} s, {b} {med[b]} s: {a} / {b} = {ratio}")
+    if rec is not None:
+        rec.note(note)
+        rec.table(("run", f"{a}, s", f"{b}, s"),
+                  [*((str(k + 1), f"{x:.1f}", f"{y:.1f}") for k, (x, y) in
+                     enumerate(zip(sa, sb, strict=True))),
+                   ("median", med[a], med[b])])
+        rec.figures([(f"{a} / {b} (medians)", ratio)])
+        rec.write()
 
 
 def numerics_ratio(cores: int, extra: list[str], pairs: int,
                    rec: record.Recording | None = None) -> None:
-    """Print the wall times of ``pairs`` pinned and host runs, alternated, and their ratio;
-    into ``rec`` too when given."""
+    """The pinned numerics against the host's choices (:func:`alternate`)."""
     from mexfdi import jobenv
 
     pinned = {k: v for k, v in os.environ.items() if k != jobenv.SWITCH}
-    envs = {"pinned": pinned, "host": {**pinned, jobenv.SWITCH: "host"}}
-    for env in envs.values():  # compiles each target's kernels into numba's cache
-        run_study(cores, extra, env)
-    secs: dict[str, list[float]] = {k: [] for k in envs}
-    walls: dict[str, list[str]] = {k: [] for k in envs}  # as printed
-    for i in range(pairs):
-        for name in (("pinned", "host") if i % 2 == 0 else ("host", "pinned")):
-            wall = run_study(cores, extra, envs[name])[1]
-            secs[name].append(wall)
-            walls[name].append(f"{wall:.1f}")
-            print(f"{name:<7} run {len(walls[name])}: {walls[name][-1]} s", flush=True)
-    med = {k: f"{statistics.median(v):.1f}" for k, v in secs.items()}
-    ratio = f"{statistics.median(secs['pinned']) / statistics.median(secs['host']):.3f}"
-    print(f"median wall, pinned {med['pinned']} s, host {med['host']} s: "
-          f"pinned / host = {ratio}")
-    if rec is not None:
-        rec.note(f"The study with -c{cores}, pinned numerics (`mexfdi.jobenv`) and "
+    secs = alternate(cores, extra, {"pinned": Variant(ROOT, pinned),
+                                    "host": Variant(ROOT, {**pinned, jobenv.SWITCH: "host"})},
+                     pairs)
+    report_ratio(secs, f"The study with -c{cores}, pinned numerics (`mexfdi.jobenv`) and "
                  "the host's own choices (`MEXFDI_NUMERICS=host`) alternated, after one "
-                 "unmeasured run of each that compiles both targets' kernels.")
-        rec.table(("run", "pinned, s", "host, s"),
-                  [*((str(k + 1), p, h) for k, (p, h) in
-                     enumerate(zip(walls["pinned"], walls["host"], strict=True))),
-                   ("median", med["pinned"], med["host"])])
-        rec.figures([("pinned / host (medians)", ratio)])
-        rec.write()
+                 "unmeasured run of each that compiles both targets' kernels.", rec)
+
+
+def against_ratio(cores: int, extra: list[str], rev: str, pairs: int,
+                  rec: record.Recording | None = None) -> None:
+    """The working tree against commit ``rev`` (:func:`alternate`): ``rev``'s files
+    exported to a scratch folder, its library imported from there."""
+    base = Path(tempfile.mkdtemp(prefix="mexfdi-rev-"))
+    archive = subprocess.run(["git", "archive", rev], cwd=ROOT, check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(base)], input=archive, check=True)
+    here = dict(os.environ)
+    old = {**here, "PYTHONPATH": os.pathsep.join(
+        [str(base / "workflow"), *filter(None, [here.get("PYTHONPATH")])])}
+    short = subprocess.run(["git", "rev-parse", "--short", rev], cwd=ROOT, check=True,
+                           capture_output=True, text=True).stdout.strip()
+    secs = alternate(cores, extra, {"tree": Variant(ROOT, here),
+                                    short: Variant(base, old)}, pairs)
+    report_ratio(secs, f"The study with -c{cores}: the working tree and commit `{short}` "
+                 "alternated, after one unmeasured run of each that compiles its kernels.",
+                 rec)
 
 
 def main() -> int:
@@ -141,16 +191,26 @@ def main() -> int:
     ap.add_argument("--results", type=Path, default=ROOT / "results")
     ap.add_argument("--numerics", type=int, metavar="K",
                     help="K alternated pairs of pinned and host runs: the pinning's cost")
+    ap.add_argument("--against", metavar="REV",
+                    help="the working tree against commit REV, --pairs K studies each")
+    ap.add_argument("--pairs", type=int, default=2, metavar="K")
     record.add_flag(ap)
     args = ap.parse_args()
-    rec = record.Recording("study-numerics" if args.numerics else "study",
-                           "Pinned numerics against the host's (`bench_study.py --numerics`)"
-                           if args.numerics else "A whole study (`bench_study.py`)")
+    section, title = (
+        ("study-numerics", "Pinned numerics against the host's (`bench_study.py --numerics`)")
+        if args.numerics else
+        ("study-against", "The study against an earlier commit (`bench_study.py --against`)")
+        if args.against else ("study", "A whole study (`bench_study.py`)"))
+    rec = record.Recording(section, title)
     wall = None
     results = args.results
     extra = ["--configfile", *args.configfile] if args.configfile else []
     if args.numerics:
         numerics_ratio(args.cores, extra, args.numerics, rec if args.record else None)
+        return 0
+    if args.against:
+        against_ratio(args.cores, extra, args.against, args.pairs,
+                      rec if args.record else None)
         return 0
     if args.run:
         results, wall = run_study(args.cores, extra)
