@@ -66,26 +66,30 @@ rule tables:
         outcomes=expand("results/campaign/{shard}.parquet", shard=SHARDS),
         timing=expand("results/timing/campaign/{shard}.parquet", shard=SHARDS),
     output:
+        # The report shows the HTML pages inline; it offers any other text as a download.
         lecture=report(
-            expand("results/tables/{id}.tsv", id=TABLE_IDS),
+            expand("results/tables/{id}.html", id=TABLE_IDS),
             caption="../report/tables.rst",
             category="Tables",
             subcategory="Lecture tables",
         ),
         lecture_text=expand(
-            "results/tables/{id}.{ext}", id=TABLE_IDS, ext=["md", "tex"]
+            "results/tables/{id}.{ext}", id=TABLE_IDS, ext=["tsv", "md", "tex"]
         ),
         vs_lecture=report(
-            expand("results/tables/{id}_vs_lecture.md", id=TABLE_IDS),
-            caption="../report/tables.rst",
+            expand("results/tables/{id}_vs_lecture.html", id=TABLE_IDS),
+            caption="../report/vs_lecture.rst",
             category="Tables",
             subcategory="vs lecture",
         ),
+        vs_lecture_md=expand("results/tables/{id}_vs_lecture.md", id=TABLE_IDS),
         ours=expand(
-            "results/tables/{id}.{ext}", id=OUR_TABLE_IDS, ext=["tsv", "md", "tex"]
+            "results/tables/{id}.{ext}",
+            id=OUR_TABLE_IDS,
+            ext=["tsv", "md", "html", "tex"],
         ),
         headline=report(
-            expand("results/tables/{detector}_headline.md", detector=DETECTORS),
+            expand("results/tables/{detector}_headline.html", detector=DETECTORS),
             caption="../report/headline.rst",
             category="Tables",
             subcategory="Headline",
@@ -93,29 +97,33 @@ rule tables:
         headline_text=expand(
             "results/tables/{detector}_headline.{ext}",
             detector=DETECTORS,
-            ext=["tsv", "tex"],
+            ext=["tsv", "md", "tex"],
         ),
         headline_vs_lecture=report(
             expand(
-                "results/tables/{detector}_headline_vs_lecture.md",
+                "results/tables/{detector}_headline_vs_lecture.html",
                 detector=DETECTORS if LECTURE else [],
             ),
-            caption="../report/headline.rst",
+            caption="../report/headline_vs_lecture.rst",
             category="Tables",
             subcategory="Headline",
         ),
+        headline_vs_lecture_md=expand(
+            "results/tables/{detector}_headline_vs_lecture.md",
+            detector=DETECTORS if LECTURE else [],
+        ),
         failures=report(
-            "results/tables/failures.md",
+            "results/tables/failures.html",
             caption="../report/failures.rst",
             category="Monte-Carlo campaign",
         ),
-        failures_tsv="results/tables/failures.tsv",
+        failures_text=["results/tables/failures.tsv", "results/tables/failures.md"],
         cpu_time=report(
-            "results/timing/cpu_time.md",
+            "results/timing/cpu_time.html",
             caption="../report/cpu_time.rst",
             category="Monte-Carlo campaign",
         ),
-        cpu_time_tsv="results/timing/cpu_time.tsv",
+        cpu_time_text=["results/timing/cpu_time.tsv", "results/timing/cpu_time.md"],
         detection_times=report(
             expand(
                 "results/tables/{detector}_detection_times.png", detector=DETECTORS

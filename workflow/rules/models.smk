@@ -54,8 +54,10 @@ rule vaf_table:
         expand("results/ident/sweep/{model}.tsv", model=MODELS),
     output:
         order_sweep="results/ident/order_sweep.tsv",
-        vaf_table=report(
-            "results/ident/vaf_table.tsv",
+        vaf_table="results/ident/vaf_table.tsv",
+        # The page the report shows inline, written beside the TSV.
+        vaf_html=report(
+            "results/ident/vaf_table.html",
             caption="../report/tables.rst",
             category="Tables",
             subcategory="VAF table",

@@ -113,10 +113,15 @@ def residual_traces(
     its threshold (dashed, same colour); the fault onset is a dotted vertical line.
     """
     cases = list(traces)
-    fig, axes = plt.subplots(max(1, len(cases)), 1, figsize=(7.5, 1.9 * max(1, len(cases))),
+    # Two columns of panels once there are more than three, the figure at most about
+    # 990 × 860 px: Snakemake's report centres an image in the window without scaling it,
+    # so a taller one loses its top (title, first panel) in a 1000-px window.
+    ncols = 1 if len(cases) <= 3 else 2
+    nrows = max(1, -(-len(cases) // ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(9.0, min(1.7 * nrows + 0.4, 7.0)),
                              sharex=True, squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for ax, case in zip(axes[:, 0], cases, strict=False):
+    for ax, case in zip(axes.flat, cases, strict=False):
         t, r, th, onset = traces[case]
         for j, name in enumerate(names):
             c = colors[j % len(colors)]
@@ -125,11 +130,23 @@ def residual_traces(
                 ax.axhline(th[j], color=c, lw=0.8, ls="--")
         if onset is not None:
             ax.axvline(onset, color="k", lw=0.8, ls=":", label="onset")
-        ax.set_ylabel(case, fontsize=8)
+        ax.set_title(case, fontsize=8, loc="left", pad=2)
+        ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=6, ncol=min(6, len(names) + 1), loc="upper left")
-    axes[-1, 0].set_xlabel("time, s")
-    axes[0, 0].set_title(title)
+    for ax in list(axes.flat)[len(cases):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("time, s", fontsize=8)
+    # One legend for every panel, below them: over a panel it hides the traces.
+    handles: dict[str, Any] = {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.02, 1, 1))
+    fig.legend(list(handles.values()), list(handles), loc="upper center",
+               bbox_to_anchor=(0.5, 0.0), fontsize=6, ncol=min(5, max(1, len(handles))),
+               frameon=False)
     _save(fig, path)
 
 

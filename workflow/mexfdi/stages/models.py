@@ -35,6 +35,7 @@ from mexfdi import signals, telemetry, tsv
 from mexfdi.config import Study
 from mexfdi.errors import ConfigError
 from mexfdi.fileio import write_text
+from mexfdi.files import htmltable
 from mexfdi.files import telemetry as telemetry_files
 from mexfdi.ident.equation_error import ArxModel, arx_sweep
 from mexfdi.ident.errors import IdentificationError, SweepFileError
@@ -412,11 +413,36 @@ def fit_model_set(study: Study, name: str, ident_path: str, valid_path: str,
     return res
 
 
+#: The VAF table's columns as a reader sees them (the HTML page), and what each is.
+VAF_HEADERS = {
+    "type": ("type", "model structure: ARX, EIV or state space (N4SID, PEM)"),
+    "inputs": ("inputs", "the model's input signals"),
+    "outputs": ("outputs", "the model's output signals"),
+    "order": ("order", "the order selected on the validation data (ident.select_by)"),
+    "vaf_ident_pct": ("VAF ident, %", "one-step-ahead VAF on the identification data"),
+    "vaf_valid_pct": ("VAF valid, %", "one-step-ahead VAF on the validation data"),
+    "model": ("model", "the model set's name (ident.models)"),
+    "method": ("method", "arx, eiv, n4sid or pem"),
+    "vaf_sim_valid_pct": ("VAF free run valid, %", "free-run (simulation) VAF on the "
+                          "validation data, its initial state estimated on them"),
+    "ppcre_valid_pct": ("PPCRE valid, %", "reduction of the one-step prediction cost "
+                        "against the random-walk predictor, per output, on the validation "
+                        "data (mexfdi.ident.metrics.ppcre)"),
+}
+
+
 def merge_sweeps(sweeps: Sequence[str], order_sweep: str, vaf_table_path: str) -> None:
     """The vaf-table stage: the per-model sweeps (checked by :func:`read_sweep`) merged into
-    one order-sweep TSV and the lecture-style table of the selected models."""
+    one order-sweep TSV and the lecture-style table of the selected models, as TSV and as the
+    HTML page the report shows beside it (``.html``)."""
     rows: list[dict[str, str]] = []
     for p in sweeps:
         rows.extend(read_sweep(p))
     write_text(order_sweep, tsv.scores(rows, SWEEP_COLUMNS))
-    write_text(vaf_table_path, tsv.scores(vaf_table(rows), VAF_COLUMNS))
+    table = vaf_table(rows)
+    write_text(vaf_table_path, tsv.scores(table, VAF_COLUMNS))
+    cells = tsv.scores(table, VAF_COLUMNS).splitlines()[1:]
+    write_text(Path(vaf_table_path).with_suffix(".html"), htmltable.page(
+        "VAF of the selected models", [VAF_HEADERS[c][0] for c in VAF_COLUMNS],
+        [line.split("\t") for line in cells],
+        glossary={h: d for h, d in VAF_HEADERS.values()}))

@@ -21,8 +21,8 @@ from mexfdi.campaign import failures, metrics
 from mexfdi.campaign.outcomes import CPU_TIME, Timings, read_outcomes, read_timings
 from mexfdi.config import ConfigError, Study, lecture_tables
 from mexfdi.fileio import write_text
+from mexfdi.files import htmltable, plots
 from mexfdi.files import lecture as lec
-from mexfdi.files import plots
 from mexfdi.files.lecture import TableSpec
 from mexfdi.files.thresholds import read_thresholds
 
@@ -40,11 +40,13 @@ MC_EXTRA = (
     "correct_isolation_rate_lo", "correct_isolation_rate_hi",
     "wrong_isolation_rate_lo", "wrong_isolation_rate_hi",
     "missed_fault_rate_lo", "missed_fault_rate_hi",
-    "detection_time_p50", "detection_time_p90", "fault_free_runs",
+    "detection_time_p90", "fault_free_runs",
     "detected_before_failure_rate", "dormant_rate", "median_detection_time",
     "isolability_bound", "true_fault_in_set_rate", "true_fault_in_set_rate_lo",
     "true_fault_in_set_rate_hi", "mean_set_size",
 )
+# No median over every detected run (metrics' detection_time_p50): it differs from
+# median_detection_time (the summary's column) only where a dormant run is detected.
 #: A headline table's columns: the false-alarm rate with its 95 % upper bound and the
 #: fault-free runs it rests on side by side, the correct isolation with the bound it can
 #: reach and the diagnosis sets', then the rest.
@@ -121,6 +123,8 @@ def single_run_rows(
 
 
 def _fmt(v: Any, col: str) -> str:
+    """A value as the TSV prints it: ``nan`` for none, which every reader of the TSV
+    (``float()``, pandas, :mod:`mexfdi.stages.summary`) parses as a number."""
     if col in ("monte_carlo_runs", "fault_free_runs"):
         return str(int(v))
     if col == "fault_time":
@@ -132,34 +136,190 @@ def _fmt(v: Any, col: str) -> str:
     return str(v)
 
 
+#: What a person reads for none (Markdown, HTML, LaTeX); the TSV keeps ``nan``.
+NONE = "—"
+
+
+def _text(v: Any, col: str) -> str:
+    """A value as a person reads it: :func:`_fmt`, :data:`NONE` for none."""
+    return NONE if isinstance(v, float) and math.isnan(v) else _fmt(v, col)
+
+
+#: The unit of every column that has one (rates are shares of runs, 0 to 1; counts bare).
+UNITS: dict[str, str] = {
+    **dict.fromkeys((
+        "fault_time", "mean_detection_time", "mean_isolation_time", "detection_time_p90",
+        "median_detection_time", "max_disturbance_time", "min_detection_delay",
+        "max_simulation_time_with_fault", MEAN_CPU, "time_to_failure_median_s",
+        "time_to_failure_p10_s", "time_to_failure_p90_s", "lecture_time_to_failure_s",
+    ), "s"),
+    "max_depointing": "deg", "max_rate": "deg/s", "mean_set_size": "faults",
+}
+
+_RATE_DEFS = {
+    "false_alarm_rate": "share of the campaign's fault-free runs with any alarm",
+    "correct_isolation_rate": "share of the cell's runs detected and isolated as the true fault",
+    "wrong_isolation_rate": "share of the cell's runs detected and not isolated as the true "
+                            "fault",
+    "missed_fault_rate": "share of the cell's runs with no alarm from the onset to the end of "
+                         "their data",
+    "true_fault_in_set_rate": "share of the cell's runs detected with the true fault in their "
+                              "diagnosis set",
+}
+#: What each column is, for the HTML pages' glossaries and header tooltips; ``docs/metrics.md``
+#: (Decisions, Table metrics) has the full definitions, :mod:`mexfdi.campaign.metrics` the code.
+DEFINITIONS: dict[str, str] = {
+    "fault_case": "the fault injected (None: fault-free)",
+    "fault_time": "the fault's onset, from the start of the run",
+    **_RATE_DEFS,
+    **{f"{c}_lo": f"95 % Clopper–Pearson lower bound of the {c.replace('_', ' ')}"
+       for c in _RATE_DEFS},
+    **{f"{c}_hi": f"95 % Clopper–Pearson upper bound of the {c.replace('_', ' ')}"
+       for c in _RATE_DEFS},
+    "fault_free_runs": "fault-free runs the false-alarm rate is a share of",
+    "isolability_bound": "share of the cell's runs whose telemetry no other fault of the "
+                         "detector can give: the most the correct isolation rate can reach",
+    "mean_set_size": "faults in the diagnosis set (the decided fault and those the telemetry "
+                     "cannot tell from it), mean over the detected runs",
+    "mean_detection_time": "first alarm after the onset, from the onset; mean over the "
+                           "detected runs",
+    "mean_isolation_time": "from the onset until the decision is the true fault and stays so; "
+                           "mean over the correctly isolated runs",
+    "fault_alarm_probability": "1 − missed fault rate",
+    "monte_carlo_runs": "faulty runs of the cell",
+    "pre_onset_false_alarm_rate": "share of the cell's faulty runs with an alarm at or before "
+                                  "the onset",
+    "detection_time_p90": "90th percentile of the detection time over the detected runs",
+    "detected_before_failure_rate": "share of the cell's runs detected strictly before the "
+                                    "plant met a failure criterion",
+    "dormant_rate": "share of the cell's runs whose faulty actuator is never commanded from "
+                    "the onset on (counted as missed)",
+    "median_detection_time": "median detection time over the detected runs that are not "
+                             "dormant",
+    "failure_criterion": "the failure criterion the run met (NotDetected: none)",
+    "max_disturbance_time": "time of the largest disturbance-estimate magnitude",
+    "max_depointing": "largest depointing of the run",
+    "max_rate": "largest body rate of the run",
+    "min_detection_delay": "detection time: first alarm after the onset, from the onset",
+    "fault_detection": "whether the run's fault was detected",
+    "fault_isolation": "whether it was isolated as the true fault",
+    "not_isolable_from": "the fault decided instead, where the isolation was wrong",
+    "max_simulation_time_with_fault": "the time the run stopped (at a failure criterion or "
+                                      "the end)",
+    "runs": "runs of the cell",
+    "failed_share": "share of the cell's runs that met a failure criterion",
+    "criterion": "the most frequent criterion (None: most runs survive)",
+    "time_to_failure_median_s": "from the onset to the failure, median over the runs that "
+                                "failed",
+    "time_to_failure_p10_s": "10th percentile of the time to failure",
+    "time_to_failure_p90_s": "90th percentile of the time to failure",
+    "lecture_criterion": "the criteria of the lecture's single-run tables",
+    "lecture_time_to_failure_s": "the lecture's times to failure (none: it survived)",
+    "fate_match": "the cell fails or survives as the lecture's runs did",
+    "time_match": "and, where both fail, within a factor 2 of the lecture's time",
+    "criterion_match": "the criterion is one of the lecture's",
+    MEAN_CPU: "process time of one run and threshold setting, mean over the cell",
+}
+
+
+def header(col: str) -> str:
+    """A column's header for people: its words, and its unit after a comma (``mean detection
+    time, s``); a 95 % bound says so (``false alarm rate hi 95 %``)."""
+    name = col.removesuffix("_s") if col.endswith("_s") and col in UNITS else col
+    words = name.replace("_", " ")
+    if col.endswith(("_lo", "_hi")) and col[:-3] in _RATE_DEFS:
+        words += " 95 %"
+    unit = UNITS.get(col)
+    return f"{words}, {unit}" if unit else words
+
+
+def glossary(cols: Sequence[str]) -> dict[str, str]:
+    """Header → definition of the columns :data:`DEFINITIONS` knows."""
+    return {header(c): DEFINITIONS[c] for c in cols if c in DEFINITIONS}
+
+
 def to_tsv(rows: Sequence[Mapping[str, Any]], cols: Sequence[str]) -> str:
-    """A table as TSV, figures to three decimals."""
+    """A table as TSV, figures to three decimals, ``nan`` for none (for programs: the
+    column names as they are)."""
     return tsv.to_text(rows, cols, _fmt)
 
 
 def to_markdown(
     rows: Sequence[Mapping[str, Any]], cols: Sequence[str], title: str, notes: Sequence[str]
 ) -> str:
-    head = "| " + " | ".join(c.replace("_", " ") for c in cols) + " |"
+    """A table as Markdown for people: headers with units, :data:`NONE` for none."""
+    head = "| " + " | ".join(header(c) for c in cols) + " |"
     sep = "| " + " | ".join("---" for _ in cols) + " |"
-    body = ["| " + " | ".join(_fmt(r[c], c) for c in cols) + " |" for r in rows]
+    body = ["| " + " | ".join(_text(r[c], c) for c in cols) + " |" for r in rows]
     return "\n".join([f"# {title}", "", head, sep, *body, "", *notes, PROVENANCE_NOTE]) + "\n"
+
+
+def to_html(
+    rows: Sequence[Mapping[str, Any]], cols: Sequence[str], title: str, notes: Sequence[str]
+) -> str:
+    """A table as a self-contained HTML page (what the report shows): as :func:`to_markdown`,
+    with a glossary of its columns."""
+    return htmltable.page(title, [header(c) for c in cols],
+                          [[_text(r[c], c) for c in cols] for r in rows],
+                          notes=[*notes, PROVENANCE_NOTE], glossary=glossary(cols))
 
 
 def to_latex(
     rows: Sequence[Mapping[str, Any]], cols: Sequence[str], caption: str, label: str
 ) -> str:
     def esc(s: str) -> str:
-        return s.replace("_", r"\_").replace("%", r"\%")
+        return s.replace("_", r"\_").replace("%", r"\%").replace(NONE, "--")
 
     lines = [
         r"\begin{table}[ht]", r"\centering\footnotesize", rf"\caption{{{esc(caption)}}}",
         rf"\label{{tab:{label}}}", r"\begin{tabular}{" + "l" * 2 + "r" * (len(cols) - 2) + "}",
-        r"\toprule", " & ".join(esc(c.replace("_", " ")) for c in cols) + r" \\", r"\midrule",
+        r"\toprule", " & ".join(esc(header(c)) for c in cols) + r" \\", r"\midrule",
     ]
-    lines += [" & ".join(esc(_fmt(r[c], c)) for c in cols) + r" \\" for r in rows]
+    lines += [" & ".join(esc(_text(r[c], c)) for c in cols) + r" \\" for r in rows]
     lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}", f"% {PROVENANCE_NOTE}"]
     return "\n".join(lines) + "\n"
+
+
+def lecture_setting(spec: TableSpec) -> str:
+    """Which setting a lecture table is, as the lecture names it: ``σ 2.316``, ``th 0.254``."""
+    symbol = {"sigma": "σ"}.get(spec.evaluation, spec.evaluation)
+    return f"{symbol} {spec.parameter:g}"
+
+
+def _comparison(
+    rows: Sequence[Mapping[str, Any]], cols: Sequence[str], specs: Sequence[TableSpec],
+) -> tuple[str, str, list[list[str]]]:
+    """The lecture's tables ``ids`` (``21 / 22``), their settings (``σ 2.316 / th 0.254``),
+    and the comparison's cells: ``ours / theirs / …``, :data:`NONE` where a table has no
+    such row."""
+    known = [s for s in specs if lec.rows(s)]
+    theirs_by_table = [{(r["fault_case"], float(r["fault_time"])): r for r in lec.rows(s)}
+                       for s in known]
+    ids = " / ".join(s.id for s in known) or NONE
+    settings = " / ".join(lecture_setting(s) for s in known) or NONE
+    body = []
+    for r in rows:
+        key = (r["fault_case"], float(r["fault_time"]))
+        cells = []
+        for c in cols:
+            ours = _text(r[c], c)
+            if c in ("fault_case", "fault_time"):
+                cells.append(ours)
+            else:
+                theirs = [t[key][c] if key in t and c in t[key] else NONE
+                          for t in theirs_by_table] or [NONE]
+                cells.append(" / ".join([ours, *theirs]))
+        body.append(cells)
+    return ids, settings, body
+
+
+def _comparison_title(title: str, ids: str, settings: str) -> str:
+    return f"{title}: ours / lecture table {ids} ({settings})"
+
+
+def _comparison_intro(ids: str, settings: str) -> str:
+    return (f"Each cell: our value / the lecture's table {ids} ({settings}; {NONE} where a "
+            "table has no such row).")
 
 
 def vs_lecture(
@@ -168,28 +328,25 @@ def vs_lecture(
 ) -> str:
     """Markdown with ``ours / lecture table a / b / …`` in every cell: one of our tables
     beside one or several of the lecture's for the same rows (a headline setting beside the
-    lecture's four tables of its fault family). ``—`` where a table has no such row."""
-    known = [s for s in specs if lec.rows(s)]
-    theirs_by_table = [{(r["fault_case"], float(r["fault_time"])): r for r in lec.rows(s)}
-                       for s in known]
-    ids = " / ".join(s.id for s in known) or "—"
-    head = "| " + " | ".join(c.replace("_", " ") for c in cols) + " |"
-    out = [f"# {title}: ours / lecture table {ids}", "",
-           f"Each cell: our value / the lecture's table {ids} (— where a table has no such "
-           "row).", "", head, "| " + " | ".join("---" for _ in cols) + " |"]
-    for r in rows:
-        key = (r["fault_case"], float(r["fault_time"]))
-        cells = []
-        for c in cols:
-            ours = _fmt(r[c], c)
-            if c in ("fault_case", "fault_time"):
-                cells.append(ours)
-            else:
-                theirs = [t[key][c] if key in t and c in t[key] else "—"
-                          for t in theirs_by_table] or ["—"]
-                cells.append(" / ".join([ours, *theirs]))
-        out.append("| " + " | ".join(cells) + " |")
+    lecture's four tables of its fault family), each lecture table's setting in the title.
+    ``—`` where a table has no such row."""
+    ids, settings, body = _comparison(rows, cols, specs)
+    head = "| " + " | ".join(header(c) for c in cols) + " |"
+    out = [f"# {_comparison_title(title, ids, settings)}", "", _comparison_intro(ids, settings),
+           "", head, "| " + " | ".join("---" for _ in cols) + " |"]
+    out += ["| " + " | ".join(cells) + " |" for cells in body]
     return "\n".join([*out, "", PROVENANCE_NOTE]) + "\n"
+
+
+def vs_lecture_html(
+    rows: Sequence[Mapping[str, Any]], cols: Sequence[str], specs: Sequence[TableSpec],
+    title: str,
+) -> str:
+    """:func:`vs_lecture` as a self-contained HTML page."""
+    ids, settings, body = _comparison(rows, cols, specs)
+    return htmltable.page(_comparison_title(title, ids, settings), [header(c) for c in cols],
+                          body, intro=[_comparison_intro(ids, settings)],
+                          notes=[PROVENANCE_NOTE], glossary=glossary(cols))
 
 
 def wall_time_sentence(seconds: float) -> str:
@@ -303,10 +460,11 @@ def cpu_time_rows(timings: Timings, detector: str,
 
 def write_cpu_times(timings: Timings, cfg: Mapping[str, Any], lecture: Sequence[TableSpec],
                     out: Path) -> None:
-    """``cpu_time.{tsv,md}`` in ``out``: the lecture's CPU-time column and wall-time sentence
-    for our campaign, per detector and cell, beside the lecture's Monte-Carlo tables of the
-    detector's fault family (the Markdown). Measured: they differ from run to run."""
-    body, lines = [], []
+    """``cpu_time.{tsv,md,html}`` in ``out``: the lecture's CPU-time column and wall-time
+    sentence for our campaign, per detector and cell, beside the lecture's Monte-Carlo tables
+    of the detector's fault family (the Markdown and HTML). Measured: they differ from run to
+    run."""
+    body, lines, cells_all, intro, notes = [], [], [], [], []
     for d, faults in ((d["name"], d["faults"]) for d in cfg["design"]["detectors"]):
         rows = cpu_time_rows(timings, d, _cells(cfg, faults))
         body += rows
@@ -314,45 +472,61 @@ def write_cpu_times(timings: Timings, cfg: Mapping[str, Any], lecture: Sequence[
         theirs = [{(r["fault_case"], float(r["fault_time"])): r for r in lec.rows(s)}
                   for s in family]
         ids = " / ".join(s.id for s in family)
-        cols = ["fault case", "fault time", "runs", "mean cpu time s"]
+        cols = ["fault case", header("fault_time"), "runs", header(MEAN_CPU)]
         if family:
             cols.append(f"lecture {ids}")
+            intro.append(f"{d}: lecture table {ids} "
+                         f"({' / '.join(lecture_setting(s) for s in family)}).")
         lines += [f"## {d} detector", "", "| " + " | ".join(cols) + " |",
                   "| " + " | ".join("---" for _ in cols) + " |"]
         for r in rows:
             cells = [r["fault_case"], _fmt(r["fault_time"], "fault_time"),
-                     _fmt(r["monte_carlo_runs"], "monte_carlo_runs"), _fmt(r[MEAN_CPU], MEAN_CPU)]
+                     _fmt(r["monte_carlo_runs"], "monte_carlo_runs"), _text(r[MEAN_CPU], MEAN_CPU)]
+            key = (r["fault_case"], r["fault_time"])
+            lecture_cell = " / ".join(t[key][MEAN_CPU] if key in t else NONE for t in theirs)
             if family:
-                key = (r["fault_case"], r["fault_time"])
-                cells.append(" / ".join(t[key][MEAN_CPU] if key in t else "—" for t in theirs))
+                cells.append(lecture_cell)
             lines.append("| " + " | ".join(cells) + " |")
-        lines += ["", _wall_sentence(timings.wall_s, faults)]
-        lines += [f"The lecture's table {s.id}: {wall_time_sentence(s.wall_time_s)}"
-                  for s in family if not math.isnan(s.wall_time_s)]
-        lines.append("")
+            cells_all.append([d, *cells[:4], lecture_cell or NONE])
+        sentences = [_wall_sentence(timings.wall_s, faults),
+                     *(f"The lecture's table {s.id}: {wall_time_sentence(s.wall_time_s)}"
+                       for s in family if not math.isnan(s.wall_time_s))]
+        lines += ["", *sentences, ""]
+        notes += [f"{d}: {x}" for x in sentences]
+    title = "CPU time of the Monte-Carlo campaign"
+    what = ("Process time per run and setting, s, and the wall time of the campaign's shards, "
+            "measured on this machine.")
     write_text(out / "cpu_time.tsv", to_tsv(body, CPU_COLUMNS))
-    write_text(out / "cpu_time.md", "\n".join(["# CPU time of the Monte-Carlo campaign", "",
-                                               "Process time per run and setting, s, and the "
-                                               "wall time of the campaign's shards, measured on "
-                                               "this machine.", "", *lines]))
+    write_text(out / "cpu_time.md", "\n".join([f"# {title}", "", what, "", *lines]))
+    head = ["detector", "fault case", header("fault_time"), "runs", header(MEAN_CPU),
+            "lecture, s"]
+    write_text(out / "cpu_time.html", htmltable.page(
+        title, head, cells_all, intro=[what, *intro], notes=notes,
+        glossary={header(MEAN_CPU): DEFINITIONS[MEAN_CPU],
+                  "lecture, s": "the lecture's mean CPU time of the same cell, one value per "
+                                "table of the detector's fault family"}))
 
 
 def _write_table(out: Path, table_id: str, body: Sequence[Mapping[str, Any]],
                  cols: Sequence[str], tex_cols: Sequence[str], title: str,
                  notes: Sequence[str], lecture: Sequence[TableSpec],
                  vs_cols: Sequence[str] | None = None) -> None:
-    """``{id}.{tsv,md,tex}`` and, when ``lecture`` names tables of the lecture,
-    ``{id}_vs_lecture.md`` beside them (on ``vs_cols``, by default ``tex_cols``)."""
+    """``{id}.{tsv,md,html,tex}`` and, when ``lecture`` names tables of the lecture,
+    ``{id}_vs_lecture.{md,html}`` beside them (on ``vs_cols``, by default ``tex_cols``)."""
     write_text(out / f"{table_id}.tsv", to_tsv(body, cols))
     write_text(out / f"{table_id}.md", to_markdown(body, cols, title, notes))
+    write_text(out / f"{table_id}.html", to_html(body, cols, title, notes))
     write_text(out / f"{table_id}.tex", to_latex(body, tex_cols, title, table_id))
     if lecture:
         write_text(out / f"{table_id}_vs_lecture.md",
                    vs_lecture(body, vs_cols or tex_cols, lecture, title))
+        write_text(out / f"{table_id}_vs_lecture.html",
+                   vs_lecture_html(body, vs_cols or tex_cols, lecture, title))
 
 
 def _write_failures(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any], out: Path) -> None:
-    """``failures.{tsv,md}``: time to failure per fault case and time, beside the lecture's."""
+    """``failures.{tsv,md,html}``: time to failure per fault case and time, beside the
+    lecture's."""
     cells = {(c.fault_case, c.fault_time): c for c in failures.cells_from_outcomes(rows)}
     order = [cells[(f, float(t))] for f in cfg["campaign"]["faults"]
              for t in cfg["campaign"]["fault_times"] if (f, float(t)) in cells]
@@ -369,6 +543,8 @@ def _write_failures(rows: Sequence[Mapping[str, Any]], cfg: Mapping[str, Any], o
     write_text(out / "failures.tsv", to_tsv(body, failures.FAILURE_COLUMNS))
     write_text(out / "failures.md", to_markdown(body, failures.FAILURE_COLUMNS,
                                                 "Time to failure after the fault", notes))
+    write_text(out / "failures.html", to_html(body, failures.FAILURE_COLUMNS,
+                                              "Time to failure after the fault", notes))
 
 
 def calibration_report(study: Study, runs: int, stream: str) -> str:
