@@ -2,10 +2,10 @@
 
 A :class:`Recording` holds plain numpy arrays; :func:`write` logs them to a ``.rrd`` file in
 batches (``send_columns``, one call per entity) on a ``time`` timeline (a duration, s), with a
-blueprint (:func:`blueprint`) that opens on the whole run: each detector's headline test on
-top (the statistic over its threshold, the diagnosis, the events marked), its residuals in
-the tabs behind, the telemetry below and the 3D view and the event log beside them. What a
-recording shows of a run is the stage's (:mod:`mexfdi.stages.recordings`).
+blueprint (:mod:`mexfdi.files.recording_layout`) that opens on the whole run: each detector's
+headline test on top (the statistic over its threshold, the diagnosis, the events marked), its
+residuals in the tabs behind, the telemetry below and the 3D view and the event log beside
+them. What a recording shows of a run is the stage's (:mod:`mexfdi.stages.recordings`).
 
 Entity layout (one wide entity per signal group, several series each)::
 
@@ -42,13 +42,12 @@ from numpy.typing import NDArray
 
 from mexfdi import signals
 from mexfdi.fileio import atomic_path
+from mexfdi.files.recording_layout import TIMELINE, blueprint
 
 Arr = NDArray[np.float64]
 
 #: Telemetry groups a recording shows, in panel order.
 TELEMETRY_GROUPS = ("gyro", "quaternion", "thruster", "disturbance", "attitude")
-#: Name of the timeline (a duration in seconds from the start of the run).
-TIMELINE = "time"
 APPLICATION_ID = "mexfdi"
 _PALETTE = np.array([
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
@@ -437,72 +436,6 @@ def _colors(m: int) -> NDArray[np.uint8]:
 
 def _grey(m: int) -> NDArray[np.uint8]:
     return np.tile(np.array(THRESHOLD_COLOR, np.uint8), (m, 1))
-
-
-def blueprint(rec: Recording) -> Any:
-    """Each detector's headline (the ratio view, the statistic and threshold, the residuals
-    against a band in tabs behind it; the diagnosis lanes below) on top, the telemetry
-    below, the 3D attitude and the event log on the right. Every time series view opens on
-    the whole run; legends hide on the small panels (telemetry, diagnosis, the many signed
-    components) and sit top left elsewhere, over the ratio's fault-free part below 1."""
-    import rerun.blueprint as rrb
-
-    t0 = float(rec.time[0]) if len(rec.time) else 0.0
-    t1 = float(rec.time[-1]) if len(rec.time) else 1.0
-    whole = {
-        "time_ranges": rrb.VisibleTimeRange(
-            TIMELINE, start=rrb.TimeRangeBoundary.absolute(seconds=t0),
-            end=rrb.TimeRangeBoundary.absolute(seconds=t1)),
-        "axis_x": rrb.TimeAxis(view_range=rrb.TimeRange(
-            start=rrb.TimeRangeBoundary.absolute(seconds=t0),
-            end=rrb.TimeRangeBoundary.absolute(seconds=t1))),
-    }
-    corner = rrb.PlotLegend(rrb.components.Corner2D.LeftTop, visible=True)
-    hidden = rrb.PlotLegend(visible=False)
-    columns = []
-    for h, p in zip(rec.headline, rec.residuals, strict=True):
-        ratio = rrb.TimeSeriesView(
-            origin=f"fdi/{h.detector}/ratio", contents=["$origin/**", "/markers/**"],
-            name=f"{h.detector}: {h.setting} statistic / threshold",
-            axis_y=rrb.ScalarAxis(range=h.ratio_range()), plot_legend=corner, **whole)
-        tabs = [
-            ratio,
-            rrb.TimeSeriesView(origin=f"fdi/{h.detector}/statistic",
-                               name=f"{h.detector}: {h.setting} statistic and threshold",
-                               plot_legend=corner, **whole),
-            rrb.TimeSeriesView(origin=p.selected.entity,
-                               name=f"{p.detector}: selected residuals, {p.setting} band",
-                               plot_legend=corner, **whole),
-            rrb.TimeSeriesView(origin=p.signed.entity,
-                               name=f"{p.detector}: signed components, {p.setting} band",
-                               plot_legend=hidden, **whole),
-        ]
-        col: list[Any] = [rrb.Tabs(*tabs, active_tab=0)]
-        if h.diagnosis is not None:
-            col.append(rrb.TimeSeriesView(
-                origin=f"fdi/{h.detector}/diagnosis",
-                name=f"{h.detector}: diagnosis (lane j = {', '.join(h.faults)})",
-                plot_legend=hidden, **whole))
-        columns.append(rrb.Vertical(*col, row_shares=[3, 1][: len(col)]))
-    tel = [rrb.TimeSeriesView(origin=g.entity, name=f"{g.entity.split('/')[-1]} [{g.unit}]",
-                              plot_legend=hidden, **whole)
-           for g in rec.telemetry]
-    # Two columns of views, the first one longer where the count is odd: no empty cell.
-    half = -(-len(tel) // 2)
-    left = rrb.Vertical(rrb.Horizontal(*columns),
-                        rrb.Horizontal(rrb.Vertical(*tel[:half]), rrb.Vertical(*tel[half:])),
-                        row_shares=[3, 2])
-    log_columns = rrb.TextLogColumns(
-        timeline_columns=[rrb.encodings.TimelineColumn(TIMELINE)],
-        text_log_columns=[rrb.encodings.TextLogColumn(k)
-                          for k in ("LogLevel", "Body")])
-    right = rrb.Vertical(
-        rrb.Spatial3DView(origin="world", name="attitude (true)"),
-        rrb.TextLogView(origin="events", name="FDI events", columns=log_columns),
-        row_shares=[1, 1],
-    )
-    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 1]),
-                         collapse_panels=False)
 
 
 def _series(stream: Any, t: NDArray[np.timedelta64], g: SignalGroup,

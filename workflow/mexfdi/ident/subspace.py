@@ -1,13 +1,14 @@
 """Subspace identification (N4SID / MOESP / CVA weightings) from data correlations.
 
-The block Hankel matrix of ``[u y]`` is never formed: its correlation (:func:`hankel_correlation`)
-is factored once, ``R = F Fᵀ``, and every projection and least-squares fit over the data columns
-becomes a small dense problem on ``F``. One SVD of the weighted oblique projection serves every
-order of a sweep; per order, ``A, C`` follow from the shift invariance of ``Γ``, ``B, D`` from
-the orthogonal complement of ``Γ`` (PO-MOESP) or from the free-run output, the state sequences
-and ``Q, S, R`` from the orthogonal projections, the Kalman gain from
-:mod:`mexfdi.ident.riccati` and ``x0`` from :mod:`mexfdi.ident.initial_state`. The algorithm
-step by step and the design choices (with the benchmarks that measure them) are in
+The block Hankel matrix of ``[u y]`` is never formed: its correlation is factored once,
+``R = F Fᵀ`` (:mod:`mexfdi.ident.hankel`), and every projection and least-squares fit over the
+data columns becomes a small dense problem on ``F``. One SVD of the weighted oblique
+projection serves every order of a sweep; per order, ``A, C`` follow from the shift invariance
+of ``Γ``, ``B, D`` from the orthogonal complement of ``Γ`` (PO-MOESP) or from the free-run
+output, the state sequences and ``Q, S, R`` from the orthogonal projections, the Kalman gain
+from :mod:`mexfdi.ident.riccati` and ``x0`` from :mod:`mexfdi.ident.initial_state`; unstable
+models from data that do not grow are flagged by :mod:`mexfdi.ident.stability`. The
+algorithm step by step and the design choices (with the benchmarks that measure them) are in
 ``docs/identification.md``.
 
 References
@@ -22,120 +23,34 @@ ch. 9.
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import (
     IdentificationError,
     IoData,
-    UnstableModelError,
-    UnstableModelWarning,
     as_io_data,
     check_choice,
     check_flag,
     check_order,
     sweep_index,
 )
+from .hankel import _factor, hankel_correlation
 from .initial_state import initial_state_predict
 from .linalg import RCOND, RowBasis, lstsq, oblique, perp, solve_triangular, spectral_radius
 from .model import StateSpaceModel
 from .riccati import dare_doubling_batch, kalman_gain_joint, riccati_problem
+from .stability import _UNSTABLE, _WEIGHTINGS, output_grows, stability_guard
+from .stability import GROWTH_RATIO as GROWTH_RATIO
 
 __all__ = ["N4sidSweep", "hankel_correlation", "n4sid", "n4sid_sweep", "output_grows",
            "stability_guard"]
 
 Arr = NDArray[np.float64]
-_WEIGHTINGS = ("CVA", "MOESP", "N4SID")
-_UNSTABLE = ("warn", "raise", "ignore")
-#: Growth of the output's RMS (last quarter of the record over its first half) above which
-#: the data are taken to come from an unstable plant (:func:`output_grows`).
-GROWTH_RATIO = 10.0
-
-
-def hankel_correlation(z: NDArray[np.float64], rows: int) -> NDArray[np.float64]:
-    """``𝓗𝓗ᵀ/j`` of the block Hankel matrix of ``z`` without forming it.
-
-    Parameters
-    ----------
-    z : ndarray, shape (N, d)
-    rows : int
-        Block rows ``r``; ``j = N - r + 1`` columns.
-
-    Returns
-    -------
-    ndarray, shape (r·d, r·d)
-        Ordered by (block row, channel): entry ``(s·d + a, q·d + b)`` is
-        ``(1/j) Σ_{k<j} z_a(s+k) z_b(q+k)``.
-
-    Notes
-    -----
-    Block ``(s, s+τ)`` is a window ``t = s .. s+j-1`` of the lag-τ product
-    ``z(t) z(t+τ)ᵀ``; it equals the full lag-τ sum minus at most ``r`` head and ``r`` tail
-    terms, so the cost is ``r`` matrix products of the data plus ``O(r² d²)``.
-    """
-    N, d = z.shape
-    j = N - rows + 1
-    if j < 1:
-        raise IdentificationError(f"rows: {rows} block rows need at least {rows} samples, got {N}")
-    full = np.empty((rows, d, d))
-    for tau in range(rows):
-        full[tau] = z[: N - tau].T @ z[tau:]
-    return _windows(np.ascontiguousarray(z, dtype=np.float64), full, j)
-
-
-@njit(cache=True)
-def _windows(z, full, j):  # pragma: no cover - compiled
-    # Block (s, s+τ) of the correlation is (full[τ] − head_τ[s] − tail_τ[r−1−s−τ]) / j and
-    # block (s+τ, s) its transpose, for full (r, d, d) the lag sums; head_τ[s] =
-    # Σ_{t<s} z(t) z(t+τ)ᵀ and tail_τ[c] the last c terms of the lag-τ sum. Each is summed in
-    # np.cumsum's order, so R is the numpy form's (einsum, cumsum, differences) bit for bit.
-    rows, d = full.shape[0], full.shape[1]
-    N = z.shape[0]
-    R = np.empty((rows * d, rows * d))
-    head = np.zeros((rows, d, d))
-    tail = np.zeros((rows, d, d))
-    for tau in range(rows):
-        k = rows - 1 - tau  # head/tail terms needed for this lag
-        for c in range(1, k + 1):
-            th, tt = c - 1, N - tau - c  # the c-th term from the head and from the tail
-            for a in range(d):
-                for b in range(d):
-                    ph = z[th, a] * z[th + tau, b]
-                    pt = z[tt, a] * z[tt + tau, b]
-                    head[c, a, b] = ph if c == 1 else head[c - 1, a, b] + ph
-                    tail[c, a, b] = pt if c == 1 else tail[c - 1, a, b] + pt
-        for s in range(k + 1):
-            for a in range(d):
-                for b in range(d):
-                    w = (full[tau, a, b] - head[s, a, b] - tail[k - s, a, b]) / j
-                    R[s * d + a, (s + tau) * d + b] = w
-                    if tau:
-                        R[(s + tau) * d + b, s * d + a] = w
-    return R
-
-
-def _factor(R: NDArray[np.float64]) -> tuple[NDArray[np.float64], str]:
-    """``F`` with ``F Fᵀ = R`` (Cholesky, or an eigen square root for singular ``R``)."""
-    dg = np.sqrt(np.maximum(np.diag(R), np.finfo(float).tiny))
-    Rs = R / dg[:, None] / dg[None, :]
-    try:
-        L = np.linalg.cholesky(Rs)
-        piv = np.abs(np.diag(L))
-        if piv.min() > 1e-6:
-            return dg[:, None] * L, "cholesky"
-    except np.linalg.LinAlgError:
-        pass
-    # Singular (noise-free or collinear) data: a symmetric square root is exact where
-    # Cholesky breaks down or produces pivots at rounding level.
-    w, V = np.linalg.eigh(Rs)
-    F = V * np.sqrt(np.clip(w, 0.0, None))
-    return dg[:, None] * F, "eigh"
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,64 +71,6 @@ class N4sidSweep:
 
     def __getitem__(self, order: int) -> StateSpaceModel:
         return self.models[sweep_index(self.orders, order)]
-
-
-def output_grows(y: NDArray[np.float64]) -> bool:
-    """Whether the record looks like an unstable plant's: for some output the RMS of the last
-    quarter exceeds :data:`GROWTH_RATIO` times the RMS of the first half.
-
-    Parameters
-    ----------
-    y : ndarray, shape (samples, outputs)
-
-    Notes
-    -----
-    A stable plant driven by a stationary input gives a ratio near 1; an unstable one in
-    open loop grows like ``ρ(A)^t``. Closed-loop data of an unstable plant do not grow
-    although its model is rightly unstable: that is what ``unstable="ignore"`` is for.
-    """
-    N = y.shape[0]
-    if N < 4:
-        return False
-    head = np.sqrt(np.mean(y[: N // 2] ** 2, axis=0))
-    tail = np.sqrt(np.mean(y[N - N // 4 :] ** 2, axis=0))
-    return bool(np.any(tail > GROWTH_RATIO * head))
-
-
-def stability_guard(models: Sequence[StateSpaceModel], y: NDArray[np.float64],
-                    unstable: str) -> None:
-    """Warn about, or refuse, models with ``ρ(A) >= 1`` estimated from output data that do
-    not grow (:func:`output_grows`): their free run diverges although the plant does not.
-
-    Parameters
-    ----------
-    models : sequence of StateSpaceModel
-        One sweep's models; ``meta`` may name the method, weighting and block rows.
-    y : ndarray, shape (samples, outputs)
-        The output record they were estimated on.
-    unstable : {"warn", "raise", "ignore"}
-        ``"warn"``: one :class:`~mexfdi.ident.errors.UnstableModelWarning` naming every
-        unstable order; ``"raise"``: :class:`~mexfdi.ident.errors.UnstableModelError`;
-        ``"ignore"``: nothing.
-    """
-    unstable = check_choice("unstable", unstable, _UNSTABLE)
-    if unstable == "ignore" or not models:
-        return
-    radii = [(int(M.n_states), spectral_radius(M.A)) for M in models]
-    bad = [(n, r) for n, r in radii if not r < 1.0]
-    if not bad or output_grows(y):
-        return
-    meta = models[0].meta
-    where = ", ".join(f"{k} {meta[k]!r}" for k in ("method", "weighting", "block_rows")
-                      if k in meta)
-    orders = ", ".join(f"order {n}: ρ(A) = {r:.6g}" for n, r in bad)
-    others = " or ".join(repr(w) for w in _WEIGHTINGS if w != meta.get("weighting"))
-    msg = (f"unstable model from output data that do not grow ({where}; {orders}): its "
-           f"free run diverges. Try weighting={others}, other block_rows or another order; "
-           "for an unstable plant (closed-loop data) pass unstable='ignore'")
-    if unstable == "raise":
-        raise UnstableModelError(msg)
-    warnings.warn(msg, UnstableModelWarning, stacklevel=3)
 
 
 def n4sid_sweep(
@@ -282,21 +139,43 @@ def n4sid_sweep(
     UnstableModelError
         With ``unstable="raise"``, see above.
     """
+    ords = _sweep_orders(orders)
+    i = check_order("block_rows", block_rows, minimum=2)
+    w_name, bd_name = _method_names(weighting, bd)
+    feedthrough = check_flag("feedthrough", feedthrough)
+    estimate_x0 = check_flag("estimate_x0", estimate_x0)
+    check_choice("unstable", unstable, _UNSTABLE)
+    d = as_io_data(u, y)
+    _check_sizes(d, i, max(ords))
+
+    F_full, factor_path = _factor(hankel_correlation(np.hstack([d.u, d.y]), 2 * i))
+    sweep = _sweep_from_factor(F_full, factor_path, d, i, ords, w_name, feedthrough,
+                               estimate_x0, bd_name, ts)
+    stability_guard(sweep.models, d.y, unstable)
+    return sweep
+
+
+def _sweep_orders(orders: Iterable[int] | int) -> tuple[int, ...]:
+    """The checked orders of a sweep: ``1 .. orders`` for an int, else each of ``orders``."""
     ords = tuple(range(1, orders + 1)) if isinstance(orders, int | np.integer) else tuple(orders)
     if not ords:
         raise IdentificationError("orders: empty")
-    ords = tuple(check_order("order", o) for o in ords)
-    i = check_order("block_rows", block_rows, minimum=2)
+    return tuple(check_order("order", o) for o in ords)
+
+
+def _method_names(weighting: str, bd: str) -> tuple[str, str]:
+    """The weighting's name (upper case) and the ``B, D`` method's (lower case), checked."""
     w_name = str(weighting).upper()
     if w_name not in _WEIGHTINGS:
         raise IdentificationError(f"weighting: expected one of {_WEIGHTINGS}, got {weighting!r}")
     bd_name = str(bd).lower()
     if bd_name not in ("moesp", "data"):
         raise IdentificationError(f"bd: expected 'moesp' or 'data', got {bd!r}")
-    feedthrough = check_flag("feedthrough", feedthrough)
-    estimate_x0 = check_flag("estimate_x0", estimate_x0)
-    check_choice("unstable", unstable, _UNSTABLE)
-    d = as_io_data(u, y)
+    return w_name, bd_name
+
+
+def _check_sizes(d: IoData, i: int, n_max: int) -> None:
+    """Refuse a record too short for ``i`` block rows, or an order above ``l·(i - 1)``."""
     m, nl, N = d.n_inputs, d.n_outputs, d.n_samples
     dim = 2 * i * (m + nl)
     j = N - 2 * i + 1
@@ -305,18 +184,11 @@ def n4sid_sweep(
             f"block_rows: {i} block rows need N - 2i + 1 > 2i(m+l) = {dim}, i.e. at least "
             f"{dim + 2 * i} samples; got {N}"
         )
-    if max(ords) > nl * (i - 1):
+    if n_max > nl * (i - 1):
         raise IdentificationError(
-            f"order: {max(ords)} exceeds l·(block_rows-1) = {nl * (i - 1)}; "
+            f"order: {n_max} exceeds l·(block_rows-1) = {nl * (i - 1)}; "
             "increase block_rows"
         )
-
-    Rz = hankel_correlation(np.hstack([d.u, d.y]), 2 * i)
-    F_full, factor_path = _factor(Rz)
-    sweep = _sweep_from_factor(F_full, factor_path, d, i, ords, w_name, feedthrough,
-                               estimate_x0, bd_name, ts)
-    stability_guard(sweep.models, d.y, unstable)
-    return sweep
 
 
 def _sweep_from_factor(F_full: Arr, factor_path: str, d: IoData, i: int,
