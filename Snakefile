@@ -13,6 +13,11 @@ configfile: str(Path(workflow.basedir) / "config" / "config.yaml")
 report: "workflow/report/workflow.rst"
 
 
+# The logs the detect target judges are not part of the study: kept out of the resolved
+# config, so a detection never reruns the study (workflow/rules/detect.smk reads them).
+DETECT = config.pop("detect", None) or {}
+
+
 include: "workflow/rules/common.smk"
 include: "workflow/rules/datasets.smk"
 include: "workflow/rules/models.smk"
@@ -20,6 +25,9 @@ include: "workflow/rules/design.smk"
 include: "workflow/rules/thresholds.smk"
 include: "workflow/rules/campaign.smk"
 include: "workflow/rules/recordings.smk"
+include: "workflow/rules/replication.smk"
+include: "workflow/rules/robustness.smk"
+include: "workflow/rules/detect.smk"
 
 
 rule all:

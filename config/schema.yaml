@@ -360,6 +360,44 @@ properties:
           (default true). While true, the config must have detectors named thruster and gyro and
           the lecture's sigma and th values in tuning.fixed; false leaves those tables out and
           lifts those rules.
+  replication:
+    type: object
+    additionalProperties: false
+    description: >
+      the whole study again at other root seeds, the target replication (optional section;
+      without it, 3 replicas judged on 2000 unseen plants)
+    properties:
+      seeds:
+        type: integer
+        minimum: 0
+        description: "replicas, each at a root seed drawn from seed (stream replication-seeds; default 3)"
+      unseen_runs:
+        type: integer
+        minimum: 1
+        description: >
+          fault-free plants of a stream no replica draws (replication-unseen) that every
+          replica's headline detectors are judged on (default 2000)
+  robustness:
+    type: object
+    additionalProperties: false
+    description: >
+      the headline detectors as tuned, on the campaign's runs with the plant's uncertainty
+      scaled, the target robustness (optional section; defaults in mexfdi.config.robustness)
+    properties:
+      scales:
+        type: array
+        minItems: 1
+        uniqueItems: true
+        items: {type: number, exclusiveMinimum: 0}
+        description: "multipliers of the plant's scatter, sensor noise and modal coupling (default 1, 1.5, 2)"
+      runs: {type: integer, minimum: 1, description: "campaign runs per fault case and fault time (default 100)"}
+      fault_free_runs: {type: integer, minimum: 1, description: "fault-free campaign runs (default 500)"}
+      fault_times:
+        type: array
+        minItems: 1
+        uniqueItems: true
+        items: {type: number, minimum: 0}
+        description: "s, each one of campaign.fault_times (default its second)"
   campaign:
     type: object
     additionalProperties: false
@@ -382,3 +420,45 @@ properties:
         description: "s, inside the horizon; distinct in six significant digits (the shard ids) and on distinct samples"
       runs: {type: integer, minimum: 1}
       fault_free_runs: {type: integer, minimum: 1, description: "the fault-free cell's runs, at least runs (its first runs are the faulty cells' plants)"}
+  datasets:
+    type: object
+    additionalProperties: false
+    description: >
+      where the identification, validation and tuning telemetry come from (optional section;
+      without it the study simulates them). docs/telemetry.md gives the files' layout and units.
+    required: [source]
+    properties:
+      source:
+        enum: [simulate, files]
+        description: "simulate: the config's scenarios; files: the user's files of datasets.files"
+      files:
+        type: object
+        additionalProperties: false
+        description: "a path or glob per dataset (relative to the working directory), each a .parquet or .mcap file of docs/telemetry.md's layout; needed for source files"
+        properties:
+          ident: {type: string, minLength: 1}
+          valid: {type: string, minLength: 1}
+          tune: {type: string, minLength: 1}
+      columns:
+        type: object
+        description: "our column (a catalogue column, docs/telemetry.md) -> the files' name for it, in our units"
+        additionalProperties: {type: string, minLength: 1}
+  detect:
+    type: object
+    additionalProperties: false
+    description: >
+      the logs the detect target judges with the study's detectors (optional section; not part
+      of the study: the workflow keeps it out of results/config.json)
+    properties:
+      telemetry:
+        description: "a path or glob, or a list of them, of .parquet or .mcap logs (docs/telemetry.md)"
+        anyOf:
+          - {type: string, minLength: 1}
+          - {type: array, minItems: 1, items: {type: string, minLength: 1}}
+      columns:
+        type: object
+        description: "our column -> the logs' name for it (as datasets.columns)"
+        additionalProperties: {type: string, minLength: 1}
+      fail_on_alarm:
+        description: "the detect jobs fail (exit status 1) when anything alarmed (default false)"
+        anyOf: [{type: boolean}, {enum: ["true", "false", "True", "False"]}]

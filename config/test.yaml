@@ -28,3 +28,5 @@ tuning:
   false_alarm: {alpha: 0.05, calibration_runs: 19}
   sigma_grid: [2.0, 4.0, 1.0]
   th_grid: [0.0, 0.4, 0.2]
+replication: {seeds: 2, unseen_runs: 4}
+robustness: {runs: 2, fault_free_runs: 3}

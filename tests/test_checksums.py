@@ -220,3 +220,14 @@ def test_cli_exit_status_in_a_subprocess(results: Path, manifest: Path) -> None:
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert "differs  config.json" in proc.stdout.splitlines()
+
+
+def test_the_optional_targets_tables_leave_a_default_manifest_as_it_is(
+    results: Path, manifest: Path
+) -> None:
+    # replication and robustness are not part of the default study: a folder that ran them
+    # too still checks against its manifest.
+    (results / "tables").mkdir(exist_ok=True)
+    for name in ("replication.tsv", "replication.md", "robustness.tsv", "robustness.md"):
+        (results / "tables" / name).write_text("rows\n")
+    assert checksums.check(results, manifest).ok

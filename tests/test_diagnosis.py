@@ -92,3 +92,16 @@ def test_a_set_holds_the_channel_faults_whose_exact_reading_holds_after_the_alar
 @pytest.mark.parametrize(("decided", "mask"), [(0, 1), (2, 4), (-1, 0)])
 def test_singletons_are_the_decided_fault_alone(decided: int, mask: int) -> None:
     assert singletons(np.array([decided]))[0] == mask
+
+
+def test_a_notable_run_says_when_its_set_holds_the_true_fault() -> None:
+    from mexfdi.stages.recordings import notable_runs
+
+    base = {"detector": "gyro", "setting": "matched", "fault_case": "Gyro1Const",
+            "fault_time": 100.0, "false_alarm": False, "detected": True,
+            "correct_isolation": False, "detection_time": 1.5, "decided_fault": "Gyro1Null"}
+    rows = [{**base, "run": 0, "diagnosis": "Gyro1Null|Gyro1Const"},
+            {**base, "run": 1, "diagnosis": "Gyro1Null"}]
+    (twin,), (alone,) = (n.reasons for n in notable_runs(rows, {"gyro": "matched"}))
+    assert "cannot tell them apart" in twin and "Gyro1Null|Gyro1Const" in twin
+    assert alone.endswith("isolated as Gyro1Null")

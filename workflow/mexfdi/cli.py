@@ -120,6 +120,52 @@ def cmd_tables(args: argparse.Namespace) -> None:
                  Path(args.out_dir), Path(args.timing_dir))
 
 
+def cmd_replication_unseen(args: argparse.Namespace) -> None:
+    """Every replica's headline detectors judged on fault-free plants of a stream no replica
+    drew."""
+    from mexfdi.stages.replication import load_replicas, unseen_stage
+
+    study = _study(args)
+    first, stop = args.runs
+    unseen_stage(study, load_replicas(study, args.seeds, args.thresholds, args.detectors),
+                 range(first, stop), args.out)
+
+
+def cmd_replication(args: argparse.Namespace) -> None:
+    """The replication table: every replica's headline rates side by side, with the unseen
+    plants' false alarms."""
+    from mexfdi.stages.replication import replication_stage
+
+    replication_stage(args.seeds, args.headline, args.unseen, args.unseen_runs,
+                      Path(args.out_dir))
+
+
+def cmd_robustness_scale(args: argparse.Namespace) -> None:
+    """The headline detectors, as tuned, on the campaign's runs with the plant's uncertainty
+    scaled."""
+    from mexfdi.stages.robustness import scale_stage
+
+    scale_stage(_study(args), args.scale, args.detectors, args.thresholds, args.out)
+
+
+def cmd_robustness(args: argparse.Namespace) -> None:
+    """The robustness table: the headline rates at every scale of the plant's uncertainty."""
+    from mexfdi.stages.robustness import robustness_stage
+
+    robustness_stage(_study(args), args.scales, args.outcomes, Path(args.out_dir))
+
+
+def _run_range(text: str) -> tuple[int, int]:
+    """``FIRST:STOP`` → the two run indices (argparse type)."""
+    try:
+        first, stop = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected FIRST:STOP run indices") from None
+    if not 0 <= first < stop:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 0 <= FIRST < STOP")
+    return first, stop
+
+
 def cmd_calibration(args: argparse.Namespace) -> None:
     """Time to failure per fault case and time on held-out plants, and how many of the
     lecture's cells the plant reproduces (re-measure it whenever the plant changes)."""
@@ -153,6 +199,19 @@ def cmd_notable_recordings(args: argparse.Namespace) -> None:
 
     write_notable(_study(args), args.detectors, args.thresholds, args.outcomes,
                   Path(args.out_dir), args.band)
+
+
+def cmd_detect(args: argparse.Namespace) -> int:
+    """Run the study's detectors (headline settings and thresholds) over telemetry logs:
+    per log, results/detect/{name}/events.tsv, summary.md and recording.rrd. With
+    --fail-on-alarm the exit status is 1 when anything alarmed."""
+    from mexfdi.stages.detect import detect_stage
+
+    study = _study(args)
+    columns = (study.cfg.get("detect") or {}).get("columns")
+    alarms = detect_stage(study, args.detectors, args.thresholds, args.telemetry,
+                          Path(args.out_dir), columns, args.fault, args.onset)
+    return 1 if args.fail_on_alarm and alarms else 0
 
 
 def cmd_provenance(args: argparse.Namespace) -> None:
@@ -270,6 +329,27 @@ _COMMANDS: tuple[tuple[str, Callable[..., Any], str, bool, tuple, tuple], ...] =
       _a("--out-dir", **_REQ, help="results/tables"),
       _a("--timing-dir", **_REQ, help="results/timing (the CPU-time table: measured, not "
          "reproduced)")), ()),
+    ("replication-unseen", cmd_replication_unseen,
+     "every replica's detectors on fault-free plants no replica drew", True,
+     (_a("--seeds", type=int, **_MANY, help="the replicas' root seeds"),
+      _a("--thresholds", **_MANY, **_IN, help="each replica's tuning/thresholds.json, in the "
+         "seeds' order"), _DETECTORS,
+      _a("--runs", type=_run_range, **_REQ, help="FIRST:STOP runs of the unseen stream"),
+      _a("--out", **_REQ, help="unseen-stream outcomes, Parquet")), ()),
+    ("replication", cmd_replication, "the replication table", False,
+     (_a("--seeds", type=int, **_MANY, help="the replicas' root seeds"),
+      _a("--headline", **_MANY, **_IN, help="every replica's tables/{detector}_headline.tsv"),
+      _a("--unseen", **_MANY, **_IN, help="unseen-stream outcome files"),
+      _a("--unseen-runs", type=int, **_REQ, help="unseen plants each detector was judged on"),
+      _a("--out-dir", **_REQ, help="results/tables")), ()),
+    ("robustness-scale", cmd_robustness_scale,
+     "the headline detectors on plants with scaled uncertainty", True,
+     (_a("--scale", type=float, **_REQ, help="multiplier of the plant's uncertainty"),
+      _THRESHOLDS, _DETECTORS, _a("--out", **_REQ, help="outcomes Parquet")), ()),
+    ("robustness", cmd_robustness, "the robustness table", True,
+     (_a("--scales", type=float, **_MANY, help="the scales, in the order of --outcomes"),
+      _a("--outcomes", **_MANY, **_IN, help="one robustness-scale file per scale"),
+      _a("--out-dir", **_REQ, help="results/tables")), ()),
     ("calibration", cmd_calibration, "failure pattern of the plant against the lecture", True,
      (_a("--runs", type=int, default=20, help="runs per cell (20)"),
       _a("--stream", default="calibration",
@@ -285,6 +365,14 @@ _COMMANDS: tuple[tuple[str, Callable[..., Any], str, bool, tuple, tuple], ...] =
      (_THRESHOLDS, _DETECTORS, _BAND,
       _a("--outcomes", **_MANY, **_IN, help="campaign shard Parquet files"),
       _a("--out-dir", **_REQ, help="results/rerun/notable")), ()),
+    ("detect", cmd_detect, "run the study's detectors over telemetry logs", True,
+     (_THRESHOLDS, _DETECTORS,
+      _a("--telemetry", **_MANY, **_IN, help="logs (.parquet, .mcap; docs/telemetry.md)"),
+      _a("--out-dir", **_REQ, help="results/detect (a folder per log, by its stem)"),
+      _a("--fault", help="the injected fault, if known (with --onset): the campaign's times"),
+      _a("--onset", type=float, help="its onset, s"),
+      _a("--fail-on-alarm", action="store_true",
+         help="exit status 1 when any detector alarmed on any log")), ()),
     ("provenance", cmd_provenance, "record what computed the study", False,
      (_a("--config", **_REQ, **_IN, help="the resolved config, results/config.json"),
       _a("--out", **_REQ, help="results/provenance.json"),

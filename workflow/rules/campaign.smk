@@ -49,14 +49,18 @@ for job in CAMPAIGN_JOBS:
             runtime=15 * len(job.shards),
         params:
             shards=[s.id for s in job.shards],
-            # Finished batches of runs, kept until the job ends: a rerun of an interrupted
-            # job judges only the rest (mexfdi.campaign.resume).
-            resume=f"results/campaign/.resume-{job.id}",
+            # Finished batches of runs, kept beside the outcomes until the job ends: a rerun of
+            # an interrupted job judges only the rest (mexfdi.campaign.resume). From the
+            # output, so that a replica's (replication.smk) is under its own folder.
+            outcomes_dir=subpath(
+                lambda wildcards, output: output.outcomes[0], parent=True
+            ),
+            job=job.id,
         shell:
             "python -m mexfdi campaign-shard --config {input.cfg} --shard {params.shards}"
             " --thresholds {input.thresholds} --detectors {input.detectors}"
             " --out {output.outcomes} --timing {output.timing}"
-            " --resume-dir {params.resume} 2> {log}"
+            " --resume-dir {params.outcomes_dir}/.resume-{params.job} 2> {log}"
 
 
 rule tables:

@@ -1,10 +1,19 @@
-# Stage 1: telemetry datasets from the simulator (identification, validation, tuning).
+# Stage 1: telemetry datasets (identification, validation, tuning), simulated or read from the
+# user's files (datasets.source: files; mexfdi.files.telemetry_logs checks every row of them).
+from mexfdi.files.telemetry_sources import dataset_files
+
 SCENARIOS = ["ident", "valid", "tune"]
 
 
 rule dataset:
     input:
-        RESOLVED,
+        # The user's files of the dataset where the study reads files: a changed one reruns it.
+        unpack(
+            lambda w: {
+                "cfg": RESOLVED,
+                "files": [str(p) for p in dataset_files(config, w.scenario)],
+            }
+        ),
     output:
         parquet="results/data/{scenario}.parquet",
         mcap="results/data/{scenario}.mcap",
@@ -20,7 +29,7 @@ rule dataset:
         mem_mb=mexfdi_config.DATASETS_MEM_MB,
         runtime=10,
     shell:
-        "python -m mexfdi datasets --config {input} --scenario {wildcards.scenario}"
+        "python -m mexfdi datasets --config {input.cfg} --scenario {wildcards.scenario}"
         " --out {output.parquet} {output.mcap} 2> {log}"
 
 

@@ -407,6 +407,61 @@ def _check_finite(node: Any, path: list[Any]) -> None:
         raise ConfigError(f"config key {_key(path)!r}: value {node!r} is not a finite number")
 
 
+#: The suffixes of telemetry files (:mod:`mexfdi.files.telemetry`).
+_TELEMETRY_SUFFIXES = (".parquet", ".mcap")
+
+
+def _check_telemetry_paths(key: str, patterns: Any) -> None:
+    for i, p in enumerate([patterns] if isinstance(patterns, str) else patterns):
+        if not str(p).endswith(_TELEMETRY_SUFFIXES):
+            where = key if isinstance(patterns, str) else f"{key}.{i}"
+            raise ConfigError(f"config key {where!r}: value {p!r} is not a .parquet or .mcap "
+                              "file (docs/telemetry.md)")
+
+
+def _check_column_map(key: str, columns: Mapping[str, str]) -> None:
+    """Our columns (the catalogue's, ``run`` and ``time``) to distinct names of the files'."""
+    known = {"run", "time", *signals.COLUMNS}
+    seen: dict[str, str] = {}
+    for ours, theirs in columns.items():
+        if ours not in known:
+            raise ConfigError(f"config key '{key}.{ours}': {ours!r} is not a catalogue column "
+                              "(docs/telemetry.md), run or time")
+        if theirs in seen:
+            raise ConfigError(f"config key '{key}.{ours}': value {theirs!r} is also the name of "
+                              f"{seen[theirs]!r}: each file column names one of ours")
+        if theirs in known and theirs != ours and theirs not in columns:
+            raise ConfigError(f"config key '{key}.{ours}': value {theirs!r} is our name of "
+                              "another column, which is not mapped away")
+        seen[theirs] = ours
+
+
+def _check_datasets(cfg: Mapping[str, Any]) -> None:
+    """``datasets``: the files of every dataset when the study reads files, their suffixes,
+    and the column map."""
+    ds = cfg.get("datasets")
+    if not ds:
+        return
+    files = ds.get("files") or {}
+    if ds["source"] == "files":
+        for scenario in ("ident", "valid", "tune"):
+            if scenario not in files:
+                raise ConfigError(f"config key 'datasets.files.{scenario}' is missing "
+                                  "(datasets.source is 'files')")
+    for scenario, pattern in files.items():
+        _check_telemetry_paths(f"datasets.files.{scenario}", pattern)
+    _check_column_map("datasets.columns", ds.get("columns") or {})
+
+
+def _check_detect(cfg: Mapping[str, Any]) -> None:
+    det = cfg.get("detect")
+    if not det:
+        return
+    if "telemetry" in det:
+        _check_telemetry_paths("detect.telemetry", det["telemetry"])
+    _check_column_map("detect.columns", det.get("columns") or {})
+
+
 def check(cfg: Mapping[str, Any]) -> None:
     """The rules across keys, on a config the schema accepts (:func:`mexfdi.config.validate`).
 
@@ -438,6 +493,8 @@ def check(cfg: Mapping[str, Any]) -> None:
         _check_job_memory(cfg)
         _check_coverage(cfg)
         _check_fixed(cfg)
+        _check_datasets(cfg)
+        _check_detect(cfg)
         if lecture_tables(cfg):
             _check_lecture_tables(cfg)
         _check_burns(cfg)

@@ -55,7 +55,6 @@ def _check_list(at: str, v: Any, ftype: str, k: int | None, n_faults: int | None
     if shape != expected:
         raise SettingFieldError(f"{at} has shape {shape}, expected {expected} "
                                 "(residual components, faults)")
-    assert k is not None
     return k
 
 
@@ -75,7 +74,8 @@ def _numbers_only(v: Any) -> bool:
     return all(_numbers_only(x) for x in v) if isinstance(v, list) else _is_num(v)
 
 
-def check_fields(d: Mapping[str, Any], fields: Mapping[str, str], k: int | None = None) -> int:
+def check_fields(d: Mapping[str, Any], fields: Mapping[str, str],
+                 k: int | None = None) -> int | None:
     """Check the fields of one setting's object against its spec (module notes).
 
     Parameters
@@ -90,8 +90,9 @@ def check_fields(d: Mapping[str, Any], fields: Mapping[str, str], k: int | None 
 
     Returns
     -------
-    int
-        The residual components ``k``.
+    int or None
+        The residual components ``k``; None while no field has carried them (a setting
+        whose arrays are not per component, as the actuator-fault CUSUM's).
 
     Raises
     ------
@@ -136,7 +137,6 @@ def check_fields(d: Mapping[str, Any], fields: Mapping[str, str], k: int | None 
         if len(d[name]) != n_faults:
             raise SettingFieldError(f"field {name!r} has {len(d[name])} entries, expected "
                                     f"{n_faults} (one per fault)")
-    assert k is not None
     return k
 
 

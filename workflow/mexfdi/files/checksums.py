@@ -61,7 +61,13 @@ REPRODUCIBLE = (
     "tables/*.tsv",
     "tables/*.md",
     "tables/*.tex",
+    "tables/*.html",
+    "ident/vaf_table.html",
 )
+#: Products of the targets outside the default one (``replication``, ``robustness``): they
+#: reproduce too, but a default study's manifest does not hold them, so a folder that also
+#: ran them still checks against it.
+OPTIONAL = ("tables/replication.*", "tables/robustness.*")
 
 #: The first line of a written manifest (``sha256sum -c`` skips it, as :func:`read_manifest`).
 HEADER = "# mexfdi checksums: SHA-256 of the reproducible files, paths relative to results/"
@@ -118,7 +124,9 @@ def _reproducible(results: Path) -> list[str]:
             # Dot files are the temporaries of writers (fileio.temp_name), not products.
             if p.is_file() and not p.name.startswith("."):
                 found.add(p.relative_to(results).as_posix())
-    return sorted(found)
+    optional = {p.relative_to(results).as_posix() for pattern in OPTIONAL
+                for p in results.glob(pattern)}
+    return sorted(found - optional)
 
 
 def digest(results: str | os.PathLike[str]) -> dict[str, str]:

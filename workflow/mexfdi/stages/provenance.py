@@ -31,6 +31,7 @@ from typing import Any
 from mexfdi import __version__, jobenv
 from mexfdi import config as cfgmod
 from mexfdi.fileio import write_text
+from mexfdi.files.telemetry_sources import dataset_files
 from mexfdi.lineage import sha256_file
 
 __all__ = [
@@ -136,6 +137,15 @@ def _config_record(config_path: Path, root: Path) -> dict[str, Any]:
                                  f"{exc.strerror}") from exc
     return {"path": _relative(config_path, root), "sha256": digest,
             "config_hash": content_hash}
+
+
+def _inputs_record(config_path: Path, root: Path) -> dict[str, list[dict[str, str]]]:
+    """The user's telemetry files a study read (``datasets.source: files``), each dataset's by
+    path and SHA-256; empty when the study simulates."""
+    cfg = cfgmod.load(config_path)
+    return {s: [{"path": _relative(p, root), "sha256": sha256_file(p)}
+                for p in dataset_files(cfg, s)]
+            for s in ("ident", "valid", "tune") if dataset_files(cfg, s)}
 
 
 def _packages() -> dict[str, str]:
@@ -292,11 +302,13 @@ def collect(config_path: str | os.PathLike[str], root: str | os.PathLike[str] = 
     Returns
     -------
     dict
-        JSON-serialisable: ``mexfdi``, ``git``, ``config``, ``python``, ``packages``,
-        ``platform``, ``cpu``, ``blas``, ``numpy``, ``numba``, ``numerics`` (``requested``:
-        :func:`mexfdi.jobenv.numerics`; ``in_effect``: whether each is so in ``os.environ``;
-        ``environment``: what every numerics variable is there, null when unset; ``pinned``:
-        all in effect, ``MEXFDI_NUMERICS`` not ``host``, and the host has pinned choices).
+        JSON-serialisable: ``mexfdi``, ``git``, ``config``, ``inputs`` (the user's
+        telemetry files of ``datasets.files`` by dataset: path and SHA-256), ``python``,
+        ``packages``, ``platform``, ``cpu``, ``blas``, ``numpy``, ``numba``, ``numerics``
+        (``requested``: :func:`mexfdi.jobenv.numerics`; ``in_effect``: whether each is so in
+        ``os.environ``; ``environment``: what every numerics variable is there, null when
+        unset; ``pinned``: all in effect, ``MEXFDI_NUMERICS`` not ``host``, and the host has
+        pinned choices).
 
     Raises
     ------
@@ -308,6 +320,7 @@ def collect(config_path: str | os.PathLike[str], root: str | os.PathLike[str] = 
         "mexfdi": __version__,
         "git": git_record(root),
         "config": _config_record(config_path, root),
+        "inputs": _inputs_record(config_path, root),
         "python": {"version": platform.python_version(),
                    "implementation": platform.python_implementation()},
         "packages": _packages(),

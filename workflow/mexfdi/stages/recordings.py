@@ -450,6 +450,9 @@ def notable_runs(rows: Sequence[Mapping[str, Any]], headline: Mapping[str, str]
         elif not r["correct_isolation"]:
             why = (f"{who}: detected {float(r['detection_time']):.1f} s after the onset, "
                    f"isolated as {r['decided_fault']}")
+            if r["fault_case"] in str(r.get("diagnosis", "")).split("|"):
+                # The telemetry reads as both (mexfdi.detection.diagnosis): not a detector error.
+                why += f" (diagnosis set {r['diagnosis']}: the telemetry cannot tell them apart)"
         if why is not None:
             found.setdefault(RunId.of_row(r), []).append(why)
     return [Notable(k, tuple(v)) for k, v in found.items()]
