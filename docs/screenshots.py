@@ -5,9 +5,9 @@ Usage (from the project root, on a finished study in WORKDIR; the config files t
 run with, if any besides ``config/config.yaml``)::
 
     python docs/screenshots.py WORKDIR [--configfile config/test.yaml] \
-        [--table thruster_headline] [--recording Gyro1Drift] [--out docs]
+        [--table thruster_headline] [--recording Gyro1Drift Thruster2Closed] [--out docs]
 
-writes ``docs/report.png`` and ``docs/recording.png``. Needs Debian's ``chromium`` (or
+writes ``docs/report.png`` and ``docs/recording_<recording>.png``. Needs Debian's ``chromium`` (or
 ``chromium-browser``, ``google-chrome``) on PATH and the ``rerun`` of the project's
 environment. Every server it starts listens on 127.0.0.1 only and is stopped before it exits.
 
@@ -285,8 +285,9 @@ def main() -> int:
                     help="the config files the study ran with besides config/config.yaml")
     ap.add_argument("--table", default="thruster_headline",
                     help="the table the report screenshot opens (results/tables/<table>.html)")
-    ap.add_argument("--recording", default="Gyro1Drift",
-                    help="the recording shown (results/rerun/<recording>.rrd)")
+    ap.add_argument("--recording", nargs="+", default=["Gyro1Drift", "Thruster2Closed"],
+                    help="the recordings shown (results/rerun/<recording>.rrd), each into "
+                         "recording_<recording>.png")
     ap.add_argument("--out", type=Path, default=ROOT / "docs")
     args = ap.parse_args()
     try:
@@ -299,12 +300,14 @@ def main() -> int:
                 raise BrowserError(f"the report did not open {args.table}: {found['error']}")
             screenshot(page.as_uri(), args.out / "report.png",
                        height=int(found["frame"]["viewport"][1]))
-        recording_screenshot(args.workdir / "results" / "rerun" / f"{args.recording}.rrd",
-                             args.out / "recording.png")
+        for name in args.recording:
+            recording_screenshot(args.workdir / "results" / "rerun" / f"{name}.rrd",
+                                 args.out / f"recording_{name}.png")
     except BrowserError as e:
         print(f"screenshots: {e}", file=sys.stderr)
         return 2
-    print(f"wrote {args.out / 'report.png'} and {args.out / 'recording.png'}")
+    print(f"wrote {args.out / 'report.png'} and the recordings' "
+          f"{', '.join(f'recording_{n}.png' for n in args.recording)}")
     return 0
 
 
