@@ -376,7 +376,9 @@ def _outcome_numpy(alarms, decisions, valid, onset, truth, ts: float):
                               onset)
         iso_time = np.where((decided == truth) & d.detected, (last_wrong + 1 - onset) * ts,
                             np.nan)
-    return d.false_alarm, d.detected, d.detection_time, decided, iso_time, d.first_alarm
+    # Without telemetry the diagnosis set is the decided fault alone: bit ``decided``.
+    sets = np.array([0 if x < 0 else 2 ** int(x) for x in decided], dtype=np.int64)
+    return d.false_alarm, d.detected, d.detection_time, decided, iso_time, d.first_alarm, sets
 
 
 @pytest.mark.parametrize(("onset", "truth"), [(None, None), (0, 1), (137, 2), (137, None),

@@ -7,13 +7,11 @@ SCENARIOS = ["ident", "valid", "tune"]
 
 rule dataset:
     input:
+        # Not from the function: the paths an input function returns are not formatted with
+        # the wildcards of a replica's prefix (replication.smk).
+        cfg=RESOLVED,
         # The user's files of the dataset where the study reads files: a changed one reruns it.
-        unpack(
-            lambda w: {
-                "cfg": RESOLVED,
-                "files": [str(p) for p in dataset_files(config, w.scenario)],
-            }
-        ),
+        files=lambda w: [str(p) for p in dataset_files(config, w.scenario)],
     output:
         parquet="results/data/{scenario}.parquet",
         mcap="results/data/{scenario}.mcap",
