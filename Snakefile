@@ -16,6 +16,9 @@ report: "workflow/report/workflow.rst"
 # The logs the detect target judges are not part of the study: kept out of the resolved
 # config, so a detection never reruns the study (workflow/rules/detect.smk reads them).
 DETECT = config.pop("detect", None) or {}
+# A bare path or glob (--config detect=FILE) is the logs alone.
+if isinstance(DETECT, str):
+    DETECT = {"telemetry": DETECT}
 
 
 include: "workflow/rules/common.smk"

@@ -7,7 +7,7 @@ time for the same config. Generated on demand (a few MB), not committed. Run it 
 study, then let the detectors find the fault:
 
     python examples/make_example.py
-    snakemake -c all detect --config 'detect={telemetry: examples/flight.mcap}'
+    snakemake -c all detect --config detect=examples/flight.mcap
     rerun results/detect/flight/recording.rrd
 
 ``--reveal`` prints what was injected, once you have looked.

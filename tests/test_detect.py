@@ -137,3 +137,23 @@ def test_study_from_the_simulators_files_gives_the_same_models_and_thresholds(
 
     assert prov["inputs"]["tune"] == [{"path": "tune.mcap",
                                        "sha256": sha256_file(data / "tune.mcap")}]
+
+
+def test_the_detect_target_takes_a_bare_path_and_leaves_the_study_as_it_is(
+    study: Path, tmp_path: Path, run_snakemake: Callable,
+) -> None:
+    # `--config detect=FILE` is the short form of `detect: {telemetry: FILE}`: only the
+    # detection runs, the study's jobs stay done.
+    import shutil
+
+    work = tmp_path / "study"
+    shutil.copytree(study, work, symlinks=True)
+    st = config.study(work / "results" / "config.json")
+    export_run(st, "Thruster2Open", 50.0, 0, tmp_path / "bench.mcap", tell=False)
+    before = {p: p.stat().st_mtime_ns for p in (work / "results").rglob("*") if p.is_file()}
+    proc = run_snakemake(work, "detect", "--configfile", str(ROOT / "config" / "test.yaml"),
+                         "--config", f"detect={tmp_path / 'bench.mcap'}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert all(p.stat().st_mtime_ns == t for p, t in before.items())  # the study untouched
+    events = tsv.read(work / "results" / "detect" / "bench" / "events.tsv")
+    assert events and events[0]["decision"] == "Thruster2Open"

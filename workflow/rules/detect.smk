@@ -1,6 +1,6 @@
 # On demand: the study's detectors, under their headline settings and thresholds, over the
 # user's telemetry logs, e.g.
-#   snakemake -c all detect --config 'detect={telemetry: examples/flight.mcap}'
+#   snakemake -c all detect --config detect=examples/flight.mcap
 # One job per log, its results in results/detect/{name}/ (name: the file's stem).
 from mexfdi.files.telemetry_sources import matching
 
