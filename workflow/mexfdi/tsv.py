@@ -41,3 +41,19 @@ def scores(rows: Sequence[Mapping[str, Any]], cols: Sequence[str]) -> str:
     """Tab-separated text of a table of scores (order sweeps, trade-off curves): floats to
     four decimals, ``nan`` for a non-finite one."""
     return to_text(rows, cols, _four_decimals)
+
+
+def figures(counts: Sequence[str], plain: Sequence[str] = ("fault_time",)) -> Formatter:
+    """The formatter of a table of figures: the columns ``counts`` as integers, ``plain`` in
+    the shortest form (``%g``), every other float to three decimals, ``nan`` for NaN."""
+
+    def fmt(v: Any, col: str) -> str:
+        if col in counts:
+            return str(int(v))
+        if col in plain:
+            return f"{float(v):g}"
+        if isinstance(v, float):
+            return "nan" if math.isnan(v) else f"{v:.3f}"
+        return str(v)
+
+    return fmt

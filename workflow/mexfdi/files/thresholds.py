@@ -10,9 +10,12 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from mexfdi.detection.detector import Detector
+from mexfdi.detection.evaluation import Band
 from mexfdi.detection.kinds import KINDS
 from mexfdi.detection.setting import SettingKind
 from mexfdi.detection.setting_fields import SettingFieldError, check_fields
@@ -162,3 +165,42 @@ def read_thresholds(
         except (ValueError, TypeError, KeyError, IndexError) as exc:
             raise ThresholdsError(f"{where}: settings do not build evaluators ({exc})") from exc
     return doc
+
+
+#: The band the recordings and ``detect`` draw the residuals against (a setting of every
+#: detector's thresholds).
+RESIDUAL_BAND = "tuned_sigma"
+
+
+@dataclass(frozen=True)
+class Judged:
+    """A detector with the settings a log is judged and drawn under."""
+
+    detector: Detector
+    setting: str
+    test: SettingKind
+    band: Band
+
+
+def headlines(detector_paths: Sequence[str | Path], thresholds_path: str | Path,
+              band: str = RESIDUAL_BAND) -> tuple[Judged, ...]:
+    """Every detector's file with its headline setting and the residual band ``band`` of
+    ``thresholds.json``.
+
+    Raises
+    ------
+    ThresholdsError
+        A headline or ``band`` missing, or ``band`` not a band.
+    """
+    dets = [Detector.load(p) for p in detector_paths]
+    doc = read_thresholds(thresholds_path, {d.name: [band] for d in dets},
+                          {d.name: d.bank.n_components for d in dets})
+    out = []
+    for d in dets:
+        every = settings(doc[d.name])
+        if not isinstance(every[band], Band):
+            raise ThresholdsError(f"{thresholds_path}: detector {d.name!r}, setting {band!r} "
+                                  f"is a {every[band].kind}, not a band")
+        name = doc[d.name]["headline"]["setting"]
+        out.append(Judged(d, name, every[name], every[band]))
+    return tuple(out)

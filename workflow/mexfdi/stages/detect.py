@@ -43,10 +43,8 @@ from mexfdi.config import ConfigError, Study
 from mexfdi.detection import evaluation as ev
 from mexfdi.detection.detector import Detector
 from mexfdi.detection.diagnosis import diagnosis_sets, names
-from mexfdi.detection.evaluation import Band
 from mexfdi.detection.judging import fault_trace
-from mexfdi.detection.setting import ChannelSetting, FaultTest, Inputs, SettingKind
-from mexfdi.errors import ThresholdsError
+from mexfdi.detection.setting import ChannelSetting, FaultTest, Inputs
 from mexfdi.fileio import write_text
 from mexfdi.files import telemetry as telemetry_files
 from mexfdi.files.recording import (
@@ -60,53 +58,17 @@ from mexfdi.files.recording import (
     write,
 )
 from mexfdi.files.telemetry_logs import Log, read_log
-from mexfdi.files.thresholds import read_thresholds, settings
+from mexfdi.files.thresholds import RESIDUAL_BAND, Judged, headlines
 from mexfdi.lineage import sha256_file
 from mexfdi.spacecraft import Fault, SimulationResult
 from mexfdi.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 
-#: The band drawn on the residual tabs (a setting of every detector's thresholds).
-RESIDUAL_BAND = "tuned_sigma"
 #: Columns of ``events.tsv``.
 EVENT_COLUMNS = ("run", "detector", "setting", "start_s", "end_s", "decision", "diagnosis",
                  "peak_ratio", "peak_fault")
 _CRITERIA = ("Attitude", "Torque", "Rate")
-
-
-@dataclass(frozen=True)
-class Judged:
-    """A detector with the settings a log is judged and drawn under."""
-
-    detector: Detector
-    setting: str
-    test: SettingKind
-    band: Band
-
-
-def headlines(detector_paths: Sequence[str | Path], thresholds_path: str | Path,
-              band: str = RESIDUAL_BAND) -> tuple[Judged, ...]:
-    """Every detector's file with its headline setting and the residual band ``band`` of
-    ``thresholds.json``.
-
-    Raises
-    ------
-    ThresholdsError
-        A headline or ``band`` missing, or ``band`` not a band.
-    """
-    dets = [Detector.load(p) for p in detector_paths]
-    doc = read_thresholds(thresholds_path, {d.name: [band] for d in dets},
-                          {d.name: d.bank.n_components for d in dets})
-    out = []
-    for d in dets:
-        every = settings(doc[d.name])
-        if not isinstance(every[band], Band):
-            raise ThresholdsError(f"{thresholds_path}: detector {d.name!r}, setting {band!r} "
-                                  f"is a {every[band].kind}, not a band")
-        name = doc[d.name]["headline"]["setting"]
-        out.append(Judged(d, name, every[name], every[band]))
-    return tuple(out)
 
 
 def horizon(judged: Sequence[Judged]) -> int:

@@ -44,7 +44,7 @@ from mexfdi.detection.detector import Detector
 from mexfdi.detection.evaluation import Band
 from mexfdi.detection.judging import FaultTrace, fault_trace
 from mexfdi.detection.setting import FaultTest, Inputs, SettingKind
-from mexfdi.errors import ConfigError, ThresholdsError
+from mexfdi.errors import ConfigError
 from mexfdi.fileio import write_text
 from mexfdi.files import plots
 from mexfdi.files.recording import (
@@ -58,7 +58,7 @@ from mexfdi.files.recording import (
     telemetry_groups,
     write,
 )
-from mexfdi.files.thresholds import read_thresholds, settings
+from mexfdi.files.thresholds import RESIDUAL_BAND, headlines, read_thresholds
 from mexfdi.spacecraft import Fault
 
 log = logging.getLogger(__name__)
@@ -67,8 +67,6 @@ log = logging.getLogger(__name__)
 RUN = 0
 #: The case name of a fault-free run.
 FAULT_FREE = "FaultFree"
-#: The band drawn on the residual tabs (a setting of every detector's thresholds).
-RESIDUAL_BAND = "tuned_sigma"
 _NAME = re.compile(r"(?P<case>[A-Za-z0-9]+)_(?P<time>[0-9.e+-]+)_run(?P<run>[0-9]+)")
 
 
@@ -159,19 +157,10 @@ class Headlines:
         ThresholdsError
             A detector's headline or ``band`` missing, or ``band`` not a band.
         """
-        dets = tuple(Detector.load(p) for p in detector_paths)
-        doc = read_thresholds(thresholds_path, {d.name: [band] for d in dets},
-                              {d.name: d.bank.n_components for d in dets})
-        heads, sets = {}, {}
-        for d in dets:
-            every = settings(doc[d.name])
-            name = doc[d.name]["headline"]["setting"]
-            if not isinstance(every[band], Band):
-                raise ThresholdsError(f"{thresholds_path}: detector {d.name!r}, setting "
-                                      f"{band!r} is a {every[band].kind}, not a band")
-            heads[d.name] = name
-            sets[d.name] = {name: every[name], band: every[band]}
-        return cls(dets, heads, sets, band)
+        judged = headlines(detector_paths, thresholds_path, band)
+        return cls(tuple(j.detector for j in judged),
+                   {j.detector.name: j.setting for j in judged},
+                   {j.detector.name: {j.setting: j.test, band: j.band} for j in judged}, band)
 
 
 @dataclass(frozen=True)

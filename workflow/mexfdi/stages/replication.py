@@ -221,14 +221,7 @@ def _seed_of(path: Path, seeds: Sequence[int]) -> int:
                        "replication/seed<seed>/results/tables/<detector>_headline.tsv)")
 
 
-def _fmt(v: Any, col: str) -> str:
-    if col in ("seed", "fault_free_runs", "monte_carlo_runs"):
-        return str(int(v))
-    if col == "fault_time":
-        return "nan" if isinstance(v, float) and math.isnan(v) else f"{float(v):g}"
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else f"{v:.3f}"
-    return str(v)
+_fmt = tsv.figures(("seed", "fault_free_runs", "monte_carlo_runs"))
 
 
 def _span(values: Sequence[float]) -> str:

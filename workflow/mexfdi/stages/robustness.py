@@ -100,14 +100,7 @@ def robustness_rows(scales: Sequence[float], outcome_files: Sequence[str | os.Pa
     return out
 
 
-def _fmt(v: Any, col: str) -> str:
-    if col in ("fault_free_runs", "monte_carlo_runs"):
-        return str(int(v))
-    if col in ("scale", "fault_time"):
-        return f"{v:g}"
-    if isinstance(v, float):
-        return "nan" if v != v else f"{v:.3f}"
-    return str(v)
+_fmt = tsv.figures(("fault_free_runs", "monte_carlo_runs"), ("scale", "fault_time"))
 
 
 def robustness_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
