@@ -70,11 +70,14 @@ def diagnosis_sets(
     sets = singletons(decided)
     if data is None:
         return sets
+    parsed = [Fault(f, 0.0) for f in faults]
+    channels = dict.fromkeys(f.channel for f in parsed if f.reading is not None)
+    if not channels:  # a detector of no such fault (the thrusters'): no scan
+        return sets
     n = valid.shape[1]
     counted = (np.arange(n)[None, :] >= np.asarray(start)[:, None]) & valid
     enough = counted.sum(axis=1) >= max(1, int(min_samples))
-    parsed = [Fault(f, 0.0) for f in faults]
-    for channel in dict.fromkeys(f.channel for f in parsed if f.reading is not None):
+    for channel in channels:
         x = data[:, :n, signals.index(channel)]
         # Each run's reading at its first counted sample, against which "frozen" is read.
         first = x[np.arange(x.shape[0]), np.argmax(counted, axis=1)]
