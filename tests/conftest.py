@@ -60,6 +60,17 @@ def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return work
 
 
+@pytest.fixture(scope="session")
+def cluster_config_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The test study under the SLURM profile's cluster config (``config/cluster.yaml``: other
+    shards, one a job), run locally with two cores (do not modify it)."""
+    work = tmp_path_factory.mktemp("cluster-config-study")
+    proc = _snakemake(work, "--configfile", str(ROOT / "config" / "test.yaml"),
+                      str(ROOT / "config" / "cluster.yaml"))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return work
+
+
 # ------------------------------------------------------------ residual generation (h14-residuals)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import os
 import re
 import subprocess
 import sys
@@ -252,29 +253,25 @@ def test_cpu_time_table_beside_the_lectures(study: Path) -> None:
     assert "The Monte Carlo simulation took:" in text and "lecture 21 / 22 / 25 / 26" in text
 
 
-def test_tables_reproducible_across_cores_and_shard_sizes(
-    study: Path, tmp_path: Path, subprocess_env: dict[str, str]
+def test_tables_reproducible_across_shards_and_jobs(
+    study: Path, cluster_config_study: Path
 ) -> None:
-    other = tmp_path / "shards.yaml"
-    # Other shards, other jobs, runs judged two at a time instead of one: the same tables.
-    other.write_text("campaign: {shard_size: 2, shards_per_job: 1}\n")
-    proc = subprocess.run(
-        [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
-         "-c1", "--configfile", str(ROOT / "config" / "test.yaml"), str(other)],
-        capture_output=True, text=True, env=subprocess_env, timeout=900,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert len(list((tmp_path / "results" / "campaign").glob("*.parquet"))) < len(
+    # The cluster config's shards (a cell each instead of a run each) and jobs (one shard
+    # each instead of fifteen): the same tables.
+    assert len(list((cluster_config_study / "results" / "campaign").glob("*.parquet"))) < len(
         list((study / "results" / "campaign").glob("*.parquet"))
     )
     # Every table, its Markdown and LaTeX included, to the byte (the measured CPU and wall
     # times are in timing/, not in the tables).
-    assert _tables(study) == _tables(tmp_path)
+    assert _tables(study) == _tables(cluster_config_study)
 
 
 def test_cluster_executor_gives_the_local_tables(
     study: Path, tmp_path: Path, subprocess_env: dict[str, str]
 ) -> None:
+    if os.environ.get("MEXFDI_REQUIRE_SLURM") == "1":
+        pytest.skip("a SLURM cluster is up (MEXFDI_REQUIRE_SLURM=1): tests/test_slurm.py runs "
+                    "the study through a real scheduler instead of this stand-in")
     # The profile names its submit script relative to the project root, where users run it;
     # with another working directory the script is given by its full path.
     profile = ROOT / "workflow" / "profiles" / "local-cluster"

@@ -45,8 +45,8 @@ for job in CAMPAIGN_JOBS:
         conda:
             CONDA_ENV
         resources:
-            mem_mb=3000,
-            runtime=15 * len(job.shards),
+            mem_mb=2000,
+            runtime=5 + len(job.shards),
         params:
             shards=[s.id for s in job.shards],
             # Finished batches of runs, kept beside the outcomes until the job ends: a rerun of
@@ -142,8 +142,8 @@ rule tables:
     conda:
         CONDA_ENV
     resources:
-        mem_mb=2000,
-        runtime=10,
+        mem_mb=1000,
+        runtime=5,
     params:
         out_dir=subpath(output.failures, parent=True),
         timing_dir=subpath(output.cpu_time, parent=True),

@@ -25,8 +25,8 @@ rule design:
     conda:
         CONDA_ENV
     resources:
-        mem_mb=4000,
-        runtime=20,
+        mem_mb=1000,
+        runtime=5,
     params:
         # The lecture's signature tables go into signatures.tsv beside ours.
         lecture=LECTURE_DIR,

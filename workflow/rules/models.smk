@@ -40,8 +40,8 @@ rule model_sweep:
     conda:
         CONDA_ENV
     resources:
-        mem_mb=4000,
-        runtime=20,
+        mem_mb=1000,
+        runtime=10,
     shell:
         "python -m mexfdi models --config {input.cfg} --model {wildcards.model}"
         " --ident {input.ident} --valid {input.valid} --sweep {output.sweep}"

@@ -26,8 +26,8 @@ rule recordings:
     conda:
         CONDA_ENV
     resources:
-        mem_mb=3000,
-        runtime=15,
+        mem_mb=1000,
+        runtime=5,
     params:
         out_dir=subpath(lambda wildcards, output: output.rrd[0], parent=True),
     shell:
@@ -85,8 +85,8 @@ rule notable_recordings:
     conda:
         CONDA_ENV
     resources:
-        mem_mb=3000,
-        runtime=30,
+        mem_mb=2500,
+        runtime=10,
     shell:
         "python -m mexfdi notable-recordings --config {input.cfg}"
         " --thresholds {input.thresholds} --detectors {input.detectors}"

@@ -29,7 +29,7 @@ rule thresholds_detector:
         CONDA_ENV
     resources:
         mem_mb=6000,
-        runtime=30,
+        runtime=10,
     params:
         # The trade-off tables and plots, beside the part.
         out_dir=subpath(output.part, parent=True),
