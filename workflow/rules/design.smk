@@ -25,7 +25,9 @@ rule design:
     conda:
         CONDA_ENV
     resources:
-        mem_mb=1000,
+        # The limit the config check holds the design's estimated memory to
+        # (mexfdi.config.costs.DESIGN_MEM_MB; the default study's job peaks at 0.6 GB).
+        mem_mb=4000,
         runtime=5,
     params:
         # The lecture's signature tables go into signatures.tsv beside ours.
