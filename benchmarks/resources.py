@@ -59,28 +59,25 @@ class LoggedJob:
 def logged_jobs(log: str) -> list[LoggedJob]:
     """The jobs of a Snakemake log, in the order it first names them (a job that is retried
     appears once, with one SLURM id per attempt)."""
-    fields: dict[str, dict[str, str]] = {}
-    kind: dict[str, tuple[str, bool]] = {}
+    # By job id, its first block: (rule, localrule, the block's fields).
+    first: dict[str, tuple[str, bool, dict[str, str]]] = {}
     ids: dict[str, list[str]] = defaultdict(list)
     block: dict[str, str] | None = None
-    head: tuple[str, bool] | None = None
+    head: tuple[str, bool] = ("", False)
     for line in log.splitlines():
         if m := _BLOCK.match(line):
             head, block = (m.group(2), bool(m.group(1))), {}
         elif block is not None and (m := _FIELD.match(line)):
             block[m.group(1)] = m.group(2).strip()
-            if m.group(1) == "jobid" and head is not None:
-                jobid = block["jobid"]
-                kind.setdefault(jobid, head)
-                fields.setdefault(jobid, block)
+            if m.group(1) == "jobid":
+                first.setdefault(block["jobid"], (*head, block))
         elif m := _SUBMITTED.match(line):
             ids[m.group(1)].append(m.group(2))
         elif not line.startswith(" "):
             block = None
     out = []
-    for jobid, f in fields.items():
+    for jobid, (rule, local, f) in first.items():
         res = dict(kv.split("=", 1) for kv in f.get("resources", "").split(", ") if "=" in kv)
-        rule, local = kind[jobid]
         out.append(LoggedJob(jobid, rule, local, f.get("benchmark"), res, tuple(ids[jobid])))
     return out
 
@@ -113,16 +110,13 @@ def rule_use(jobs: list[LoggedJob], workdir: Path) -> list[RuleUse]:
         if job.benchmark and (workdir / job.benchmark).is_file():
             # One rule per campaign job (campaign_batch0, …): one row for them all.
             by[re.sub(r"\d+$", "*", job.rule)].append((job, *_benchmark(workdir / job.benchmark)))
-    out = []
-    for rule, rows in by.items():
-        declared = [j.resources for j, _, _ in rows]
+    def most(rows: list[tuple[LoggedJob, float, float]], key: str) -> int | None:
+        vals = [int(j.resources[key]) for j, _, _ in rows if j.resources.get(key, "").isdigit()]
+        return max(vals, default=None)
 
-        def most(key: str, declared: list[dict[str, str]] = declared) -> int | None:
-            vals = [int(d[key]) for d in declared if d.get(key, "").isdigit()]
-            return max(vals) if vals else None
-
-        out.append(RuleUse(rule, len(rows), max(w for _, w, _ in rows),
-                           max(r for _, _, r in rows), most("runtime"), most("mem_mb")))
+    out = [RuleUse(rule, len(rows), max(w for _, w, _ in rows), max(r for _, _, r in rows),
+                   most(rows, "runtime"), most(rows, "mem_mb"))
+           for rule, rows in by.items()]
     return sorted(out, key=lambda u: u.rule)
 
 

@@ -50,25 +50,26 @@ def run_snakemake() -> Callable[..., subprocess.CompletedProcess[str]]:
     return _snakemake
 
 
+def _run_study(tmp_path_factory: pytest.TempPathFactory, name: str, *configs: str) -> Path:
+    """The workflow's default target (every stage) on ``configs`` of ``config/``, in a new
+    scratch directory."""
+    work = tmp_path_factory.mktemp(name)
+    proc = _snakemake(work, "--configfile", *(str(ROOT / "config" / c) for c in configs))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return work
+
+
 @pytest.fixture(scope="session")
 def study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A scratch directory holding every result of the test study (do not modify it)."""
-    work = tmp_path_factory.mktemp("study")
-    # No target: the default one, which is every stage.
-    proc = _snakemake(work, "--configfile", str(ROOT / "config" / "test.yaml"))
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return work
+    return _run_study(tmp_path_factory, "study", "test.yaml")
 
 
 @pytest.fixture(scope="session")
 def cluster_config_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The test study under the SLURM profile's cluster config (``config/cluster.yaml``: other
     shards, one a job), run locally with two cores (do not modify it)."""
-    work = tmp_path_factory.mktemp("cluster-config-study")
-    proc = _snakemake(work, "--configfile", str(ROOT / "config" / "test.yaml"),
-                      str(ROOT / "config" / "cluster.yaml"))
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return work
+    return _run_study(tmp_path_factory, "cluster-config-study", "test.yaml", "cluster.yaml")
 
 
 # ------------------------------------------------------------ residual generation (h14-residuals)

@@ -2,27 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
+import script_module
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _load_record() -> ModuleType:
-    # A plain module of benchmarks/, not a package: loaded by path, nothing added to sys.path.
-    spec = importlib.util.spec_from_file_location("bench_record", ROOT / "benchmarks" / "record.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-record = _load_record()
+record = script_module.load("benchmarks/record.py", "bench_record")
 
 DOC = (
     "# Benchmark figures\n"

@@ -6,23 +6,19 @@ installed (``.ci/run`` installs Debian's)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import struct
 from pathlib import Path
 
 import pytest
+import script_module
 
 from mexfdi import tsv
 from mexfdi.stages import tables as tb
 
 ROOT = Path(__file__).resolve().parents[1]
-# A plain script of docs/, not a package: loaded by path, nothing added to sys.path.
-_spec = importlib.util.spec_from_file_location("screenshots", ROOT / "docs" / "screenshots.py")
-assert _spec is not None and _spec.loader is not None
-shots = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(shots)
+shots = script_module.load("docs/screenshots.py", "screenshots")
 
 #: Where no Chromium is installed the browser tests are skipped, saying why.
 needs_chromium = pytest.mark.skipif(

@@ -21,9 +21,9 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from types import ModuleType
 
 import pytest
+import script_module
 import yaml
 
 from mexfdi.files import checksums
@@ -54,8 +54,8 @@ def _unavailable() -> str | None:
     except subprocess.TimeoutExpired:
         return "no SLURM controller answers sinfo within 20 s: run .ci/slurm/start as root"
     if proc.returncode != 0 or "up" not in proc.stdout.split():
-        return (f"no SLURM partition {partition!r} is up ({proc.stderr.strip()[:200]}): run "
-                ".ci/slurm/start as root")
+        said = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        return f"no SLURM partition {partition!r} is up ({said}): run .ci/slurm/start as root"
     return None
 
 
@@ -68,18 +68,7 @@ def cluster() -> None:
         pytest.skip(reason)
 
 
-def _load_resources() -> ModuleType:
-    # A plain module of benchmarks/, not a package: loaded by path, nothing added to sys.path.
-    spec = importlib.util.spec_from_file_location("bench_resources",
-                                                  ROOT / "benchmarks" / "resources.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-resources = _load_resources()
+resources = script_module.load("benchmarks/resources.py", "bench_resources")
 
 
 def test_logged_jobs_reads_rules_resources_and_attempts() -> None:
